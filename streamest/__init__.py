@@ -1,0 +1,9 @@
+"""streamest: in-orbit calibration of a spacecraft's motion-sensing subsystem from streaming telemetry."""
+
+__version__ = "0.1.0"
+
+from .api import (Recording, SimulationResult, demo, info, list_effects, open_recording,  # noqa: E402
+                  scenarios, simulate, summarise_recording)
+
+__all__ = ["__version__", "simulate", "info", "list_effects", "scenarios", "summarise_recording", "demo",
+           "open_recording", "Recording", "SimulationResult"]

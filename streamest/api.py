@@ -1,0 +1,91 @@
+"""The Python API behind every command: `streamest.simulate(...)`, `streamest.info(...)`, ...
+
+Each CLI subcommand is a thin layer over one function here, with the same options.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Callable, Iterable
+
+from .config.body import load_body
+from .config.builtin import scenario_names
+from .model import effects as fx
+from .report.pass_summary import format_summary, summarise
+from .sim.scenario import load_scenario
+from .sim.simulator import SimulationResult, Simulator
+from .sim.world import load_world
+from .telemetry.info import format_info, info as _info
+from .telemetry.mcap_io import Recording, open_recording
+
+DEMO_SCENARIO = "pass"
+DEMO_HOURS = 6.0
+
+
+def simulate(scenario: str | Path = "steady", output: str | Path | None = None, *, hours: float | None = None,
+             seed: int | None = None, effects: Iterable[str | fx.EffectSpec] = (),
+             body: str | Path | None = None, world: str | Path | None = None,
+             progress: Callable[[float], None] | None = None) -> SimulationResult:
+    """Simulate a scenario (built-in name or TOML path) and record it as MCAP at `output`.
+
+    `effects` are extra effects as "NAME[:SENSOR][=VALUE]" strings (see `list_effects()`);
+    `body`/`world` override the built-in config/sloshsat.toml and config/sloshsat_sim.toml.
+    """
+    sc = load_scenario(scenario)
+    if hours is not None:
+        sc = sc.truncated(hours)
+    b = load_body(body) if body is not None else None
+    w = load_world(world if world is not None else sc.world_path, body=b)
+    specs = [e if isinstance(e, fx.EffectSpec) else fx.parse_spec(e) for e in effects]
+    if output is None:
+        output = Path(f"{sc.name}.mcap")
+    return Simulator(sc, w, specs, seed=seed).run(output, progress=progress)
+
+
+def info(path: str | Path) -> dict:
+    """Summary of a recording: frames, duration_s, topics {count, rate_hz}, gaps, has_truth."""
+    return _info(path)
+
+
+def list_effects() -> list[dict]:
+    """The extra effects the simulator can inject: name, target, unit, default, description."""
+    return fx.listing()
+
+
+def scenarios() -> list[str]:
+    """Names of the built-in scenarios."""
+    return scenario_names()
+
+
+def summarise_recording(path: str | Path) -> dict:
+    """Plateaus, events and sensor levels of a recording, from its telemetry alone (no truth)."""
+    rec = Recording(path)
+    return summarise(rec.read(), rec.body())
+
+
+def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, seed: int | None = None,
+         progress: Callable[[float], None] | None = None, echo: Callable[[str], None] | None = print) -> dict:
+    """The main job on the built-in default: simulate a pass, then summarise the recording.
+
+    Later stages (replay, batch, compare, diagnose) join this chain as they are built.
+    """
+    out = Path(output_dir) if output_dir is not None else Path(tempfile.mkdtemp(prefix="streamest-demo-"))
+    out.mkdir(parents=True, exist_ok=True)
+    say = echo or (lambda _s: None)
+    path = out / f"{DEMO_SCENARIO}.mcap"
+    say(f"[1/2] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
+    sim = simulate(DEMO_SCENARIO, path, hours=hours, seed=seed, progress=progress)
+    s = sim.summary()
+    say(f"      {s['frames']} frames in {s['wall_s']:.1f} s wall ({s['realtime_factor']:.0f}x real time), "
+        f"{s['firings']} thruster firings")
+    say(f"[2/2] summarise the recording (telemetry only, no truth)")
+    inf = info(path)
+    summ = summarise_recording(path)
+    say(format_info(inf))
+    say(format_summary(summ))
+    return {"simulation": s, "info": inf, "summary": summ, "output_dir": str(out)}
+
+
+__all__ = ["simulate", "info", "list_effects", "scenarios", "summarise_recording", "demo",
+           "open_recording", "Recording", "SimulationResult"]

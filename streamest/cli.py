@@ -1,0 +1,145 @@
+"""The `streamest` command: parse, call the Python API (streamest.api), print."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from typing import Callable, Sequence
+
+from . import __version__, api
+from .config.tables import ConfigError
+from .telemetry.info import format_info
+from .telemetry.mcap_io import RecordingError, RecoveryWarning
+
+EXPECTED_ERRORS = (ConfigError, RecordingError, FileNotFoundError, ValueError)
+
+
+def _progress(enabled: bool, label: str) -> Callable[[float], None] | None:
+    """A one-line progress bar on stderr when it is a terminal."""
+    if not enabled or not sys.stderr.isatty():
+        return None
+    t0 = time.perf_counter()
+
+    def show(frac: float) -> None:
+        n = int(30 * frac)
+        sys.stderr.write(f"\r{label} [{'#' * n}{'.' * (30 - n)}] {100 * frac:5.1f}%  {time.perf_counter() - t0:6.1f} s")
+        if frac >= 1.0:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+    return show
+
+
+def _print_json(data: object) -> None:
+    print(json.dumps(data, indent=2, default=str))
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """streamest demo."""
+    res = api.demo(args.output, hours=args.hours, seed=args.seed,
+                   progress=_progress(not args.json, "simulating"), echo=None if args.json else print)
+    if args.json:
+        _print_json(res)
+    else:
+        print(f"outputs in {res['output_dir']}")
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """streamest simulate."""
+    if args.list_effects:
+        effects = api.list_effects()
+        if args.json:
+            _print_json(effects)
+            return 0
+        print(f"{'name':<26} {'target':<7} {'default':>9}  {'unit':<14} {'sensor':<7} description")
+        for e in effects:
+            print(f"{e['name']:<26} {e['target']:<7} {e['default']:>9.3g}  {e['unit']:<14} "
+                  f"{e['default_sensor']:<7} {e['description']}")
+        print("\nuse: --effect NAME[:SENSOR][=VALUE]  (VALUE in the unit shown; omitted -> the default)")
+        return 0
+    if args.list_scenarios:
+        print("\n".join(api.scenarios()))
+        return 0
+    if not args.output:
+        raise ValueError("simulate needs -o/--output FILE.mcap")
+    res = api.simulate(args.scenario, args.output, hours=args.hours, seed=args.seed, effects=args.effect,
+                       body=args.body, world=args.world, progress=_progress(not args.json, "simulating"))
+    s = res.summary()
+    if args.json:
+        _print_json(s)
+    else:
+        eff = ", ".join(f"{k}={v['value']:g}" + (f" on {v['sensor']}" if v.get("sensor") else "")
+                        for k, v in s["effects"].items()) or "none"
+        print(f"wrote {s['path']}: scenario {s['scenario']}, seed {s['seed']}, {s['frames']} frames "
+              f"({s['telemetry_s'] / 3600:.2f} h) in {s['wall_s']:.1f} s ({s['realtime_factor']:.0f}x real time), "
+              f"{s['firings']} thruster firings, extra effects: {eff}")
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    """streamest info."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RecoveryWarning)
+        d = api.info(args.file)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    if args.json:
+        _print_json(d)
+    else:
+        print(format_info(d))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the streamest command."""
+    p = argparse.ArgumentParser(prog="streamest", description="In-orbit calibration of a spacecraft's "
+                                "motion-sensing subsystem from streaming telemetry (Sloshsat FLEVO method).")
+    p.add_argument("--version", action="version", version=f"streamest {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("demo", help="the main job on the built-in default: simulate a pass and summarise it")
+    d.add_argument("-o", "--output", help="output folder (default: a new temporary folder)")
+    d.add_argument("--hours", type=float, default=api.DEMO_HOURS, help="hours of telemetry (default %(default)s)")
+    d.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
+    d.add_argument("--json", action="store_true", help="print the results as JSON")
+    d.set_defaults(func=cmd_demo)
+
+    s = sub.add_parser("simulate", help="simulate a scenario and record it as MCAP")
+    s.add_argument("--scenario", default="steady", help="built-in scenario name or TOML path (default %(default)s)")
+    s.add_argument("--hours", type=float, help="limit to this many hours of telemetry")
+    s.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
+    s.add_argument("--effect", action="append", default=[], metavar="NAME[:SENSOR][=VALUE]",
+                   help="switch on an extra effect (repeatable); see --list-effects")
+    s.add_argument("--body", help="body TOML (default: the built-in config/sloshsat.toml)")
+    s.add_argument("--world", help="simulation truth TOML (default: the scenario's, else config/sloshsat_sim.toml)")
+    s.add_argument("--list-effects", action="store_true", help="print the extra effects and exit")
+    s.add_argument("--list-scenarios", action="store_true", help="print the built-in scenarios and exit")
+    s.add_argument("-o", "--output", help="output FILE.mcap")
+    s.add_argument("--json", action="store_true", help="print the summary as JSON")
+    s.set_defaults(func=cmd_simulate)
+
+    i = sub.add_parser("info", help="what a recording holds: duration, topics, rates, gaps, truth")
+    i.add_argument("file", help="a recording, FILE.mcap")
+    i.add_argument("--json", action="store_true", help="print as JSON")
+    i.set_defaults(func=cmd_info)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `streamest` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except EXPECTED_ERRORS as exc:
+        print(f"streamest {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"streamest {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,49 @@
+"""Where the built-in configuration files are, installed or in a source checkout."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .tables import ConfigError
+
+
+def config_dir() -> Path:
+    """The folder holding the built-in TOML files (the repository's config/)."""
+    try:
+        import importlib.resources as resources
+
+        root = Path(str(resources.files("streamest.builtin_config")))
+        if (root / "sloshsat.toml").is_file():
+            return root
+    except (ModuleNotFoundError, TypeError):
+        pass
+    # Editable installs and source checkouts: config/ beside the package.
+    root = Path(__file__).resolve().parents[2] / "config"
+    if (root / "sloshsat.toml").is_file():
+        return root
+    raise ConfigError("built-in configuration not found (expected config/sloshsat.toml); "
+                      "reinstall streamest")
+
+
+def builtin_path(name: str) -> Path:
+    """The path of a built-in file, e.g. 'sloshsat.toml' or 'scenarios/pass.toml'."""
+    return config_dir() / name
+
+
+def scenario_names() -> list[str]:
+    """Names of the built-in scenarios."""
+    return sorted(p.stem for p in (config_dir() / "scenarios").glob("*.toml"))
+
+
+def resolve_scenario(name_or_path: str | Path) -> Path:
+    """A scenario file from a built-in name ('pass') or a path to a TOML file."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise ConfigError(f"{p}: scenario file not found")
+        return p
+    candidate = config_dir() / "scenarios" / f"{name_or_path}.toml"
+    if not candidate.is_file():
+        raise ConfigError(f"unknown scenario {str(name_or_path)!r}; built-in scenarios: "
+                          f"{', '.join(scenario_names())}, or give a path to a .toml file")
+    return candidate

@@ -1,0 +1,167 @@
+"""The recording's message schemas, declared once in a table and built into protobuf classes.
+
+Every stream is a *packet* message: a run of consecutive samples, each field a repeated column
+holding `width` values per sample, sample-major (row-major [sample][element]). Width "M" means one
+value per accelerometer, in the order of the packet's `accel_names`. The same table produces the
+protobuf descriptors embedded in MCAP files and the `.proto` text in docs/ICD.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+PACKAGE = "streamest.v1"
+FILE_NAME = "streamest/v1/telemetry.proto"
+
+
+@dataclass(frozen=True)
+class Field:
+    """One column of a packet message."""
+
+    name: str
+    proto_type: str  # sfixed64, fixed32, sfixed32, float, double, string
+    width: int | str  # values per sample: an int, "M" (per accelerometer) or "names"
+    doc: str
+    repeated: bool = True
+
+
+@dataclass(frozen=True)
+class MessageType:
+    """A message: name, documentation and fields."""
+
+    name: str
+    doc: str
+    fields: tuple[Field, ...]
+
+    def field(self, name: str) -> Field:
+        """The field called `name`."""
+        for f in self.fields:
+            if f.name == name:
+                return f
+        raise KeyError(f"{self.name} has no field {name!r}")
+
+    @property
+    def columns(self) -> tuple[Field, ...]:
+        """Fields that are per-sample numeric columns."""
+        return tuple(f for f in self.fields if f.width != "names" and f.repeated)
+
+
+_T_NS = Field("t_ns", "sfixed64", 1, "sample time, ns since the mission epoch (the MCAP log_time clock)")
+_NAMES = Field("accel_names", "string", "names", "accelerometer names, the order of every M-wide column")
+
+MESSAGES: dict[str, MessageType] = {m.name: m for m in (
+    MessageType("MssFrames", "30 Hz MSS samples: raw accelerometer counts and gyro rates", (
+        _T_NS,
+        Field("counter", "fixed32", 1, "frame counter: samples since the mission epoch (t = counter / rate)"),
+        Field("accel_counts", "sfixed32", "M", "raw accelerometer ADC counts (Eq. 1: a_in = counts * counts_to_m_s2)"),
+        Field("gyro_rad_s", "float", 3, "gyro outputs, rad/s, along the body's gyro axes"),
+        _NAMES)),
+    MessageType("Housekeeping", "3 Hz housekeeping: temperatures, high pressure, bus voltage", (
+        _T_NS,
+        Field("accel_temperature_degC", "float", "M", "accelerometer temperatures T, degC"),
+        Field("box_temperature_degC", "float", 1, "MSS electronics-box temperature T_b, degC"),
+        Field("hpt_bar", "float", 1, "high-pressure transducer, bar"),
+        Field("bus_voltage_V", "float", 1, "bus voltage, V"),
+        _NAMES)),
+    MessageType("Event", "a discrete event: thruster firing, tank opening, MSS switch-on", (
+        Field("t_ns", "sfixed64", 1, "event time, ns since the mission epoch", repeated=False),
+        Field("kind", "string", 1, "thruster | tank_open | mss_on", repeated=False),
+        Field("name", "string", 1, "thruster pair (e.g. Z2-Z3) or tank name", repeated=False),
+        Field("duration_s", "double", 1, "firing duration, s (thruster)", repeated=False),
+        Field("value", "double", 1, "HPT after a tank opening, bar", repeated=False),
+        Field("text", "string", 1, "free text", repeated=False))),
+    MessageType("TruthKinematics", "simulation truth at 30 Hz (scoring only)", (
+        _T_NS,
+        Field("rate_rad_s", "double", 3, "true body rate Omega, rad/s, tank axes"),
+        Field("rate_dot_rad_s2", "double", 3, "true angular acceleration Omega', rad/s^2, tank axes"))),
+    MessageType("TruthState", "simulation truth at 1 Hz (scoring only)", (
+        _T_NS,
+        Field("cm_m", "double", 3, "true system c.m. d_C, m, tank axes"),
+        Field("attitude_wxyz", "double", 4, "body-to-inertial quaternion"),
+        Field("torque_N_m", "double", 3, "external torque (constant + leak + thrusters + effects), N m, tank axes"),
+        Field("damping_torque_N_m", "double", 3, "liquid nutation-damping torque, N m, tank axes"),
+        Field("force_N", "double", 3, "external force (leak + thrusters), N, tank axes"),
+        Field("hpt_bar", "double", 1, "true high pressure, bar"),
+        Field("spin_rad_s", "double", 1, "true rate along the major principal axis e3, rad/s"),
+        Field("accel_nominal_m_s2", "double", "M", "noise-free true reading a_n (Eq. 16), m/s^2"),
+        Field("accel_error_m_s2", "double", "M", "in-flight error a_err: Eq. 20 + extra effects, m/s^2"),
+        Field("gyro_bias_rad_s", "double", 3, "true gyro bias, rad/s"),
+        _NAMES)),
+)}
+
+# Topics of a recording and their message types.
+TOPICS: dict[str, str] = {
+    "/mss/frames": "MssFrames",
+    "/mss/housekeeping": "Housekeeping",
+    "/mss/events": "Event",
+    "/truth/kinematics": "TruthKinematics",
+    "/truth/state": "TruthState",
+}
+TELEMETRY_TOPICS = ("/mss/frames", "/mss/housekeeping", "/mss/events")
+TRUTH_PREFIX = "/truth/"
+
+_PROTO_TYPES = {
+    "sfixed64": descriptor_pb2.FieldDescriptorProto.TYPE_SFIXED64,
+    "fixed32": descriptor_pb2.FieldDescriptorProto.TYPE_FIXED32,
+    "sfixed32": descriptor_pb2.FieldDescriptorProto.TYPE_SFIXED32,
+    "float": descriptor_pb2.FieldDescriptorProto.TYPE_FLOAT,
+    "double": descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE,
+    "string": descriptor_pb2.FieldDescriptorProto.TYPE_STRING,
+}
+NUMPY_DTYPES = {"sfixed64": np.int64, "fixed32": np.uint32, "sfixed32": np.int32,
+                "float": np.float32, "double": np.float64}
+
+
+def file_descriptor() -> descriptor_pb2.FileDescriptorProto:
+    """The FileDescriptorProto of all messages (proto3)."""
+    fdp = descriptor_pb2.FileDescriptorProto(name=FILE_NAME, package=PACKAGE, syntax="proto3")
+    lab = descriptor_pb2.FieldDescriptorProto
+    for m in MESSAGES.values():
+        mt = fdp.message_type.add(name=m.name)
+        for i, f in enumerate(m.fields, start=1):
+            mt.field.add(name=f.name, number=i, type=_PROTO_TYPES[f.proto_type],
+                         label=lab.LABEL_REPEATED if f.repeated else lab.LABEL_OPTIONAL)
+    return fdp
+
+
+@lru_cache(maxsize=1)
+def _classes() -> dict[str, type]:
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(file_descriptor())
+    return {name: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"{PACKAGE}.{name}"))
+            for name in MESSAGES}
+
+
+def message_class(name: str) -> type:
+    """The generated protobuf class of a message type."""
+    return _classes()[name]
+
+
+def descriptor_set_bytes() -> bytes:
+    """Serialized FileDescriptorSet, as MCAP embeds for protobuf channels."""
+    fds = descriptor_pb2.FileDescriptorSet()
+    fds.file.append(file_descriptor())
+    return fds.SerializeToString()
+
+
+def proto_text() -> str:
+    """The schemas as .proto source (for docs/ICD.md and other ground segments)."""
+    lines = ['syntax = "proto3";', f"package {PACKAGE};", ""]
+    for m in MESSAGES.values():
+        lines.append(f"// {m.doc}")
+        lines.append(f"message {m.name} {{")
+        for i, f in enumerate(m.fields, start=1):
+            rep = "repeated " if f.repeated else ""
+            width = "" if not f.repeated or f.width == "names" else f" [{f.width} per sample]"
+            lines.append(f"  {rep}{f.proto_type} {f.name} = {i};  // {f.doc}{width}")
+        lines.append("}")
+        lines.append("")
+    return "\n".join(lines).rstrip() + "\n"
+
+
+if __name__ == "__main__":  # python -m streamest.telemetry.schema > telemetry.proto
+    print(proto_text(), end="")

@@ -1,0 +1,64 @@
+"""The streamest command: thin over the API, JSON output, clear errors with exit status 2."""
+
+from __future__ import annotations
+
+import json
+
+from streamest.cli import main
+
+
+def test_simulate_then_info_json(tmp_path, capsys):
+    out = tmp_path / "s.mcap"
+    assert main(["simulate", "--scenario", "steady", "--hours", "0.02", "--seed", "9",
+                 "--effect", "accel_misalignment:X5=0.003", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "wrote" in text and "accel_misalignment=0.003 on X5" in text
+    assert main(["info", str(out), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["frames"] == 72 * 30 and d["duration_s"] == 72.0 and d["has_truth"] is True
+    assert d["topics"]["/mss/frames"] == {"count": 2160, "messages": 72, "rate_hz": 30.0, "kind": "MssFrames",
+                                          "truth": False}
+    assert d["gaps"] == []
+    assert d["simulation"]["effects"]["accel_misalignment"]["sensor"] == "X5"
+    assert main(["info", str(out)]) == 0
+    assert "/mss/housekeeping" in capsys.readouterr().out
+
+
+def test_list_effects(capsys):
+    assert main(["simulate", "--list-effects"]) == 0
+    text = capsys.readouterr().out
+    for name in ("accel_bias_bus_voltage", "accel_scale_quadratic", "accel_thermal_lag",
+                 "accel_misalignment", "gyro_scale", "leak_torque_time_varying"):
+        assert name in text
+    assert main(["simulate", "--list-effects", "--json"]) == 0
+    assert {e["name"] for e in json.loads(capsys.readouterr().out)} >= {"gyro_scale"}
+
+
+def test_errors_are_one_clear_line(tmp_path, capsys):
+    assert main(["simulate", "--scenario", "nope", "-o", str(tmp_path / "x.mcap")]) == 2
+    assert "unknown scenario 'nope'" in capsys.readouterr().err
+    assert main(["simulate", "--effect", "gyro_scale:Q1", "-o", str(tmp_path / "x.mcap")]) == 2
+    assert "unknown sensor 'Q1'" in capsys.readouterr().err
+    assert main(["info", str(tmp_path / "missing.mcap")]) == 2
+    assert "missing.mcap: file not found" in capsys.readouterr().err
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("not a recording")
+    assert main(["info", str(bad)]) == 2
+    assert "bad.mcap: not an MCAP file" in capsys.readouterr().err
+
+
+def test_truncated_info_warns(tmp_path, capsys, pass_recording):
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(pass_recording.read_bytes()[:3_000_000])
+    assert main(["info", str(cut), "--json"]) == 0
+    captured = capsys.readouterr()
+    d = json.loads(captured.out)
+    assert d["complete"] is False and d["frames"] > 0
+    assert "truncated recording" in captured.err
+
+
+def test_demo_chain(tmp_path, capsys):
+    assert main(["demo", "--hours", "0.3", "-o", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "[1/2] simulate" in text and "[2/2] summarise" in text and "spin plateaus" in text
+    assert (tmp_path / "pass.mcap").is_file()
