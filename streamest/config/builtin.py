@@ -9,20 +9,14 @@ from .tables import ConfigError
 
 def config_dir() -> Path:
     """The folder holding the built-in TOML files (the repository's config/)."""
-    try:
-        import importlib.resources as resources
-
-        root = Path(str(resources.files("streamest.builtin_config")))
+    package = Path(__file__).resolve().parents[1]
+    # Installed: the wheel carries config/ as streamest/builtin_config/ (see pyproject.toml).
+    # Source checkouts and editable installs: config/ beside the package.
+    for root in (package / "builtin_config", package.parent / "config"):
         if (root / "sloshsat.toml").is_file():
             return root
-    except (ModuleNotFoundError, TypeError):
-        pass
-    # Editable installs and source checkouts: config/ beside the package.
-    root = Path(__file__).resolve().parents[2] / "config"
-    if (root / "sloshsat.toml").is_file():
-        return root
-    raise ConfigError("built-in configuration not found (expected config/sloshsat.toml); "
-                      "reinstall streamest")
+    raise ConfigError(f"built-in configuration not found (expected sloshsat.toml in {package / 'builtin_config'} "
+                      f"or {package.parent / 'config'}); reinstall streamest")
 
 
 def builtin_path(name: str) -> Path:

@@ -17,13 +17,13 @@ FRAMES_TOPIC = "/mss/frames"
 
 
 def find_gaps(t_ns: np.ndarray, period_s: float, tolerance: float = 1.5) -> list[dict]:
-    """Spans where consecutive samples are more than `tolerance` periods apart."""
+    """The missing spans [start_s, end_s): where consecutive samples are over `tolerance` periods apart."""
     if len(t_ns) < 2:
         return []
     dt_s = np.diff(t_ns) * 1e-9
     idx = np.flatnonzero(dt_s > tolerance * period_s)
-    return [{"start_s": round(float(t_ns[i]) * 1e-9, 6), "end_s": round(float(t_ns[i + 1]) * 1e-9, 6),
-             "duration_s": round(float(dt_s[i]), 6),
+    return [{"start_s": round(float(t_ns[i]) * 1e-9 + period_s, 6), "end_s": round(float(t_ns[i + 1]) * 1e-9, 6),
+             "duration_s": round(float(dt_s[i]) - period_s, 6),
              "missing_samples": int(round(dt_s[i] / period_s)) - 1} for i in idx]
 
 
@@ -84,7 +84,7 @@ def info(path: str | Path) -> dict:
         fs = 1.0 / float(np.median(np.diff(t_frames)) * 1e-9)
     duration_s = (frames.last_ns - frames.first_ns) * 1e-9 + 1.0 / fs if frames.samples and fs else 0.0
     gaps = find_gaps(t_frames, 1.0 / fs) if fs else []
-    gap_s = sum(g["duration_s"] - 1.0 / fs for g in gaps)
+    gap_s = sum(g["duration_s"] for g in gaps)
     topics = {}
     for topic in sorted(tallies):
         tl = tallies[topic]

@@ -1,0 +1,29 @@
+"""The wheel carries the built-in configuration, and an installed package finds it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.slow
+def test_wheel_carries_and_finds_the_builtin_config(tmp_path):
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", str(tmp_path), str(ROOT)],
+                   check=True, capture_output=True)
+    wheel = next(tmp_path.glob("streamest-*.whl"))
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for scenario in (ROOT / "config" / "scenarios").glob("*.toml"):
+        assert f"streamest/builtin_config/scenarios/{scenario.name}" in names
+    assert "streamest/builtin_config/sloshsat.toml" in names
+    site = tmp_path / "site"
+    zipfile.ZipFile(wheel).extractall(site)
+    code = "from streamest.config.builtin import config_dir; print(config_dir())"
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env={"PYTHONPATH": str(site)},
+                         check=True, capture_output=True, text=True).stdout.strip()
+    assert Path(out) == site / "streamest" / "builtin_config"
