@@ -1,0 +1,121 @@
+"""Eq. 20 over all intervals at once, with the c.m. as a curve in the spin rate and one gyro bias.
+
+Why not the paper's per-accelerometer regression of Eq. 18 residuals: each interval's Eq. 18
+solution (rate and c.m. free) absorbs five of the six output combinations, so a residual shows
+only the projection of an error on the sixth, and regressing those projections recovers a
+fraction of each coefficient (on the simulated mission, six rounds of the paper's loop took the
+X3 bias from 0 to 12e-6 of its true 100.7e-6); eliminating the per-interval unknowns exactly
+leaves 30 coefficients against one residual per interval, which the data cannot separate
+(standard errors of 1e-3 m/s^2). What separates them is what the paper states elsewhere: the
+c.m. is a smooth function of the spin rate (its Fig. 7, "a curve with few parameters"), and the
+rate correction is the gyro's error (its "Gyroscope Errors" finds no significant scale error).
+So all iterated intervals are fitted together:
+
+    a_mean_j = mean_t Eq16(Omega_fit(t) - b_gyro, d0 + D |Omega_j|^2) + X_j Delta      (Eq. 16, 20)
+
+for b_gyro (3), d0 (3), D (3) and Delta (M x 5), by Gauss-Newton with a truncated SVD; the
+standard errors come from the same normal matrix, so an unobservable combination shows up as a
+large standard error instead of a confident wrong value. The leak's specific force at the c.m.
+is proportional to HPT and has the same value for sensors of one direction: it appears in the
+HPT coefficients (as the paper notes), which are therefore apparent coefficients.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config.body import Body
+from ..model.error_model import TERM_KEYS
+from . import cm_rate, regression
+from .database import IntervalData
+
+MAX_ITERATIONS = 10
+RCOND = 1e-6  # relative; directions the data do not determine are left at zero
+
+
+@dataclass
+class GlobalFit:
+    """The joint solution with its standard errors."""
+
+    gyro_bias_rad_s: np.ndarray
+    gyro_bias_stderr_rad_s: np.ndarray
+    cm_zero_spin_m: np.ndarray
+    cm_spin_shift_m_per_rad2_s2: np.ndarray
+    cm_stderr_m: np.ndarray  # (3,) of d0
+    coefficients: np.ndarray  # (M, K)
+    stderr: np.ndarray  # (M, K)
+    keys: tuple[str, ...]
+    residual_std_m_s2: float
+    residual_std_per_accel_m_s2: np.ndarray
+    iterations: int
+    rank: int
+    parameters: int
+    singular_values: np.ndarray
+    intervals: int
+
+    def cm_at(self, spin_rad_s: float) -> np.ndarray:
+        """The fitted c.m. curve at a rate magnitude, m, tank axes."""
+        return self.cm_zero_spin_m + self.cm_spin_shift_m_per_rad2_s2 * spin_rad_s ** 2
+
+
+def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None = None,
+        keys: tuple[str, ...] = TERM_KEYS) -> GlobalFit:
+    """Joint least squares over the intervals; `extra` adds candidate regressors (J, M) by name."""
+    if len(db) < 3:
+        raise ValueError(f"the global Eq. 20 fit needs at least 3 iterated intervals, got {len(db)}")
+    S, R = body.stack("direction"), body.stack("position_m")
+    M = body.n_accel
+    use = [TERM_KEYS.index(k) for k in keys]
+    names = tuple(keys) + tuple(extra or {})
+    K = len(names)
+    NG = 9 + M * K
+    g = np.zeros(NG)
+    g[3:6] = body.cm_predicted_m
+    pre = [(iv.fit.rates(iv.t_s), iv.fit.rate_dots(iv.t_s), float(np.sum(iv.fit.mean_rate() ** 2))) for iv in db]
+    T = np.array([iv.temperature_degC for iv in db])
+    Tb = np.array([iv.box_temperature_degC for iv in db])
+    hpt = np.array([iv.hpt_bar for iv in db])
+    ext = np.stack(list(extra.values()), axis=2) if extra else np.zeros((len(db), M, 0))
+    it = 0
+    for it in range(1, MAX_ITERATIONS + 1):
+        bg, d0, D = g[0:3], g[3:6], g[6:9]
+        Delta = g[9:].reshape(M, K)
+        rows, ys = [], []
+        for j in range(len(db)):
+            rates, rd, w2 = pre[j]
+            d = d0 + D * w2
+            q = cm_rate.mean_readings(S, R, d, rates, rd, -bg)
+            H = cm_rate.jacobian(S, R, d, rates, rd, -bg)
+            X = np.concatenate([regression.eq20_design(T[j:j + 1], Tb[j:j + 1], hpt[j:j + 1], q[None, :])[0][:, use],
+                                ext[j]], axis=1)
+            y = db[j].accel_mean_m_s2 - np.einsum("mk,mk->m", X, Delta) - q
+            G = np.zeros((M, NG))
+            G[:, 0:3] = -H[:, :3]
+            G[:, 3:6] = H[:, 3:]
+            G[:, 6:9] = w2 * H[:, 3:]
+            if "scale" in keys:  # the scale term D_sigma a_p moves with a_p
+                G[:, :9] *= (1.0 + Delta[:, keys.index("scale")])[:, None]
+            for m in range(M):
+                G[m, 9 + m * K:9 + (m + 1) * K] = X[m]
+            rows.append(G)
+            ys.append(y)
+        G = np.vstack(rows)
+        y = np.concatenate(ys)
+        sc = np.maximum(np.abs(G).max(axis=0), 1e-30)
+        U, s, Vt = np.linalg.svd(G / sc, full_matrices=False)
+        keep = s > RCOND * s[0]
+        step = (Vt[keep].T @ ((U[:, keep].T @ y) / s[keep])) / sc
+        g += step
+        if np.abs(step[9:]).max() < 1e-10 and np.abs(step[:9]).max() < 1e-9:
+            break
+    r = y - G @ step
+    dof = max(len(y) - int(keep.sum()), 1)
+    s2 = float(r @ r) / dof
+    cov = (Vt[keep].T / s[keep] ** 2) @ Vt[keep] * s2 / np.outer(sc, sc)
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    r_accel = r.reshape(len(db), M)
+    return GlobalFit(g[0:3].copy(), se[0:3], g[3:6].copy(), g[6:9].copy(), se[3:6], g[9:].reshape(M, K).copy(),
+                     se[9:].reshape(M, K), names, float(np.sqrt(s2)), np.sqrt((r_accel ** 2).mean(axis=0)), it,
+                     int(keep.sum()), NG, s, len(db))

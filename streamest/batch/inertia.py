@@ -1,0 +1,166 @@
+"""Inertia tensor and torque from one interval's rate fit: the iterative solution of Eqs. 9-15.
+
+The fitted coefficients of the tank-axis rates, a (3 x 4: const, u, cos, sin), seen in the
+current principal axes Q, alpha = Q^T a, equal U [principal coefficients of Eq. 5] with
+U = Q^T Q_true close to the identity. Eq. 13 is a 2x2 rotation-diagonal-rotation factorisation:
+alpha_2x2 = R(eps3) diag(E1, E2) |c3| R(phi), solved here in closed form (the 2x2 SVD), which
+gives eps3 and r = E1/E2; Eq. 11 gives eps1, eps2 from the third row; Q <- Q U, until r changes
+by less than 1e-6. Then W0 (Eq. 14), s = n/W0, A/C and B/C from r and s with C fixed from the
+preflight value, c11 and c12 (Eq. 12), the spin acceleration (Eq. 15) and the torque (Eq. 7).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model import analytic
+from ..model.inertia import ratios_from_r_s
+
+R_TOLERANCE = 1e-6  # the paper's iteration criterion on r
+MAX_ITERATIONS = 50
+
+
+@dataclass
+class InertiaEstimate:
+    """One interval's identified inertia and torque."""
+
+    converged: bool
+    iterations: int
+    r: float
+    s: float
+    moments_kg_m2: np.ndarray  # A, B, C
+    axes: np.ndarray  # principal axes e1, e2, e3 as columns, tank axes
+    torque_principal_N_m: np.ndarray
+    coefficients: analytic.NutationCoefficients | None
+    reason: str = ""
+
+    @property
+    def J_kg_m2(self) -> np.ndarray:
+        """The tensor in tank axes, J = Q diag(A, B, C) Q^T."""
+        return self.axes @ np.diag(self.moments_kg_m2) @ self.axes.T
+
+    @property
+    def torque_tank_N_m(self) -> np.ndarray:
+        """The torque in tank axes."""
+        return self.axes @ self.torque_principal_N_m
+
+
+def _rot(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s], [s, c]])
+
+
+def factor_2x2(M: np.ndarray) -> tuple[float, float, float, float]:
+    """M = R(theta) diag(d1, d2) R(phi) with |theta| <= pi/4 (Eq. 13's factorisation)."""
+    E, F = (M[0, 0] + M[1, 1]) / 2, (M[0, 0] - M[1, 1]) / 2
+    G, H = (M[1, 0] + M[0, 1]) / 2, (M[1, 0] - M[0, 1]) / 2
+    q, r = np.hypot(E, H), np.hypot(F, G)
+    a1, a2 = np.arctan2(G, F), np.arctan2(H, E)
+    theta, phi, d1, d2 = (a2 + a1) / 2, (a2 - a1) / 2, q + r, q - r
+    # Equivalent factorisations: theta - pi/2 with the diagonal swapped; theta + pi with phi + pi.
+    while theta > np.pi / 4:
+        theta, phi, d1, d2 = theta - np.pi / 2, phi + np.pi / 2, d2, d1
+    while theta < -np.pi / 4:
+        theta, phi, d1, d2 = theta + np.pi / 2, phi - np.pi / 2, d2, d1
+    return float(theta), float(d1), float(d2), float(phi)
+
+
+def _small_rotation(eps: np.ndarray) -> np.ndarray:
+    """The rotation exp({eps}), orthogonal to round-off (U ~ 1 + {eps})."""
+    angle = float(np.linalg.norm(eps))
+    if angle < 1e-15:
+        return np.eye(3)
+    k = eps / angle
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def identify(coefficients_tank: np.ndarray, nutation_rate_rad_s: float, Q0: np.ndarray, C_kg_m2: float
+             ) -> InertiaEstimate:
+    """Eqs. 9-15 for one interval: coefficients (3, 4) of [1, u, cos(nu), sin(nu)] for the tank-axis rates."""
+    a = np.asarray(coefficients_tank, float)
+    Q = np.array(Q0, float)
+    r_prev = np.inf
+    n = float(nutation_rate_rad_s)
+    fail = InertiaEstimate(False, 0, np.nan, np.nan, np.full(3, np.nan), Q, np.full(3, np.nan), None)
+    for it in range(1, MAX_ITERATIONS + 1):
+        alpha = Q.T @ a
+        M = alpha[:2, 2:4]
+        theta, d1, d2, phi = factor_2x2(M)
+        if d1 <= 0 or d2 <= 0:
+            fail.reason = "the nutation is too small to factor Eq. 13"
+            fail.iterations = it
+            return fail
+        r = d1 / d2
+        P = _rot(theta).T @ M  # = diag(E1, E2) A2(c31, -c32) |c3|-scaled
+        # Eq. 11: the third row of U times the first two principal rows.
+        rhs = alpha[2, 2:4]
+        sys = np.array([[P[1, 0], -P[0, 0]], [P[1, 1], -P[0, 1]]])  # unknowns (eps1, eps2)
+        try:
+            e1, e2 = np.linalg.solve(sys, rhs)
+        except np.linalg.LinAlgError:
+            fail.reason = "Eq. 11 is singular"
+            fail.iterations = it
+            return fail
+        eps = np.array([e1, e2, np.tan(theta)])
+        Q = Q @ _small_rotation(eps)
+        if abs(r - r_prev) < R_TOLERANCE and np.abs(eps).max() < 1e-9:
+            break
+        r_prev = r
+    else:
+        fail.reason = f"r did not converge to {R_TOLERANCE} in {MAX_ITERATIONS} iterations"
+        fail.iterations = MAX_ITERATIONS
+        return fail
+    alpha = Q.T @ a
+    W0 = float(alpha[2, 0])  # Eq. 14 at eps = 0
+    s = abs(n) / abs(W0)
+    A_C, B_C = ratios_from_r_s(r, s)
+    if not (0 < A_C < B_C < 1):
+        fail.reason = f"r = {r:.5f}, s = {s:.5f} give no A < B < C"
+        fail.iterations = it
+        return fail
+    A, B, C = A_C * C_kg_m2, B_C * C_kg_m2, C_kg_m2
+    E1, E2, n_model = analytic.scales(A, B, C, W0)
+    a_spin = float(alpha[2, 1] / (2 * W0))  # Eq. 15: alpha_23 = 2 a W0 (t/u = 1)
+    c11, c12 = alpha[0, 0] / E1, alpha[1, 0] / E2  # Eq. 12 at eps = 0
+    c21, c22 = alpha[0, 1] / E1, alpha[1, 1] / E2
+    c31, c32 = alpha[0, 2] / E1, -alpha[0, 3] / E1
+    k = analytic.NutationCoefficients(E1, E2, W0, float(np.sign(W0) * abs(n)), a_spin, float(c11), float(c12),
+                                      float(c21), float(c22), float(c31), float(c32))
+    tau = analytic.torque_from_coefficients(A, B, C, k)
+    return InertiaEstimate(True, it, float(r), float(s), np.array([A, B, C]), Q, tau, k)
+
+
+def check_by_integration(est: InertiaEstimate, fit_rates, t_s: np.ndarray) -> float:
+    """Integrate Euler's equations from the identified J, torque and initial rate; rms difference
+    from the fitted rates over the interval, rad/s (the paper's Figs. 9-10)."""
+    from ..sim.dynamics import Dynamics, DynamicsParams
+
+    J = est.J_kg_m2
+    p = DynamicsParams(J, np.linalg.inv(J), 0.0, 0.0, 0.0, np.array([0.0, 1.0, 0.0]), 0.0, np.zeros((3, 3)), 60.0)
+    dt = float(np.median(np.diff(t_s)))
+    n = len(t_s) - 1
+    w_fit = fit_rates(t_s)
+    dyn = Dynamics(p, dt)
+    dyn.reset(w_fit[0])
+    tau = np.broadcast_to(est.torque_tank_N_m, (n, 3))
+    x, _, _ = dyn.run(tau, tau)
+    return float(np.sqrt(np.mean((x[:, 0:3] - w_fit[1:]) ** 2)))
+
+
+def aggregate(estimates: list[InertiaEstimate]) -> dict:
+    """Mean and standard deviation over the converged estimates of a group (the paper's case tables)."""
+    ok = [e for e in estimates if e.converged]
+    if not ok:
+        return {"intervals": 0}
+    J = np.array([e.J_kg_m2 for e in ok])
+    mom = np.array([e.moments_kg_m2 for e in ok])
+    tau = np.array([e.torque_principal_N_m for e in ok])
+    ddof = 1 if len(ok) > 1 else 0
+    return {"intervals": len(ok), "J_kg_m2": J.mean(0).tolist(), "J_std_kg_m2": J.std(0, ddof=ddof).tolist(),
+            "principal_moments_kg_m2": mom.mean(0).tolist(),
+            "principal_moments_std_kg_m2": mom.std(0, ddof=ddof).tolist(),
+            "torque_N_m": tau.mean(0).tolist(), "torque_std_N_m": tau.std(0, ddof=ddof).tolist(),
+            "torque_frame": "principal axes"}

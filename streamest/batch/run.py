@@ -1,0 +1,170 @@
+"""The batch calibration end to end: recordings -> interval database -> calibration loop ->
+inertia and torque -> leak -> gyro check -> one results dictionary (documented in docs/method.md).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..config.body import Body
+from ..model.error_model import TERM_KEYS
+from ..telemetry.mcap_io import Recording
+from . import gyro_check, inertia, leak
+from .calibrate import calibrate
+from .database import IntervalData, PassData, build
+
+GROUP_GAP_S = 1.0  # intervals tiled from one quiet segment touch; a larger gap starts a new group
+
+
+def _groups(db: list[IntervalData]) -> list[list[int]]:
+    """Contiguous runs of intervals at one spin rate and HPT state (the paper's case 1, case 2)."""
+    out: list[list[int]] = []
+    for j, iv in enumerate(db):
+        if out:
+            prev = db[out[-1][-1]]
+            same = (prev.source == iv.source and iv.t0_s - prev.t1_s < GROUP_GAP_S
+                    and (prev.hpt_bar > 1.0) == (iv.hpt_bar > 1.0))
+            if same:
+                out[-1].append(j)
+                continue
+        out.append([j])
+    return out
+
+
+def _gyro_checks(passes: list[PassData], sols_by_index: dict) -> list[dict]:
+    """Per pass, the longest run of intervals: dips against the raw gyro and the iterated rate."""
+    out = []
+    for pd in passes:
+        groups = _groups(pd.intervals)
+        if not groups or pd.housekeeping is None:
+            continue
+        longest = max(groups, key=lambda g: pd.intervals[g[-1]].t1_s - pd.intervals[g[0]].t0_s)
+        ivs = [pd.intervals[i] for i in longest]
+        t0, t1 = ivs[0].t0_s, ivs[-1].t1_s
+        grid = np.arange(t0, t1, 0.5)
+        raw, iterated = np.zeros_like(grid), np.zeros_like(grid)
+        for iv in ivs:
+            sel = (grid >= iv.t0_s) & (grid < iv.t1_s)
+            w = iv.fit.rates(grid[sel])
+            raw[sel] = np.linalg.norm(w, axis=1)
+            iterated[sel] = np.linalg.norm(w + sols_by_index[iv.index].rate_correction_rad_s, axis=1)
+        c_raw = gyro_check.check(pd.housekeeping, t0, t1, grid, raw)
+        c_it = gyro_check.check(pd.housekeeping, t0, t1, grid, iterated)
+        if c_raw:
+            out.append({"source": pd.source, "gyro": c_raw, "iterated_rate": c_it})
+    return out
+
+
+def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[[str], None] | None = None) -> dict:
+    """The paper's batch calibration over one or more recordings; returns the results dictionary."""
+    say = progress or (lambda _s: None)
+    passes: list[PassData] = []
+    db: list[IntervalData] = []
+    for path in paths:
+        rec = Recording(path)
+        b = body or rec.body()
+        body = b
+        say(f"reading and preprocessing {path}")
+        tel = rec.read()
+        if not len(tel.frames):
+            raise ValueError(f"{path}: no MSS frames")
+        for pd in build(tel, b, str(path), first_index=len(db)):
+            passes.append(pd)
+            db.extend(pd.intervals)
+    if not db:
+        raise ValueError(f"{', '.join(map(str, paths))}: no usable near-steady interval (every part of the "
+                         "data is a manoeuvre, slosh, switch-on, a gap, or too slow a spin)")
+    say(f"{len(db)} intervals; calibrating (Eq. 18, Eq. 20)")
+    cal = calibrate(db, body)
+    names = body.accel_names
+    iterated = np.array([s.iterated for s in cal.solutions])
+
+    say("inertia and torque (Eqs. 9-15)")
+    from ..model.inertia import principal_axes
+
+    Q0 = principal_axes(body.preflight_inertia_kg_m2).axes
+    C = body.preflight_major_moment_kg_m2
+    estimates, checks = [], []
+    for iv, sol in zip(db, cal.solutions):
+        coef = iv.fit.coefficients.copy()
+        coef[:, 0] += sol.rate_correction_rad_s  # the accelerometer-iterated rate (Eq. 18), not the raw gyro
+        est = inertia.identify(coef, iv.fit.nutation_rate_rad_s, Q0, C)
+        estimates.append(est)
+        if est.converged:
+            dw = sol.rate_correction_rad_s
+            t = iv.t0_s + np.arange(0.0, iv.t1_s - iv.t0_s, 1.0 / body.sample_rate_hz)
+            checks.append(inertia.check_by_integration(est, lambda ts: iv.fit.rates(ts) + dw, t))
+        else:
+            checks.append(None)
+    groups = []
+    for g in _groups(db):
+        agg = inertia.aggregate([estimates[j] for j in g])
+        agg.update({"interval_indices": [db[j].index for j in g], "source": db[g[0]].source,
+                    "start_s": db[g[0]].t0_s, "end_s": db[g[-1]].t1_s,
+                    "spin_rad_s": float(np.mean([np.linalg.norm(db[j].fit.mean_rate()) for j in g])),
+                    "hpt_bar": float(np.mean([db[j].hpt_bar for j in g])),
+                    "integration_rms_rad_s": float(np.mean([checks[j] for j in g if checks[j] is not None]))
+                    if any(checks[j] is not None for j in g) else None})
+        groups.append(agg)
+
+    say("leak force and torque, gyro check")
+    leak_out: dict = {"from_hpt_coefficients": leak.force_from_hpt(cal.fit, body) if cal.fit else {},
+                      "tank_openings": []}
+    J_best = next((np.array(g["J_kg_m2"]) for g in sorted(groups, key=lambda g: -g["intervals"])
+                   if g["intervals"]), body.preflight_inertia_kg_m2)
+    for pd in passes:
+        for e in pd.events:
+            if e.kind == "tank_open":
+                item = {"tank": e.name, "t_s": e.t_s, "source": pd.source}
+                if cal.fit:
+                    item["jump"] = leak.jump_at_opening(db, cal.fit, body, e.t_s, pd.source)
+                item["torque"] = leak.torque_at_opening(db, J_best, e.t_s, pd.source)
+                leak_out["tank_openings"].append(item)
+    gyro = _gyro_checks(passes, {iv.index: sol for iv, sol in zip(db, cal.solutions)})
+
+    accel = {}
+    for m, n in enumerate(names):
+        accel[n] = {
+            "std_before_m_s2": {"iterated": float(cal.std_history[0]["iterated"][m]),
+                                "all": float(cal.std_history[0]["all"][m])},
+            "std_after_m_s2": {"iterated": float(cal.std_history[-1]["iterated"][m]),
+                               "all": float(cal.std_history[-1]["all"][m])},
+            "coefficients": {k: {"value": float(cal.coefficients[m, i]), "stderr": float(cal.stderr[m, i])}
+                             for i, k in enumerate(TERM_KEYS)},
+        }
+    rows = []
+    for iv, sol, est, chk in zip(db, cal.solutions, estimates, checks):
+        r = iv.row()
+        r.update({"iterated": sol.iterated, "eq18_iterations": sol.iterations, "eq18_note": sol.reason,
+                  "cm_m": sol.cm_m.tolist(), "rate_correction_rad_s": sol.rate_correction_rad_s.tolist(),
+                  "residual_m_s2": dict(zip(names, sol.residual_m_s2.tolist())),
+                  "singular_values": sol.singular_values.tolist(),
+                  "inertia": {"converged": est.converged, "iterations": est.iterations, "r": est.r, "s": est.s,
+                              "J_kg_m2": est.J_kg_m2.tolist() if est.converged else None,
+                              "principal_moments_kg_m2": est.moments_kg_m2.tolist() if est.converged else None,
+                              "torque_principal_N_m": est.torque_principal_N_m.tolist() if est.converged else None,
+                              "integration_rms_rad_s": chk, "note": est.reason}})
+        rows.append(r)
+    f = cal.fit
+    return {
+        "sources": [str(p) for p in paths],
+        "body": body.name, "geometry_assumed": body.geometry_assumed,
+        "preprocessing": [{"source": pd.source, "start_s": pd.start_s, "end_s": pd.end_s, **pd.preprocess.to_dict(),
+                           "excluded_s": pd.excluded_s, "intervals": len(pd.intervals)} for pd in passes],
+        "intervals": rows,
+        "counts": {"intervals": len(db), "iterated": int(iterated.sum()), "corrections": cal.corrections},
+        "accelerometers": accel,
+        "eq20_fit": None if f is None else {
+            "gyro_bias_rad_s": f.gyro_bias_rad_s.tolist(), "gyro_bias_stderr_rad_s": f.gyro_bias_stderr_rad_s.tolist(),
+            "cm_zero_spin_m": f.cm_zero_spin_m.tolist(), "cm_spin_shift_m_per_rad2_s2": f.cm_spin_shift_m_per_rad2_s2.tolist(),
+            "residual_std_m_s2": f.residual_std_m_s2, "intervals": f.intervals, "rank": f.rank,
+            "parameters": f.parameters, "iterations": f.iterations,
+            "condition": float(f.singular_values[0] / f.singular_values[f.rank - 1])},
+        "candidates": cal.candidates,
+        "inertia": {"C_fixed_kg_m2": C, "groups": groups},
+        "leak": leak_out,
+        "gyro_check": gyro,
+    }

@@ -1,0 +1,102 @@
+"""Bus-voltage dips: found in the housekeeping voltage, and the accelerometer shift removed.
+
+The paper shifts the signal over each dip by the difference of the averages on either side of
+its edges. One dip gives that shift with the noise of ~10 s of data (8e-6 m/s^2), as large as
+the errors the calibration is after, so the per-dip shifts are pooled: for each accelerometer,
+shift = k * (voltage deficit), with k fitted to all the dips' edge differences, and the deficit's
+own shape (interpolated to the frames) carries the correction across the edges.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import median_filter
+
+from ..telemetry.frames import Series
+
+DIP_THRESHOLD_V = 0.3  # a drop below the running baseline larger than this is a dip
+BASELINE_S = 120.0
+EDGE_S = 2.0  # averages on either side of an edge use this much data
+
+
+@dataclass
+class DipSummary:
+    """What the dip correction found and did."""
+
+    dips: int
+    samples_shifted: int
+    shift_m_s2_per_V: np.ndarray  # (M,)
+    shift_stderr_m_s2_per_V: np.ndarray  # (M,)
+
+
+def voltage_deficit(housekeeping: Series) -> tuple[np.ndarray, np.ndarray]:
+    """Housekeeping times (s) and how far the bus voltage is below its running baseline (V, >= 0)."""
+    t = housekeeping.t_s
+    v = housekeeping.bus_voltage_V.astype(float)
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    base = median_filter(v, size=max(3, int(BASELINE_S / dt) | 1), mode="nearest")
+    # The baseline is a median, so with dips a third of the time it sits near the undipped level.
+    deficit = np.maximum(base - v, 0.0)
+    # Detect with a threshold, but keep the deficit's own values around each dip (its edges).
+    on = deficit > DIP_THRESHOLD_V
+    near = np.convolve(on.astype(float), np.ones(5), mode="same") > 0
+    return t, np.where(near, deficit, 0.0)
+
+
+def dip_spans(t_hk: np.ndarray, deficit: np.ndarray) -> list[tuple[float, float]]:
+    """(start_s, end_s) of each run of housekeeping samples more than the threshold below the baseline."""
+    on = deficit > DIP_THRESHOLD_V
+    if not on.any():
+        return []
+    edges = np.flatnonzero(np.diff(on.astype(int)))
+    starts = list(edges[~on[edges]] + 1) if len(edges) else []
+    ends = list(edges[on[edges]] + 1) if len(edges) else []
+    if on[0]:
+        starts = [0] + starts
+    if on[-1]:
+        ends = ends + [len(on)]
+    dt = float(np.median(np.diff(t_hk))) if len(t_hk) > 1 else 0.0
+    return [(float(t_hk[a]), float(t_hk[b - 1] + dt)) for a, b in zip(starts, ends)]
+
+
+def correct(a_m_s2: np.ndarray, t_s: np.ndarray, housekeeping: Series) -> tuple[np.ndarray, DipSummary]:
+    """The accelerometer outputs with the dip shifts removed, and what was done."""
+    m = a_m_s2.shape[1]
+    none = DipSummary(0, 0, np.zeros(m), np.zeros(m))
+    if len(housekeeping) < 3:
+        return a_m_s2, none
+    t_hk, deficit = voltage_deficit(housekeeping)
+    spans = dip_spans(t_hk, deficit)
+    if not spans:
+        return a_m_s2, none
+    d_frames = np.interp(t_s, t_hk, deficit)
+    rows_x, rows_y = [], []
+    # t_s is sorted: each window is a slice found by binary search.
+    cuts = np.searchsorted(t_s, np.array([[s0 - EDGE_S - 0.5, s0 - 0.5, s0 + 0.5, s1 - 0.5, s1 + 0.5,
+                                           s1 + EDGE_S + 0.5] for s0, s1 in spans]))
+    steps = []
+    for b0, b1, i0, i1, a0, a1 in cuts:
+        if i1 - i0 < 3 or b1 - b0 < 3 or a1 - a0 < 3:
+            continue
+        mb, ma = a_m_s2[b0:b1].mean(0), a_m_s2[a0:a1].mean(0)
+        rows_y.append(a_m_s2[i0:i1].mean(0) - 0.5 * (mb + ma))
+        rows_x.append(d_frames[i0:i1].mean())
+        steps.append(np.abs(ma - mb))
+    if not rows_x:
+        return a_m_s2, none
+    x = np.asarray(rows_x)
+    y = np.asarray(rows_y)
+    # Dips during manoeuvres and slosh see the signal itself move; per accelerometer, the median of
+    # the per-dip ratios over the dips whose two sides agree is robust to those.
+    steps = np.asarray(steps)
+    k = np.zeros(m)
+    stderr = np.zeros(m)
+    for j in range(m):
+        calm = steps[:, j] <= np.median(steps[:, j]) * 3
+        ratio = y[calm, j] / x[calm]
+        k[j] = np.median(ratio)
+        stderr[j] = 1.2533 * 1.4826 * np.median(np.abs(ratio - k[j])) / np.sqrt(max(len(ratio), 1))
+    corrected = a_m_s2 - np.outer(d_frames, k)
+    return corrected, DipSummary(len(spans), int((d_frames > 0).sum()), k, stderr)
