@@ -64,6 +64,25 @@ def summarise_recording(path: str | Path) -> dict:
     return summarise(rec.read(), rec.body())
 
 
+def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
+          body: str | Path | None = None, progress: Callable[[str], None] | None = None) -> dict:
+    """The paper's batch calibration over one or more recordings; writes the report when output_dir is given.
+
+    Returns the results dictionary (keys documented in docs/method.md): intervals, accelerometers
+    (std before/after, Eq. 20 coefficients with standard errors), inertia groups, leak, gyro_check.
+    """
+    from .interval_method.run import batch as _batch
+    from .report.batch_report import json_safe, write
+
+    paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
+    if not paths:
+        raise ValueError("batch needs at least one recording")
+    result = json_safe(_batch(paths, load_body(body) if body is not None else None, progress=progress))
+    if output_dir is not None:
+        result["outputs"] = write(result, output_dir)
+    return result
+
+
 def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, seed: int | None = None,
          progress: Callable[[float], None] | None = None, echo: Callable[[str], None] | None = print) -> dict:
     """The main job on the built-in default: simulate a pass, then summarise the recording.
@@ -74,18 +93,27 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
     out.mkdir(parents=True, exist_ok=True)
     say = echo or (lambda _s: None)
     path = out / f"{DEMO_SCENARIO}.mcap"
-    say(f"[1/2] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
+    say(f"[1/3] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
     sim = simulate(DEMO_SCENARIO, path, hours=hours, seed=seed, progress=progress)
     s = sim.summary()
     say(f"      {s['frames']} frames in {s['wall_s']:.1f} s wall ({s['realtime_factor']:.0f}x real time), "
         f"{s['firings']} thruster firings")
-    say(f"[2/2] summarise the recording (telemetry only, no truth)")
+    say("[2/3] summarise the recording (telemetry only, no truth)")
     inf = info(path)
     summ = summarise_recording(path)
     say(format_info(inf))
     say(format_summary(summ))
-    return {"simulation": s, "info": inf, "summary": summ, "output_dir": str(out)}
+    say(f"[3/3] batch calibration (the paper's interval method) -> {out / 'batch'}")
+    from .report.batch_report import headline
+
+    try:
+        bres = batch(path, out / "batch")
+        say(headline(bres))
+    except ValueError as exc:  # e.g. --hours too short for one near-steady interval
+        bres = {"error": str(exc)}
+        say(f"      batch: {exc}")
+    return {"simulation": s, "info": inf, "summary": summ, "batch": bres, "output_dir": str(out)}
 
 
-__all__ = ["simulate", "info", "list_effects", "scenarios", "summarise_recording", "demo",
+__all__ = ["simulate", "batch", "info", "list_effects", "scenarios", "summarise_recording", "demo",
            "open_recording", "Recording", "SimulationResult"]

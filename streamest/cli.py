@@ -93,6 +93,25 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_batch(args: argparse.Namespace) -> int:
+    """streamest batch."""
+    say = None if args.json or args.quiet else (lambda m: print(m, file=sys.stderr))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RecoveryWarning)
+        res = api.batch(args.files, args.output, body=args.body, progress=say)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    if args.json:
+        _print_json(res)
+    else:
+        from .report.batch_report import tables
+
+        print(tables(res), end="")
+        if args.output:
+            print(f"report, figures and batch.json in {args.output}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the streamest command."""
     p = argparse.ArgumentParser(prog="streamest", description="In-orbit calibration of a spacecraft's "
@@ -120,6 +139,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--output", help="output FILE.mcap")
     s.add_argument("--json", action="store_true", help="print the summary as JSON")
     s.set_defaults(func=cmd_simulate)
+
+    bt = sub.add_parser("batch", help="the paper's batch calibration: intervals, Eq. 18, Eq. 20, inertia, leak")
+    bt.add_argument("files", nargs="+", help="recordings, FILE.mcap (several passes are calibrated together)")
+    bt.add_argument("-o", "--output", help="folder for report.txt, the figures and batch.json")
+    bt.add_argument("--body", help="body TOML (default: the body each recording carries)")
+    bt.add_argument("--json", action="store_true", help="print the results as JSON")
+    bt.add_argument("--quiet", action="store_true", help="no progress messages")
+    bt.set_defaults(func=cmd_batch)
 
     i = sub.add_parser("info", help="what a recording holds: duration, topics, rates, gaps, truth")
     i.add_argument("file", help="a recording, FILE.mcap")

@@ -46,7 +46,7 @@ class DynamicsParams:
     def from_world(cls, world: World) -> "DynamicsParams":
         """Integrator parameters: rotor spring/damper from the slosh period and damping ratio."""
         J = np.asarray(world.inertia_kg_m2, float)
-        u = world.slosh_axis
+        u = world.slosh_axis if world.slosh_axis is not None else principal_axes(world.inertia_kg_m2).axes[:, 2]
         Is = world.slosh_inertia_kg_m2
         Jb = J - Is * np.outer(u, u)
         if Is > 0:

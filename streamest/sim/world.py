@@ -50,7 +50,7 @@ class World:
     cm_spin_shift_m_per_rad2_s2: np.ndarray
     cm_lag_s: float
     slosh_inertia_kg_m2: float
-    slosh_axis: np.ndarray
+    slosh_axis: np.ndarray | None  # None: the major principal axis of the (possibly overridden) inertia
     slosh_period_s: float
     slosh_damping_ratio: float
     slosh_cm_m_per_rad: np.ndarray
@@ -157,7 +157,13 @@ def world_from_table(root: Table, body: Body | None = None) -> World:
     sun = pw.vector("sun_direction_inertial")
     pw.finish()
     gy = root.table("gyro")
-    axis = liq.vector("slosh_axis")
+    if liq.has("slosh_axis") and isinstance(liq.data["slosh_axis"], str):
+        if liq.data["slosh_axis"] != "major":
+            raise liq.error("slosh_axis", f"must be a vector or \"major\", got {liq.data['slosh_axis']!r}")
+        liq.data.pop("slosh_axis")
+        axis = None
+    else:
+        axis = liq.vector("slosh_axis")
     world = World(
         body=body,
         inertia_kg_m2=body.inertia_kg_m2 if inertia is None else inertia,
@@ -165,7 +171,7 @@ def world_from_table(root: Table, body: Body | None = None) -> World:
         cm_spin_shift_m_per_rad2_s2=cm.vector("spin_shift_m_per_rad2_s2", default=[0.0, 0.0, 0.0]),
         cm_lag_s=cm.float("lag_s", 60.0, positive=True),
         slosh_inertia_kg_m2=liq.float("slosh_inertia_kg_m2", 0.0, min=0.0),
-        slosh_axis=axis / np.linalg.norm(axis),
+        slosh_axis=None if axis is None else axis / np.linalg.norm(axis),
         slosh_period_s=liq.float("slosh_period_s", 60.0, positive=True),
         slosh_damping_ratio=liq.float("slosh_damping_ratio", 0.1, min=0.0),
         slosh_cm_m_per_rad=liq.vector("slosh_cm_m_per_rad", default=[0.0, 0.0, 0.0]),

@@ -101,7 +101,7 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
             checks.append(None)
     groups = []
     for g in _groups(db):
-        agg = inertia.aggregate([estimates[j] for j in g])
+        agg = inertia.aggregate([estimates[j] for j in g], [db[j].nutation_magnitude_rad_s for j in g])
         agg.update({"interval_indices": [db[j].index for j in g], "source": db[g[0]].source,
                     "start_s": db[g[0]].t0_s, "end_s": db[g[-1]].t1_s,
                     "spin_rad_s": float(np.mean([np.linalg.norm(db[j].fit.mean_rate()) for j in g])),
@@ -125,6 +125,20 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
                 leak_out["tank_openings"].append(item)
     gyro = _gyro_checks(passes, {iv.index: sol for iv, sol in zip(db, cal.solutions)})
 
+    # The spread the noise alone would leave: an interval mean of white noise (the 30 Hz output
+    # noise undone by the low-pass's noise gain, at unit DC gain) through Eq. 18's projection.
+    from ..model.sensor_output import lowpass_noise_gain
+    from .regression import residual_projector
+
+    a0 = body.accelerometers[0]
+    white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)
+    floor_terms = []
+    for iv, sol in zip(db, cal.solutions):
+        P = residual_projector(sol.jacobian_m_s2)
+        if P is not None:
+            var = white ** 2 / ((iv.t1_s - iv.t0_s) * body.sample_rate_hz)
+            floor_terms.append(np.diag(P @ np.diag(var) @ P))
+    floor = np.sqrt(np.mean(floor_terms, axis=0)) if floor_terms else np.full(len(names), np.nan)
     accel = {}
     for m, n in enumerate(names):
         accel[n] = {
@@ -132,12 +146,18 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
                                 "all": float(cal.std_history[0]["all"][m])},
             "std_after_m_s2": {"iterated": float(cal.std_history[-1]["iterated"][m]),
                                "all": float(cal.std_history[-1]["all"][m])},
-            "coefficients": {k: {"value": float(cal.coefficients[m, i]), "stderr": float(cal.stderr[m, i])}
+            "std_noise_floor_m_s2": float(floor[m]),
+            "coefficients": {k: {"value": float(cal.coefficients[m, i]), "stderr": float(cal.stderr[m, i]),
+                                 "determined": bool(np.isfinite(cal.stderr[m, i]))}
                              for i, k in enumerate(TERM_KEYS)},
         }
     rows = []
     for iv, sol, est, chk in zip(db, cal.solutions, estimates, checks):
         r = iv.row()
+        r["rate_fit"] = {"t0_s": iv.fit.t0_s, "duration_s": iv.fit.duration_s,
+                         "nutation_rate_rad_s": iv.fit.nutation_rate_rad_s, "a_per_s": iv.fit.a_per_s,
+                         "coefficients": iv.fit.coefficients.tolist(), "columns": ["const", "u", "cos", "sin"],
+                         "residual_rms_rad_s": iv.fit.residual_rms_rad_s.tolist()}
         r.update({"iterated": sol.iterated, "eq18_iterations": sol.iterations, "eq18_note": sol.reason,
                   "cm_m": sol.cm_m.tolist(), "rate_correction_rad_s": sol.rate_correction_rad_s.tolist(),
                   "residual_m_s2": dict(zip(names, sol.residual_m_s2.tolist())),
@@ -156,6 +176,10 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
                            "excluded_s": pd.excluded_s, "intervals": len(pd.intervals)} for pd in passes],
         "intervals": rows,
         "counts": {"intervals": len(db), "iterated": int(iterated.sum()), "corrections": cal.corrections},
+        "notes": ([] if cal.fit is not None else [
+            "Eq. 20 was not determined: its joint fit needs intervals at several spin rates (one rate "
+            "cannot separate bias, scale factor and c.m.); the coefficients are reported as 0 with no "
+            "standard error, and Table 2 equals Table 1"]),
         "accelerometers": accel,
         "eq20_fit": None if f is None else {
             "gyro_bias_rad_s": f.gyro_bias_rad_s.tolist(), "gyro_bias_stderr_rad_s": f.gyro_bias_stderr_rad_s.tolist(),

@@ -150,17 +150,39 @@ def check_by_integration(est: InertiaEstimate, fit_rates, t_s: np.ndarray) -> fl
     return float(np.sqrt(np.mean((x[:, 0:3] - w_fit[1:]) ** 2)))
 
 
-def aggregate(estimates: list[InertiaEstimate]) -> dict:
-    """Mean and standard deviation over the converged estimates of a group (the paper's case tables)."""
-    ok = [e for e in estimates if e.converged]
-    if not ok:
+def aggregate(estimates: list[InertiaEstimate], nutation_magnitudes_rad_s: list[float] | None = None) -> dict:
+    """The group's values over its converged intervals (the paper's case tables).
+
+    `J_kg_m2`, `principal_moments_kg_m2` and `torque_N_m` are means weighted by the squared
+    nutation magnitude: the rate noise is the same in every interval and the nutation carries the
+    information, so an interval's variance goes as 1/amplitude^2 (a late interval of case 2, at
+    4.5e-4 rad/s, is six times noisier than the first at 2.6e-3). The `*_std_*` values are the
+    plain scatter between intervals (what the paper reports), `*_unweighted` the paper's plain means.
+    """
+    idx = [i for i, e in enumerate(estimates) if e.converged]
+    if not idx:
         return {"intervals": 0}
+    ok = [estimates[i] for i in idx]
+    amp = np.ones(len(ok)) if nutation_magnitudes_rad_s is None else np.array([nutation_magnitudes_rad_s[i] for i in idx])
+    w = amp ** 2 / np.sum(amp ** 2)
     J = np.array([e.J_kg_m2 for e in ok])
     mom = np.array([e.moments_kg_m2 for e in ok])
     tau = np.array([e.torque_principal_N_m for e in ok])
     ddof = 1 if len(ok) > 1 else 0
-    return {"intervals": len(ok), "J_kg_m2": J.mean(0).tolist(), "J_std_kg_m2": J.std(0, ddof=ddof).tolist(),
-            "principal_moments_kg_m2": mom.mean(0).tolist(),
+    n_eff = 1.0 / np.sum(w ** 2)
+
+    def wmean(x):
+        return np.tensordot(w, x, axes=1)
+
+    def wstderr(x):
+        return np.sqrt(np.tensordot(w, (x - wmean(x)) ** 2, axes=1) / max(n_eff - 1, 1.0))
+
+    return {"intervals": len(ok), "effective_intervals": float(n_eff),
+            "J_kg_m2": wmean(J).tolist(), "J_std_kg_m2": J.std(0, ddof=ddof).tolist(),
+            "J_stderr_kg_m2": wstderr(J).tolist(), "J_unweighted_kg_m2": J.mean(0).tolist(),
+            "principal_moments_kg_m2": wmean(mom).tolist(),
             "principal_moments_std_kg_m2": mom.std(0, ddof=ddof).tolist(),
-            "torque_N_m": tau.mean(0).tolist(), "torque_std_N_m": tau.std(0, ddof=ddof).tolist(),
-            "torque_frame": "principal axes"}
+            "principal_moments_stderr_kg_m2": wstderr(mom).tolist(),
+            "principal_moments_unweighted_kg_m2": mom.mean(0).tolist(),
+            "torque_N_m": wmean(tau).tolist(), "torque_std_N_m": tau.std(0, ddof=ddof).tolist(),
+            "torque_unweighted_N_m": tau.mean(0).tolist(), "torque_frame": "principal axes"}

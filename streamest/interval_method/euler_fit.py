@@ -61,9 +61,13 @@ def _lsq(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return coef, y - X @ coef
 
 
-def nutation_rate_estimate(t_s: np.ndarray, transverse: np.ndarray, guess: float) -> float:
-    """|n| from the periodogram of the transverse rates (principal e1 + i e2), refined by least squares."""
+def nutation_rate_estimate(t_s: np.ndarray, transverse: np.ndarray, guess: float, a_per_s: float = 0.0) -> float:
+    """|n| from the periodogram of the transverse rates (principal e1 + i e2), refined by least squares.
+
+    The phase runs as n u with u = t + a t^2 (Eq. 5), so the search is in u.
+    """
     t = t_s - t_s[0]
+    t = t + a_per_s * t * t
     z = transverse[:, 0] + 1j * transverse[:, 1]
     z = z - np.polyval(np.polyfit(t, z.real, 1), t) - 1j * np.polyval(np.polyfit(t, z.imag, 1), t)
     span = t[-1] - t[0]
@@ -100,7 +104,7 @@ def fit_interval(t_s: np.ndarray, rate_tank: np.ndarray, principal_axes: np.ndar
     spin_coef = np.polyfit(t, wp[:, 2], 1)
     W0 = spin_coef[1]
     a = spin_coef[0] / (2.0 * W0) if abs(W0) > 1e-9 else 0.0
-    n_abs = nutation_rate_estimate(t_s, wp[:, :2], nutation_guess_rad_s)
+    n_abs = nutation_rate_estimate(t_s, wp[:, :2], nutation_guess_rad_s, a)
     n = float(np.sign(W0) * n_abs) if W0 != 0 else n_abs
     X = _basis(t, n, a)
     coef, resid = _lsq(X, rate_tank)

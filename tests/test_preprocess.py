@@ -1,0 +1,85 @@
+"""Preprocessing: Eq. 1 conversion, spikes, voltage dips, smoothing, switch-on, missing housekeeping."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from streamest.preprocess import dips, smooth, spikes
+from streamest.preprocess.pipeline import preprocess
+from streamest.telemetry.frames import Series, Telemetry
+from streamest.telemetry.mcap_io import Recording
+
+
+def test_spikes_found_and_bridged():
+    rng = np.random.default_rng(0)
+    t = np.arange(3000) / 30.0
+    a = 0.01 * np.sin(0.1 * t)[:, None] + 1e-4 * rng.standard_normal((3000, 2))
+    a[500, 0] = 0.2
+    a[1700, 1] = -0.15
+    # A manoeuvre-like step is not a spike (the running median keeps it).
+    a[2000:, 0] += 0.01
+    bad = spikes.find_spikes(a, np.array([1e-4, 1e-4]))
+    assert set(zip(*np.nonzero(bad))) == {(500, 0), (1700, 1)}
+    fixed = spikes.bridge(a, bad, t)
+    assert abs(fixed[500, 0] - 0.5 * (a[499, 0] + a[501, 0])) < 1e-12
+
+
+def test_dip_shift_is_estimated_and_removed():
+    """A shift of k per volt during once-per-revolution dips: k recovered, the dips gone."""
+    rng = np.random.default_rng(1)
+    fs = 30.0
+    t = np.arange(int(3000 * fs)) / fs
+    t_hk = t[::10]
+    dip = np.where((t_hk % 31.4) < 10.0, 1.2, 0.0)
+    v = 28.0 - dip + 0.01 * rng.standard_normal(len(t_hk))
+    hk = Series("Housekeeping", {"t_ns": (t_hk * 1e9).astype(np.int64),
+                                 "accel_temperature_degC": np.full((len(t_hk), 2), 20.0, np.float32),
+                                 "box_temperature_degC": np.full(len(t_hk), 20.0, np.float32),
+                                 "hpt_bar": np.zeros(len(t_hk), np.float32),
+                                 "bus_voltage_V": v.astype(np.float32)}, ("A", "B"))
+    k_true = np.array([-2.0e-5, -3.0e-5])
+    a = 0.02 + np.outer(np.interp(t, t_hk, dip), k_true) + 1e-4 * rng.standard_normal((len(t), 2))
+    fixed, summary = dips.correct(a, t, hk)
+    assert summary.dips >= 90
+    # Each 10 s dip gives k to ~9e-6 per V (1e-4 m/s^2 white noise); the median of ~95 dips to
+    # 1.2e-6 per V: 4e-6 is over 3 sigma.
+    np.testing.assert_allclose(summary.shift_m_s2_per_V, k_true, atol=4e-6)
+    inside = np.interp(t, t_hk, dip) > 1.0
+    assert abs(fixed[inside].mean() - fixed[~inside].mean()) < 2e-6
+
+
+def test_hamming_smoothing():
+    rng = np.random.default_rng(2)
+    x = 0.5 + rng.standard_normal((20000, 1))
+    y = smooth.hamming(x)
+    w = np.hamming(64)
+    w /= w.sum()
+    # White noise is reduced by sqrt(sum w^2); a constant is kept.
+    assert np.std(y[100:-100]) == pytest.approx(np.sqrt(np.sum(w ** 2)), rel=0.05)
+    assert smooth.hamming(np.full((200, 1), 3.0))[:, 0] == pytest.approx(3.0)
+
+
+def test_pipeline_on_a_recording(pass_recording, body):
+    rec = Recording(pass_recording)
+    tel = rec.read(0, 2600)
+    p = preprocess(tel, body)
+    truth = rec.read_truth(600, 2600)["/truth/state"]  # past the switch-on transient, before the manoeuvre
+    i = np.searchsorted(p.t_s, truth.t_s)
+    # After Eq. 1 the outputs equal the true readings plus the in-flight errors, to the noise
+    # (smoothed: 2e-5 m/s^2 per sample) and the 0.07 s filter delay.
+    err = p.smoothed_m_s2[i] - (truth.accel_nominal_m_s2 + truth.accel_error_m_s2)
+    assert np.abs(err.mean(axis=0)).max() < 3e-6
+    assert p.report.switch_on_excluded_samples == 500 * 30
+    assert not p.usable[: 500 * 30].any() and p.usable[500 * 30:].all()
+    assert p.report.temperatures_from_housekeeping
+    assert sum(p.report.spikes.values()) + sum(p.report.saturated.values()) > 0
+
+
+def test_missing_housekeeping_is_reported(steady_recording, body):
+    tel = Recording(steady_recording).read()
+    bare = Telemetry(tel.frames, Series.empty("Housekeeping", tel.accel_names), tel.events)
+    p = preprocess(bare, body)
+    assert not p.report.temperatures_from_housekeeping
+    assert any("no housekeeping" in w for w in p.report.warnings)
+    assert np.isfinite(p.accel_m_s2).all()
