@@ -133,21 +133,26 @@ def identify(coefficients_tank: np.ndarray, nutation_rate_rad_s: float, Q0: np.n
     return InertiaEstimate(True, it, float(r), float(s), np.array([A, B, C]), Q, tau, k)
 
 
+def integrate(J_kg_m2: np.ndarray, torque_tank_N_m: np.ndarray, rate0_rad_s: np.ndarray, n_steps: int,
+              dt_s: float) -> np.ndarray:
+    """Rates (n_steps, 3), tank axes, of the rigid body J under a constant torque from rate0 (Euler's equations)."""
+    from ..sim.dynamics import Dynamics, DynamicsParams
+
+    J = np.asarray(J_kg_m2, float)
+    p = DynamicsParams(J, np.linalg.inv(J), 0.0, 0.0, 0.0, np.array([0.0, 1.0, 0.0]), 0.0, np.zeros((3, 3)), 60.0)
+    dyn = Dynamics(p, dt_s)
+    dyn.reset(np.asarray(rate0_rad_s, float))
+    tau = np.broadcast_to(np.asarray(torque_tank_N_m, float), (n_steps, 3))
+    x, _, _ = dyn.run(tau, tau)
+    return x[:, 0:3]
+
+
 def check_by_integration(est: InertiaEstimate, fit_rates, t_s: np.ndarray) -> float:
     """Integrate Euler's equations from the identified J, torque and initial rate; rms difference
     from the fitted rates over the interval, rad/s (the paper's Figs. 9-10)."""
-    from ..sim.dynamics import Dynamics, DynamicsParams
-
-    J = est.J_kg_m2
-    p = DynamicsParams(J, np.linalg.inv(J), 0.0, 0.0, 0.0, np.array([0.0, 1.0, 0.0]), 0.0, np.zeros((3, 3)), 60.0)
-    dt = float(np.median(np.diff(t_s)))
-    n = len(t_s) - 1
     w_fit = fit_rates(t_s)
-    dyn = Dynamics(p, dt)
-    dyn.reset(w_fit[0])
-    tau = np.broadcast_to(est.torque_tank_N_m, (n, 3))
-    x, _, _ = dyn.run(tau, tau)
-    return float(np.sqrt(np.mean((x[:, 0:3] - w_fit[1:]) ** 2)))
+    x = integrate(est.J_kg_m2, est.torque_tank_N_m, w_fit[0], len(t_s) - 1, float(np.median(np.diff(t_s))))
+    return float(np.sqrt(np.mean((x - w_fit[1:]) ** 2)))
 
 
 def aggregate(estimates: list[InertiaEstimate], nutation_magnitudes_rad_s: list[float] | None = None) -> dict:

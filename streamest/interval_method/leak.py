@@ -12,9 +12,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..config.body import Body
+from ..model.error_model import TERM_KEYS
 from . import cm_rate
 from .database import IntervalData
 from .global_fit import GlobalFit
+from .regression import eq20_design
 
 BEFORE_S, AFTER_S = 5880.0, 4500.0
 
@@ -37,9 +39,6 @@ def model_residuals(db: list[IntervalData], fit: GlobalFit, body: Body, without:
     S, R = body.stack("direction"), body.stack("position_m")
     keep = [i for i, k in enumerate(fit.keys) if k != without]
     out = []
-    from .regression import eq20_design
-    from ..model.error_model import TERM_KEYS
-
     for iv in db:
         rates, rd = iv.fit.rates(iv.t_s), iv.fit.rate_dots(iv.t_s)
         w2 = float(np.sum(iv.fit.mean_rate() ** 2))

@@ -171,7 +171,8 @@ def figures(r: dict, out: Path) -> list[Path]:
     # Fig. 9: one interval's fitted rates against the integration of the identified system.
     ok = [x for x in rows if x["inertia"]["converged"]]
     if ok:
-        from ..sim.dynamics import Dynamics, DynamicsParams
+        from ..interval_method.inertia import integrate
+        from ..model.inertia import principal_axes
 
         x = ok[len(ok) // 2]
         fit = _fit_of(x)
@@ -179,16 +180,8 @@ def figures(r: dict, out: Path) -> list[Path]:
         t = fit.t0_s + np.arange(0.0, fit.duration_s, 1 / 30)
         w = fit.rates(t) + dw
         J = np.array(x["inertia"]["J_kg_m2"])
-        pa = np.linalg.eigh(J)[1]
-        tau = np.array(x["inertia"]["torque_principal_N_m"])
-        from ..model.inertia import principal_axes
-
-        P = principal_axes(J)
-        p = DynamicsParams(J, np.linalg.inv(J), 0.0, 0.0, 0.0, np.array([0.0, 1.0, 0.0]), 0.0, np.zeros((3, 3)), 60.0)
-        dyn = Dynamics(p, 1 / 30)
-        dyn.reset(w[0])
-        tq = np.broadcast_to(P.axes @ tau, (len(t) - 1, 3))
-        xs, _, _ = dyn.run(tq, tq)
+        tau_tank = principal_axes(J).axes @ np.array(x["inertia"]["torque_principal_N_m"])
+        xs = integrate(J, tau_tank, w[0], len(t) - 1, 1 / 30)
         fig, ax = plt.subplots(figsize=(8, 4))
         for k, lab in enumerate("XYZ"):
             ax.plot(t - t[0], (w[:, k] - w[0, k]) * 1e3, lw=1, label=f"fit {lab}")
