@@ -144,7 +144,7 @@ def figures(r: dict, out: Path) -> list[Path]:
         ax.plot(np.flatnonzero(it), res[it, k], ".", ms=3, label="iterated")
         ax.plot(np.flatnonzero(~it), res[~it, k], "+", ms=4, label="not iterated")
         ax.set_ylabel(f"{n}\n1e-6 m/s2")
-    np.atleast_1d(axs)[0].set_title("Predicted minus measured (after correction) per interval (cf. Fig. 6)")
+    np.atleast_1d(axs)[0].set_title("Measured minus predicted output (after correction) per interval (cf. Fig. 6)")
     np.atleast_1d(axs)[-1].set_xlabel("interval")
     fig.tight_layout()
     paths.append(out / "fig6_residuals.png")
