@@ -112,6 +112,30 @@ def cmd_batch(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_regress(args: argparse.Namespace) -> int:
+    """streamest regress."""
+    from . import regression
+
+    cases = regression.find_cases(args.cases or None)
+    if not cases:
+        print(f"no replay cases in {regression.cases_dir()}")
+        return 0
+    failed = 0
+    for case in cases:
+        if args.accept:
+            print(f"{case.name}: accepted -> {regression.accept(case)}")
+            continue
+        diffs = regression.check(case)
+        if diffs:
+            failed += 1
+            print(f"{case.name}: {len(diffs)} difference(s)")
+            for d in diffs[:50]:
+                print(f"  {d}")
+        else:
+            print(f"{case.name}: unchanged")
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the streamest command."""
     p = argparse.ArgumentParser(prog="streamest", description="In-orbit calibration of a spacecraft's "
@@ -147,6 +171,11 @@ def build_parser() -> argparse.ArgumentParser:
     bt.add_argument("--json", action="store_true", help="print the results as JSON")
     bt.add_argument("--quiet", action="store_true", help="no progress messages")
     bt.set_defaults(func=cmd_batch)
+
+    rg = sub.add_parser("regress", help="replay the recorded passes in replay/ and compare with their expected results")
+    rg.add_argument("cases", nargs="*", help="case names (default: all)")
+    rg.add_argument("--accept", action="store_true", help="record the current results as expected (intended change)")
+    rg.set_defaults(func=cmd_regress)
 
     i = sub.add_parser("info", help="what a recording holds: duration, topics, rates, gaps, truth")
     i.add_argument("file", help="a recording, FILE.mcap")

@@ -1,0 +1,108 @@
+"""Replay regression: recorded passes with their expected results (replay/<case>/), compared
+number by number, like PX4's change-indicator test. `streamest regress` runs the cases;
+`streamest regress --accept` records the current results as the new expectation (for an
+intended change; commit the new expected.json with the change that explains it).
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from .config.tables import ConfigError
+
+EXPECTED = "expected.json"
+
+
+def cases_dir() -> Path:
+    """The repository's replay/ folder."""
+    return Path(__file__).resolve().parents[1] / "replay"
+
+
+def find_cases(names: list[str] | None = None) -> list[Path]:
+    """Case folders (those with a case.toml), all or the named ones."""
+    root = cases_dir()
+    found = sorted(p.parent for p in root.glob("*/case.toml"))
+    if names:
+        by_name = {p.name: p for p in found}
+        missing = [n for n in names if n not in by_name]
+        if missing:
+            raise ConfigError(f"unknown replay case(s) {', '.join(missing)}; known: {', '.join(by_name) or 'none'}")
+        found = [by_name[n] for n in names]
+    return found
+
+
+def _load_case(case: Path) -> dict:
+    try:
+        spec = tomllib.loads((case / "case.toml").read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{case / 'case.toml'}: {exc}") from None
+    if spec.get("kind") != "batch":
+        raise ConfigError(f"{case / 'case.toml'}: kind: only \"batch\" cases exist so far, got {spec.get('kind')!r}")
+    return spec
+
+
+def run_case(case: Path) -> dict:
+    """The current results of a case (what expected.json would hold)."""
+    from .api import batch
+
+    spec = _load_case(case)
+    res = batch([case / r for r in spec["recordings"]])
+    res.pop("sources", None)  # paths differ between checkouts
+    for p in res.get("preprocessing", []):
+        p.pop("source", None)
+    for iv in res.get("intervals", []):
+        iv.pop("source", None)
+    for g in res.get("inertia", {}).get("groups", []):
+        g.pop("source", None)
+    for g in res.get("gyro_check", []):
+        g.pop("source", None)
+    for o in res.get("leak", {}).get("tank_openings", []):
+        o.pop("source", None)
+        if o.get("jump"):
+            o["jump"].pop("source", None)
+    return json.loads(json.dumps(res))
+
+
+def compare(actual, expected, rtol: float, atol: float, path: str = "") -> list[str]:
+    """Every difference beyond the tolerance, as 'key.path: expected X, got Y'."""
+    out: list[str] = []
+    if isinstance(expected, dict) and isinstance(actual, dict):
+        for k in sorted(set(expected) | set(actual)):
+            if k not in actual:
+                out.append(f"{path}{k}: missing")
+            elif k not in expected:
+                out.append(f"{path}{k}: new key")
+            else:
+                out += compare(actual[k], expected[k], rtol, atol, f"{path}{k}.")
+    elif isinstance(expected, list) and isinstance(actual, list):
+        if len(expected) != len(actual):
+            out.append(f"{path[:-1]}: {len(expected)} items expected, got {len(actual)}")
+        for i, (a, e) in enumerate(zip(actual, expected)):
+            out += compare(a, e, rtol, atol, f"{path}{i}.")
+    elif isinstance(expected, (int, float)) and isinstance(actual, (int, float)) and not isinstance(expected, bool):
+        if not np.isclose(actual, expected, rtol=rtol, atol=atol):
+            out.append(f"{path[:-1]}: expected {expected!r}, got {actual!r}")
+    elif actual != expected:
+        out.append(f"{path[:-1]}: expected {expected!r}, got {actual!r}")
+    return out
+
+
+def check(case: Path) -> list[str]:
+    """Differences of a case's current results from its expectation."""
+    spec = _load_case(case)
+    exp_path = case / EXPECTED
+    if not exp_path.is_file():
+        raise ConfigError(f"{exp_path}: no expectation yet; run `streamest regress --accept {case.name}`")
+    return compare(run_case(case), json.loads(exp_path.read_text()), float(spec.get("rtol", 1e-9)),
+                   float(spec.get("atol", 1e-15)))
+
+
+def accept(case: Path) -> Path:
+    """Record the current results as the case's expectation."""
+    out = case / EXPECTED
+    out.write_text(json.dumps(run_case(case), indent=1, sort_keys=True) + "\n")
+    return out
