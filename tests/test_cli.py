@@ -15,7 +15,8 @@ def test_simulate_then_info_json(tmp_path, capsys):
     assert "wrote" in text and "accel_misalignment=0.003 on X5" in text
     assert main(["info", str(out), "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
-    assert d["frames"] == 72 * 30 and d["duration_s"] == 72.0 and d["has_truth"] is True
+    span_s = d["duration_s"]  # the recording's length, not a timing of the test
+    assert d["frames"] == 72 * 30 and span_s == 72.0 and d["has_truth"] is True
     assert d["topics"]["/mss/frames"] == {"count": 2160, "messages": 72, "rate_hz": 30.0, "kind": "MssFrames",
                                           "truth": False}
     assert d["gaps"] == []

@@ -75,7 +75,8 @@ def test_pass_has_plateaus_transients_and_a_gap(pass_recording):
     assert d["has_truth"] and d["sample_rate_hz"] == 30.0
     assert d["topics"]["/mss/frames"]["rate_hz"] == pytest.approx(30.0)
     assert d["topics"]["/mss/housekeeping"]["rate_hz"] == pytest.approx(3.0)
-    assert d["gaps"] == [{"start_s": 5000.0, "end_s": 5008.0, "duration_s": 8.0, "missing_samples": 240}]
+    expected_gap = {"start_s": 5000.0, "end_s": 5008.0, "duration_s": 8.0, "missing_samples": 240}
+    assert d["gaps"] == [expected_gap]
     assert d["covered_s"] == pytest.approx(5100 - 8)
     tel = Recording(pass_recording).read()
     plateaus = spin_plateaus(tel.frames.t_s, tel.frames.gyro_rad_s)

@@ -36,8 +36,7 @@ class CalibrationResult:
     std_history: list[dict] = field(default_factory=list)  # per round: {"iterated", "all"} (M,)
     corrections: int = 0
     candidates: dict = field(default_factory=dict)
-    residuals_before: np.ndarray | None = None  # (J, M)
-    residuals_after: np.ndarray | None = None
+    residuals_before: np.ndarray | None = None  # (J, M), Table 1's residuals (after: in solutions)
     gyro_bias_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
@@ -59,9 +58,11 @@ def solve_intervals(db: list[IntervalData], body: Body, corr: np.ndarray, gyro_b
     """Eq. 18 for every interval, with the outputs corrected by Eq. 20 (a_p from the last round)."""
     S, R = body.stack("direction"), body.stack("position_m")
     out = []
+    # a_p enters only the scale term: with a scale correction one refinement of a_p is plenty.
+    passes = 2 if np.any(corr[:, TERM_KEYS.index("scale")]) else 1
     for j, iv in enumerate(db):
         a_p = prev[j].predicted_m_s2 if prev else np.zeros(body.n_accel)
-        for _ in range(2):  # a_p enters the scale term: one refinement is plenty
+        for _ in range(passes):
             sol = cm_rate.solve(iv.accel_mean_m_s2 - error_hat(iv, corr, a_p), iv.fit, iv.t_s, S, R,
                                 body.cm_predicted_m, rate_correction0=-gyro_bias)
             a_p = sol.predicted_m_s2
@@ -131,4 +132,4 @@ def calibrate(db: list[IntervalData], body: Body, terms: tuple[str, ...] = TERM_
             candidates[name] = {"value": f.coefficients[:, -1].tolist(), "stderr": f.stderr[:, -1].tolist(),
                                 "t": t.tolist(), "relevant": bool(np.any(np.abs(t) > regression.RELEVANT_T)),
                                 "residual_std_m_s2": f.residual_std_m_s2}
-    return CalibrationResult(sols, gf, corr, stderr, history, n_corr, candidates, before, res, bias_g)
+    return CalibrationResult(sols, gf, corr, stderr, history, n_corr, candidates, before, bias_g)

@@ -61,9 +61,9 @@ def jacobian(S, R, cm, rates, rate_dots, dw, h_rate=1e-6, h_cm=1e-5) -> np.ndarr
 
 
 def solve(measured_m_s2: np.ndarray, fit: RateFit, t_s: np.ndarray, S: np.ndarray, R: np.ndarray,
-          cm_prior_m: np.ndarray, delay_s: float = 0.0, rate_correction0: np.ndarray | None = None) -> CmRateSolution:
+          cm_prior_m: np.ndarray, rate_correction0: np.ndarray | None = None) -> CmRateSolution:
     """Eq. 18 for one interval: measured mean outputs (M,) against the fitted rates at times t_s."""
-    ts = np.asarray(t_s, float) - delay_s  # the fitted history is smooth: 3 Hz sample times suffice
+    ts = np.asarray(t_s, float)  # the fitted history is smooth: 3 Hz sample times suffice
     rates, rate_dots = fit.rates(ts), fit.rate_dots(ts)
     dw = np.zeros(3) if rate_correction0 is None else rate_correction0.copy()
     cm = np.asarray(cm_prior_m, float).copy()

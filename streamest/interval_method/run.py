@@ -152,7 +152,7 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
                              for i, k in enumerate(TERM_KEYS)},
         }
     rows = []
-    for iv, sol, est, chk in zip(db, cal.solutions, estimates, checks):
+    for iv, sol, est, chk, r0 in zip(db, cal.solutions, estimates, checks, cal.residuals_before):
         r = iv.row()
         r["rate_fit"] = {"t0_s": iv.fit.t0_s, "duration_s": iv.fit.duration_s,
                          "nutation_rate_rad_s": iv.fit.nutation_rate_rad_s, "a_per_s": iv.fit.a_per_s,
@@ -161,6 +161,7 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
         r.update({"iterated": sol.iterated, "eq18_iterations": sol.iterations, "eq18_note": sol.reason,
                   "cm_m": sol.cm_m.tolist(), "rate_correction_rad_s": sol.rate_correction_rad_s.tolist(),
                   "residual_m_s2": dict(zip(names, sol.residual_m_s2.tolist())),
+                  "residual_before_m_s2": dict(zip(names, r0.tolist())),
                   "singular_values": sol.singular_values.tolist(),
                   "inertia": {"converged": est.converged, "iterations": est.iterations, "r": est.r, "s": est.s,
                               "J_kg_m2": est.J_kg_m2.tolist() if est.converged else None,
@@ -183,7 +184,9 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
         "accelerometers": accel,
         "eq20_fit": None if f is None else {
             "gyro_bias_rad_s": f.gyro_bias_rad_s.tolist(), "gyro_bias_stderr_rad_s": f.gyro_bias_stderr_rad_s.tolist(),
-            "cm_zero_spin_m": f.cm_zero_spin_m.tolist(), "cm_spin_shift_m_per_rad2_s2": f.cm_spin_shift_m_per_rad2_s2.tolist(),
+            "cm_zero_spin_m": f.cm_zero_spin_m.tolist(), "cm_zero_spin_stderr_m": f.cm_stderr_m.tolist(),
+            "cm_spin_shift_m_per_rad2_s2": f.cm_spin_shift_m_per_rad2_s2.tolist(),
+            "residual_std_per_accel_m_s2": f.residual_std_per_accel_m_s2.tolist(),
             "residual_std_m_s2": f.residual_std_m_s2, "intervals": f.intervals, "rank": f.rank,
             "parameters": f.parameters, "iterations": f.iterations,
             "condition": float(f.singular_values[0] / f.singular_values[f.rank - 1])},

@@ -140,11 +140,13 @@ def figures(r: dict, out: Path) -> list[Path]:
     # Fig. 6: residual per interval, per accelerometer.
     fig, axs = plt.subplots(len(names), 1, figsize=(8, 1.6 * len(names)), sharex=True)
     res = np.array([[x["residual_m_s2"][n] for n in names] for x in rows]) * 1e6
+    res0 = np.array([[x["residual_before_m_s2"][n] for n in names] for x in rows]) * 1e6
     for k, (ax, n) in enumerate(zip(np.atleast_1d(axs), names)):
+        ax.plot(np.arange(len(rows)), res0[:, k], ".", ms=2, color="0.75", label="before Eq. 20")
         ax.plot(np.flatnonzero(it), res[it, k], ".", ms=3, label="iterated")
         ax.plot(np.flatnonzero(~it), res[~it, k], "+", ms=4, label="not iterated")
         ax.set_ylabel(f"{n}\n1e-6 m/s2")
-    np.atleast_1d(axs)[0].set_title("Measured minus predicted output (after correction) per interval (cf. Fig. 6)")
+    np.atleast_1d(axs)[0].set_title("Measured minus predicted output per interval, before (grey) and after Eq. 20 (cf. Fig. 6)")
     np.atleast_1d(axs)[-1].set_xlabel("interval")
     fig.tight_layout()
     paths.append(out / "fig6_residuals.png")
