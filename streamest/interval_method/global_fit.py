@@ -108,7 +108,12 @@ def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None 
         keep = s > RCOND * s[0]
         step = (Vt[keep].T @ ((U[:, keep].T @ y) / s[keep])) / sc
         g += step
-        if np.abs(step[9:]).max() < 1e-10 and np.abs(step[:9]).max() < 1e-9:
+        # Converged when every step is far below its own standard error (noise, not model, then).
+        r_now = y - G @ step
+        s2_now = float(r_now @ r_now) / max(len(y) - int(keep.sum()), 1)
+        se_now = np.sqrt(np.maximum(np.einsum("ij,ij->j", Vt[keep] / s[keep][:, None], Vt[keep] / s[keep][:, None])
+                                    * s2_now, 0.0)) / sc
+        if np.all(np.abs(step) <= 1e-3 * np.maximum(se_now, 1e-300)):
             break
     r = y - G @ step
     dof = max(len(y) - int(keep.sum()), 1)
