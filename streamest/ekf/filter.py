@@ -1,0 +1,143 @@
+"""The EKF step, compiled: predict through Euler's equations, then sequential scalar updates of
+the gyros and accelerometers with a chi-squared innovation gate, in Joseph form.
+
+One call runs a span of frames (no Python per frame); the state and covariance carry over from
+span to span. The equations, as filterpy writes them (tests/test_ekf_filter.py checks the two
+agree step for step):
+
+    predict:  x = f(x),  P = F P F^T + Q                  (F = I + dt dOmega'/dx in the rate rows)
+    update:   y = z - h(x),  S = H P H^T + R,  K = P H^T / S,  x = x + K y,
+              P = (I - K H) P (I - K H)^T + K R K^T      (Joseph form; scalar measurements)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from . import models
+
+
+@njit(cache=True)
+def predict(x, P, dt, q_var, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, A):
+    """x <- f(x), P <- F P F^T + Q (in place); A is scratch (3, n)."""
+    n = x.shape[0]
+    models.rate_dot_jacobian(x, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, A)
+    xn = np.empty(n)
+    models.propagate(x, dt, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, xn)
+    x[:] = xn
+    # F = I + E with E nonzero only in the three rate rows: F P F^T = P + E P + (E P)^T + E P E^T.
+    EP = (A * dt) @ P  # (3, n): the rate rows of E P
+    EPE = EP @ (A * dt).T  # (3, 3)
+    for i in range(3):
+        for j in range(n):
+            P[i_rate + i, j] += EP[i, j]
+    for i in range(3):
+        for j in range(n):
+            P[j, i_rate + i] += EP[i, j]
+    for i in range(3):
+        for k in range(3):
+            P[i_rate + i, i_rate + k] += EPE[i, k]
+    for i in range(n):
+        P[i, i] += q_var[i] * dt
+
+
+@njit(cache=True)
+def update_scalar(x, P, h, z_pred, z, r_var, gate):
+    """One scalar measurement: returns (accepted, normalised innovation squared)."""
+    n = x.shape[0]
+    u = P @ h
+    S = h @ u + r_var
+    y = z - z_pred
+    nis = y * y / S
+    if nis > gate:
+        return False, nis
+    K = u / S
+    for i in range(n):
+        x[i] += K[i] * y
+    # Joseph form, expanded for a scalar: P - K u^T - u K^T + (h P h^T + R) K K^T.
+    for i in range(n):
+        for j in range(n):
+            P[i, j] += -K[i] * u[j] - u[i] * K[j] + S * K[i] * K[j]
+    return True, nis
+
+
+@njit(cache=True)
+def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin, q_var, q_boost, boost,
+             S, R, G, cm_prior, i_rate, i_tau, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
+             Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, decim, out_t, out_x, out_sig, stats):
+    """Filter the frames of a span; returns (frames done, samples written, t of the last frame).
+
+    accel (N, M) in m/s^2 after Eq. 1, gyro (N, 3) rad/s; *_ok masks (saturated, missing); X_lin
+    (N, M, K) regressors of the K linear error terms whose coefficients start at i_lin (term-major,
+    M each); while boost[f] the process noise density q_boost is added (manoeuvres, slosh: rate
+    and torque). stats (3, M + 3): accepted, rejected, and the sum of NIS of accepted updates.
+    """
+    n = x.shape[0]
+    N, M = accel.shape
+    K = X_lin.shape[2]
+    A = np.empty((3, n))
+    h = np.empty(n)
+    wd = np.empty(3)
+    written = 0
+    t_prev = t_last
+    for f in range(N):
+        # Predict up to this frame, in steps of at most one nominal frame (gaps are predicted through).
+        if not np.isnan(t_prev):
+            gap = t_s[f] - t_prev
+            steps = max(1, int(np.ceil(gap / dt_nominal - 1e-6)))
+            step = gap / steps
+            qs = q_var + q_boost * boost[f]
+            for _ in range(steps):
+                predict(x, P, step, qs, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, A)
+        t_prev = t_s[f]
+        for a in range(3):
+            if not gyro_ok[f, a]:
+                continue
+            for j in range(n):
+                h[j] = 0.0
+            zp = 0.0
+            for c in range(3):
+                h[i_rate + c] = G[a, c]
+                zp += G[a, c] * x[i_rate + c]
+            if i_gbias >= 0:
+                h[i_gbias + a] = 1.0
+                zp += x[i_gbias + a]
+            ok, nis = update_scalar(x, P, h, zp, gyro[f, a], r_gyro, gate)
+            k = M + a
+            if ok:
+                stats[0, k] += 1
+                stats[2, k] += nis
+            else:
+                stats[1, k] += 1
+        models.rate_dot(x, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, wd)
+        models.rate_dot_jacobian(x, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, A)
+        for k in range(M):
+            if not accel_ok[f, k]:
+                stats[1, k] += 1
+                continue
+            zp = models.accel_measurement(x, k, S, R, cm_prior, i_rate, i_cm, i_bias, i_scale, wd, A, h)
+            if i_lin >= 0:
+                for term in range(K):
+                    j = i_lin + term * M + k
+                    h[j] += X_lin[f, k, term]
+                    zp += x[j] * X_lin[f, k, term]
+            ok, nis = update_scalar(x, P, h, zp, accel[f, k], r_accel[k], gate)
+            if ok:
+                stats[0, k] += 1
+                stats[2, k] += nis
+            else:
+                stats[1, k] += 1
+        # Keep P symmetric against round-off over 26 h.
+        for i in range(n):
+            for j in range(i + 1, n):
+                v = 0.5 * (P[i, j] + P[j, i])
+                P[i, j] = v
+                P[j, i] = v
+        if decim > 0 and f % decim == 0 and written < out_t.shape[0]:
+            out_t[written] = t_s[f]
+            out_x[written] = x
+            for i in range(n):
+                out_sig[written, i] = np.sqrt(max(P[i, i], 0.0))
+            written += 1
+    return N, written, t_prev

@@ -1,0 +1,154 @@
+"""The EKF state layout, declared once in a table (as PX4's EKF2 does).
+
+Every block has a name, a size (an int, or "M" for one element per accelerometer), a unit and a
+frame. The filter, its models, the outputs and the truth check all index the state through this
+table; a model file (config/filter.toml) says which blocks are in the state and their tuning.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..config.body import Body
+from ..config.builtin import builtin_path
+from ..config.tables import ConfigError, Table
+
+
+@dataclass(frozen=True)
+class Block:
+    """One block of the state vector."""
+
+    name: str
+    size: int | str
+    unit: str
+    frame: str
+    doc: str
+
+
+BLOCKS: tuple[Block, ...] = (
+    Block("rate_rad_s", 3, "rad/s", "tank axes", "body rate Omega"),
+    Block("torque_N_m", 3, "N m", "tank axes", "external torque (leak, damping, unmodelled), random walk"),
+    Block("cm_m", 3, "m", "tank axes", "system c.m. d_C, random walk"),
+    Block("accel_bias_m_s2", "M", "m/s^2", "sensor axis", "accelerometer bias (Eq. 20's D_b and slow terms)"),
+    Block("accel_scale", "M", "1", "sensor axis", "accelerometer scale-factor error (Eq. 20's D_sigma)"),
+    Block("inertia_ratios", 2, "1", "principal axes", "A/C and B/C (C fixed from the preflight value)"),
+    Block("inertia_axes_rad", 3, "rad", "prior principal axes", "small rotation of the principal axes from the prior"),
+    Block("gyro_bias_rad_s", 3, "rad/s", "gyro axes", "gyro bias"),
+)
+BLOCK_NAMES = tuple(b.name for b in BLOCKS)
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Which blocks are in the state and where: slices into x, element names, tuning."""
+
+    blocks: tuple[Block, ...]
+    slices: dict[str, slice]  # linear error terms are blocks "accel_term.<name>", term-major after the table's
+    names: tuple[str, ...]
+    initial_sigma: np.ndarray  # (n,)
+    process_noise_density: np.ndarray  # (n,) sigma per sqrt(s) of the random walk of each element
+
+    @property
+    def n(self) -> int:
+        """State dimension."""
+        return len(self.names)
+
+    def has(self, name: str) -> bool:
+        """Whether the block is in the state."""
+        return name in self.slices
+
+    @property
+    def accel_terms(self) -> tuple[str, ...]:
+        """The linear error terms in the state, in order (their blocks are contiguous)."""
+        return tuple(b.name.split(".", 1)[1] for b in self.blocks if b.name.startswith("accel_term."))
+
+    def index(self, name: str) -> int:
+        """Start index of a block, -1 when it is not in the state (for compiled kernels)."""
+        return self.slices[name].start if name in self.slices else -1
+
+
+def _size(b: Block, body: Body) -> int:
+    return body.n_accel if b.size == "M" else int(b.size)
+
+
+@dataclass(frozen=True)
+class FilterModel:
+    """A model file: the state layout and the filter's tuning."""
+
+    layout: StateLayout
+    manoeuvre_rate_density: float  # rad/s^2/sqrt(Hz), added during firings and the settling after
+    manoeuvre_torque_density: float  # N m/sqrt(s)
+    settle_s: float
+    gate_chi2: float
+    average_frames: int  # the filter updates with means of this many frames
+    source: str
+
+
+def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
+    """A model file (None: config/filter.toml) for a body: layout and tuning."""
+    t = Table.load(path if path is not None else builtin_path("filter.toml"))
+    man, meas = t.table("manoeuvre"), t.table("measurement")
+    out = FilterModel(_layout(t, body), man.float("rate_rad_s", min=0.0), man.float("torque_N_m", min=0.0),
+                      man.float("settle_s", 600.0, min=0.0), meas.float("gate_chi2", 25.0, positive=True),
+                      meas.int("average_frames", 10, min=1), t.source)
+    for tb in (man, meas, t):
+        tb.finish()
+    return out
+
+
+def load_layout(body: Body, path: str | Path | None = None) -> StateLayout:
+    """The state layout of a model file (None: config/filter.toml)."""
+    return load_model(body, path).layout
+
+
+def _layout(t: Table, body: Body) -> StateLayout:
+    st = t.table("state")
+    chosen = st.strings("blocks")
+    terms = st.strings("accel_terms", [])
+    unknown = [c for c in chosen if c not in BLOCK_NAMES]
+    if unknown:
+        raise st.error("blocks", f"unknown block(s) {', '.join(unknown)}; known: {', '.join(BLOCK_NAMES)}")
+    for required in ("rate_rad_s",):
+        if required not in chosen:
+            raise st.error("blocks", f"{required} must be in the state")
+    sig, q = t.table("initial_sigma"), t.table("process_noise_density")
+    blocks, slices, names, s0, qd = [], {}, [], [], []
+    i = 0
+    for b in BLOCKS:  # table order, whatever the file's order
+        if b.name not in chosen:
+            continue
+        k = _size(b, body)
+        blocks.append(b)
+        slices[b.name] = slice(i, i + k)
+        if k == 3 and b.frame.endswith("axes"):
+            names += [f"{b.name}[{c}]" for c in "xyz"]
+        elif b.size == "M":
+            names += [f"{b.name}.{n}" for n in body.accel_names]
+        elif b.name == "inertia_ratios":
+            names += ["inertia_ratios.A_over_C", "inertia_ratios.B_over_C"]
+        else:
+            names += [f"{b.name}[{j}]" for j in range(k)]
+        s0 += [sig.float(b.name, positive=True)] * k
+        qd += [q.float(b.name, 0.0, min=0.0)] * k
+        i += k
+    from ..model import effects as fx
+    from ..model.error_model import TERMS
+
+    known_terms = {tt.key: tt.unit for tt in TERMS if tt.key not in ("bias", "scale")}
+    known_terms.update({e.name: e.unit for e in fx.REGISTRY.values() if e.target == "accel"})
+    for term in terms:
+        if term not in known_terms:
+            raise st.error("accel_terms", f"unknown term {term!r}; known: {', '.join(sorted(known_terms))}")
+        b = Block(f"accel_term.{term}", "M", known_terms[term], "sensor axis", f"coefficient of {term} (Eq. 20 / effect)")
+        blocks.append(b)
+        slices[b.name] = slice(i, i + body.n_accel)
+        names += [f"{b.name}.{n}" for n in body.accel_names]
+        s0 += [sig.float("accel_terms", positive=True)] * body.n_accel
+        qd += [0.0] * body.n_accel
+        i += body.n_accel
+    for tb in (sig, q, st):
+        tb.finish()
+    return StateLayout(tuple(blocks), slices, tuple(names), np.array(s0), np.array(qd))

@@ -1,0 +1,170 @@
+"""Replay a recording through the EKF, span by span, causally (no look-ahead).
+
+Causal preprocessing: Eq. 1 with the latest housekeeping temperature (zero-order hold),
+saturated samples withheld, spikes left to the innovation gate; the linear error terms'
+regressors (temperatures, HPT, bus voltage) from the latest housekeeping sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..config.body import Body
+from ..model import effects as fx
+from ..model.inertia import principal_axes
+from ..model.sensor_output import counts_to_output, lowpass_noise_gain
+from ..telemetry.frames import Telemetry
+from ..telemetry.mcap_io import Recording
+from . import filter as kf
+from .layout import FilterModel, load_model
+
+
+@dataclass
+class EkfRun:
+    """The filter's state between spans, and what it has recorded."""
+
+    model: FilterModel
+    body: Body
+    x: np.ndarray
+    P: np.ndarray
+    t_last: float = np.nan
+    stats: np.ndarray = field(default_factory=lambda: np.zeros((3, 0)))
+    trace_t: list = field(default_factory=list)
+    trace_x: list = field(default_factory=list)
+    trace_sig: list = field(default_factory=list)
+    hk_last: np.ndarray | None = None  # [T (M), T_b, HPT, V] of the latest housekeeping sample
+    frames: int = 0
+
+
+def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The prior: the first second's gyro rate, the predicted c.m., the preflight inertia, zeros."""
+    L = model.layout
+    x = np.zeros(L.n)
+    x[L.slices["rate_rad_s"]] = first_rate_rad_s
+    if L.has("cm_m"):
+        x[L.slices["cm_m"]] = body.cm_predicted_m
+    p = principal_axes(body.preflight_inertia_kg_m2)
+    if L.has("inertia_ratios"):
+        x[L.slices["inertia_ratios"]] = p.moments_kg_m2[:2] / body.preflight_major_moment_kg_m2
+    return x, np.diag(L.initial_sigma ** 2)
+
+
+def _regressors(terms: tuple[str, ...], hk_row: np.ndarray, m: int, nominal_V: float) -> np.ndarray:
+    """(M, K) regressors of the linear terms from one housekeeping sample [T (M), T_b, HPT, V]."""
+    T, Tb, hpt, V = hk_row[:m], hk_row[m], hk_row[m + 1], hk_row[m + 2]
+    cols = []
+    for term in terms:
+        if term == "temperature":
+            cols.append(T)
+        elif term == "box_temperature":
+            cols.append(np.full(m, Tb))
+        elif term == "hpt":
+            cols.append(np.full(m, hpt))
+        elif term == "accel_bias_bus_voltage":
+            cols.append(np.full(m, V - nominal_V))
+        else:
+            raise ValueError(f"the EKF cannot compute the regressor of {term!r} from telemetry yet")
+    return np.stack(cols, axis=1) if cols else np.zeros((m, 0))
+
+
+NOMINAL_BUS_V = 28.0
+
+
+def run_span(run: EkfRun, tel: Telemetry) -> None:
+    """Filter one span of telemetry; the state carries over."""
+    body, model, L = run.body, run.model, run.model.layout
+    f, hk = tel.frames, tel.housekeeping
+    if not len(f):
+        return
+    m = body.n_accel
+    t = f.t_s
+    # Housekeeping held from its latest sample at or before each frame (causal).
+    hk_rows = np.column_stack([hk.accel_temperature_degC, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V]
+                              ).astype(float) if len(hk) else np.zeros((0, m + 3))
+    idx = np.searchsorted(hk.t_ns, f.t_ns, side="right") - 1 if len(hk) else np.full(len(t), -1)
+    if run.hk_last is None and len(hk_rows):
+        run.hk_last = hk_rows[0]
+    rows = np.empty((len(t), m + 3))
+    for i in range(len(t)):
+        if idx[i] >= 0:
+            run.hk_last = hk_rows[idx[i]]
+        rows[i] = run.hk_last if run.hk_last is not None else np.concatenate(
+            [body.stack("t_ref_degC"), [20.0, 0.0, NOMINAL_BUS_V]])
+    T = rows[:, :m]
+    a = counts_to_output(f.accel_counts, T, body.stack("counts_to_m_s2"), body.stack("bias_poly_m_s2"),
+                         body.stack("scale_poly"), body.stack("t_ref_degC"))
+    limit = np.array([x.counts_limit for x in body.accelerometers])
+    a_ok = np.abs(f.accel_counts) < limit[None, :]
+    g = f.gyro_rad_s.astype(float)
+    g_ok = np.isfinite(g)
+    # Average blocks of `average_frames` frames: the 3 Hz low-pass leaves 30 Hz samples correlated,
+    # so block means are nearly independent (consistent NIS) at a tenth of the updates.
+    nb = model.average_frames
+    blk = (f.counter.astype(np.int64) // nb)
+    starts = np.flatnonzero(np.r_[True, blk[1:] != blk[:-1]])
+    ends = np.r_[starts[1:], len(t)]
+    cnt_a = np.add.reduceat(a_ok.astype(float), starts, axis=0)
+    a = np.add.reduceat(np.where(a_ok, a, 0.0), starts, axis=0) / np.maximum(cnt_a, 1)
+    a_ok = cnt_a >= max(1, nb // 2)
+    cnt_g = np.add.reduceat(g_ok.astype(float), starts, axis=0)
+    g = np.add.reduceat(np.where(g_ok, g, 0.0), starts, axis=0) / np.maximum(cnt_g, 1)
+    g_ok = cnt_g >= max(1, nb // 2)
+    t = np.add.reduceat(t, starts) / (ends - starts)
+    rows = rows[starts]
+    ev_t = np.array([e.t_s for e in tel.events if e.kind == "thruster"])
+    ev_d = np.array([e.duration_s for e in tel.events if e.kind == "thruster"])
+    terms = L.accel_terms
+    X = np.stack([_regressors(terms, r, m, NOMINAL_BUS_V) for r in rows]) if terms else np.zeros((len(t), m, 0))
+    boost = np.zeros(len(t))
+    for te, de in zip(ev_t, ev_d):
+        boost[(t >= te - 1.0) & (t < te + de + model.settle_s)] = 1.0
+    q_var = L.process_noise_density ** 2
+    q_boost = np.zeros(L.n)
+    q_boost[L.slices["rate_rad_s"]] = model.manoeuvre_rate_density ** 2
+    if L.has("torque_N_m"):
+        q_boost[L.slices["torque_N_m"]] = model.manoeuvre_torque_density ** 2
+    a0 = body.accelerometers[0]
+    white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)
+    r_accel = white ** 2 / nb
+    p = principal_axes(body.preflight_inertia_kg_m2)
+    prior_ratios = p.moments_kg_m2[:2] / body.preflight_major_moment_kg_m2
+    decim = max(1, int(round(body.sample_rate_hz / nb)))  # about one output per second
+    n_out = len(t) // decim + 2
+    out_t, out_x, out_sig = np.zeros(n_out), np.zeros((n_out, L.n)), np.zeros((n_out, L.n))
+    if run.stats.shape[1] == 0:
+        run.stats = np.zeros((3, m + 3))
+    i_lin = L.index(f"accel_term.{terms[0]}") if terms else -1
+    _, written, run.t_last = kf.run_span(
+        run.x, run.P, t, nb / body.sample_rate_hz, np.ascontiguousarray(a), a_ok, g, g_ok, np.ascontiguousarray(X),
+        i_lin, q_var, q_boost, boost, body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
+        body.cm_predicted_m, L.index("rate_rad_s"), L.index("torque_N_m"), L.index("cm_m"), L.index("accel_bias_m_s2"),
+        L.index("accel_scale"), L.index("inertia_ratios"), L.index("inertia_axes_rad"), L.index("gyro_bias_rad_s"),
+        p.axes, body.preflight_major_moment_kg_m2, prior_ratios, r_accel, body.gyro.noise_rad_s ** 2 / nb, model.gate_chi2,
+        run.t_last, decim, out_t, out_x, out_sig, run.stats)
+    run.trace_t.append(out_t[:written])
+    run.trace_x.append(out_x[:written])
+    run.trace_sig.append(out_sig[:written])
+    run.frames += len(f)
+
+
+def replay(path: str | Path, model_path: str | Path | None = None, body: Body | None = None,
+           progress: Callable[[float], None] | None = None) -> EkfRun:
+    """Run the EKF over a recording (truth topics are never read)."""
+    rec = Recording(path)
+    body = body or rec.body()
+    model = load_model(body, model_path)
+    run = None
+    for span in rec.spans():
+        if not len(span.frames):
+            continue
+        if run is None:
+            x0, P0 = initial_state(model, body, span.frames.gyro_rad_s[:30].astype(float).mean(axis=0) @ np.linalg.pinv(body.gyro.axes).T)
+            run = EkfRun(model, body, x0, P0)
+        run_span(run, span)
+    if run is None:
+        raise ValueError(f"{path}: no MSS frames to filter")
+    return run

@@ -1,0 +1,73 @@
+"""The compiled EKF step against filterpy's ExtendedKalmanFilter, step for step."""
+
+from __future__ import annotations
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from streamest.ekf import filter as kf
+from streamest.ekf import models
+
+from test_ekf_models import setup
+
+
+def test_predict_and_updates_match_filterpy(body):
+    L, x0, idx, Q0, C, pr = setup(body)
+    n = L.n
+    S, R = body.stack("direction"), body.stack("position_m")
+    i_rate, i_cm, i_b, i_s = (L.index(b) for b in ("rate_rad_s", "cm_m", "accel_bias_m_s2", "accel_scale"))
+    P0 = np.diag(L.initial_sigma ** 2)
+    q_var = np.maximum(L.process_noise_density, 1e-7) ** 2
+    dt = 1 / 3
+    r_var = (2.16e-4) ** 2 / 10
+    rng = np.random.default_rng(5)
+
+    class Ekf(ExtendedKalmanFilter):
+        def predict_x(self, u=0):
+            out = np.empty(n)
+            models.propagate(self.x, dt, *idx, Q0, C, pr, out)
+            self.x = out
+
+    ref = ExtendedKalmanFilter.__new__(Ekf)
+    ExtendedKalmanFilter.__init__(ref, dim_x=n, dim_z=1)
+    ref.x = x0.copy()  # 1-D, so that filterpy's x + K y keeps its shape
+    ref.P = P0.copy()
+    ref.Q = np.diag(q_var * dt)
+    x, P = x0.copy(), P0.copy()
+    A = np.empty((3, n))
+    for step in range(5):
+        # filterpy: F from the same Jacobian, then its predict (x = f(x), P = F P F^T + Q).
+        models.rate_dot_jacobian(ref.x, *idx, Q0, C, pr, A)
+        F = np.eye(n)
+        F[i_rate:i_rate + 3] += A * dt
+        ref.F = F
+        ref.predict()
+        kf.predict(x, P, dt, q_var, *idx, Q0, C, pr, A)
+        np.testing.assert_allclose(x, ref.x, rtol=1e-9, atol=1e-9 * np.abs(ref.x).max())
+        np.testing.assert_allclose(P, ref.P, rtol=1e-9, atol=1e-9 * np.abs(ref.P).max())
+        for k in range(body.n_accel):
+            def hx(xx, k=k):
+                wd = np.empty(3)
+                AA = np.empty((3, n))
+                models.rate_dot(xx, *idx, Q0, C, pr, wd)
+                models.rate_dot_jacobian(xx, *idx, Q0, C, pr, AA)
+                h = np.empty(n)
+                z = models.accel_measurement(xx, k, S, R, body.cm_predicted_m, i_rate, i_cm, i_b, i_s, wd, AA, h)
+                return z, h
+
+            z_pred, h = hx(ref.x)
+            z = z_pred + rng.normal(0, np.sqrt(r_var))
+            ref.update(np.array([z]), lambda xx: hx(xx)[1][None, :], lambda xx: np.array([hx(xx)[0]]), R=r_var)
+            ok, _ = kf.update_scalar(x, P, h, z_pred, z, r_var, 1e9)
+            assert ok
+            # 1e-9 of the largest element: entries that cancel to 1e-9 of it differ at round-off.
+            np.testing.assert_allclose(x, ref.x, rtol=1e-9, atol=1e-9 * np.abs(ref.x).max())
+            np.testing.assert_allclose(P, ref.P, rtol=1e-9, atol=1e-9 * np.abs(ref.P).max())
+
+
+def test_gate_rejects_a_spike():
+    x = np.zeros(2)
+    P = np.eye(2)
+    h = np.array([1.0, 0.0])
+    ok, nis = kf.update_scalar(x, P, h, 0.0, 10.0, 1.0, 25.0)  # 10 / sqrt(2) sigma: 50 > 25
+    assert not ok and nis == 50.0 and np.all(x == 0) and np.all(P == np.eye(2))
