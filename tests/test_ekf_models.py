@@ -22,8 +22,10 @@ def setup(body):
     x[L.slices["accel_bias_m_s2"]] = rng.normal(0, 1e-4, body.n_accel)
     x[L.slices["accel_scale"]] = rng.normal(0, 1e-3, body.n_accel)
     x[L.slices["inertia_ratios"]] = prior_ratios + [0.01, -0.005]
+    x[L.slices["nutation_damping_per_s"]] = 5e-4
     x[L.slices["inertia_axes_rad"]] = [0.01, -0.02, 0.015]
-    idx = tuple(L.index(b) for b in ("rate_rad_s", "torque_N_m", "inertia_ratios", "inertia_axes_rad"))
+    idx = tuple(L.index(b) for b in ("rate_rad_s", "torque_N_m", "nutation_damping_per_s", "inertia_ratios",
+                                     "inertia_axes_rad"))
     return L, x, idx, P0.axes, C, prior_ratios
 
 
@@ -48,12 +50,14 @@ def test_rate_dot_is_eulers_equations(body):
     from streamest.model.rigid_body import rate_dot as euler
 
     L, x, idx, Q0, C, pr = setup(body)
-    J, Ji = np.empty((3, 3)), np.empty((3, 3))
-    models.inertia(Q0, C, x[L.slices["inertia_ratios"]], x[L.slices["inertia_axes_rad"]], J, Ji)
+    J, Ji, M = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    models.inertia(Q0, C, x[L.slices["inertia_ratios"]], x[L.slices["inertia_axes_rad"]], J, Ji, M)
     np.testing.assert_allclose(J @ Ji, np.eye(3), atol=1e-12)
     out = np.empty(3)
     models.rate_dot(x, *idx, Q0, C, pr, out)
-    np.testing.assert_allclose(out, euler(J, x[L.slices["rate_rad_s"]], x[L.slices["torque_N_m"]]), rtol=1e-12)
+    w = x[L.slices["rate_rad_s"]]
+    tau = x[L.slices["torque_N_m"]] - x[L.slices["nutation_damping_per_s"]][0] * (M @ w)
+    np.testing.assert_allclose(out, euler(J, w, tau), rtol=1e-12)
 
 
 def test_accel_measurement_jacobian(body):

@@ -17,14 +17,16 @@ from numba import njit
 
 from . import models
 
+MAX_REJECTED = 30  # consecutive gated updates of one sensor (10 s of 1/3 s means) before the gate yields
+
 
 @njit(cache=True)
-def predict(x, P, dt, q_var, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, A):
+def predict(x, P, dt, q_var, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A):
     """x <- f(x), P <- F P F^T + Q (in place); A is scratch (3, n)."""
     n = x.shape[0]
-    models.rate_dot_jacobian(x, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, A)
+    models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A)
     xn = np.empty(n)
-    models.propagate(x, dt, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, xn)
+    models.propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, xn)
     x[:] = xn
     # F = I + E with E nonzero only in the three rate rows: F P F^T = P + E P + (E P)^T + E P E^T.
     EP = (A * dt) @ P  # (3, n): the rate rows of E P
@@ -64,14 +66,17 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate):
 
 @njit(cache=True)
 def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin, q_var, q_boost, boost,
-             S, R, G, cm_prior, i_rate, i_tau, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
+             S, R, G, cm_prior, i_rate, i_tau, i_damp, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
              Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, decim, out_t, out_x, out_sig, stats):
     """Filter the frames of a span; returns (frames done, samples written, t of the last frame).
 
     accel (N, M) in m/s^2 after Eq. 1, gyro (N, 3) rad/s; *_ok masks (saturated, missing); X_lin
     (N, M, K) regressors of the K linear error terms whose coefficients start at i_lin (term-major,
     M each); while boost[f] the process noise density q_boost is added (manoeuvres, slosh: rate
-    and torque). stats (3, M + 3): accepted, rejected, and the sum of NIS of accepted updates.
+    and torque). stats (4, M + 3): accepted, rejected, the sum of NIS of accepted updates, and the
+    current run of consecutive rejections (after MAX_REJECTED in a row the gate lets the next one
+    through, so that a filter that has lost track re-acquires instead of coasting away).
+    Returns frames done = -1 - f when the state stops being finite at frame f.
     """
     n = x.shape[0]
     N, M = accel.shape
@@ -89,7 +94,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             step = gap / steps
             qs = q_var + q_boost * boost[f]
             for _ in range(steps):
-                predict(x, P, step, qs, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, A)
+                predict(x, P, step, qs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A)
         t_prev = t_s[f]
         for a in range(3):
             if not gyro_ok[f, a]:
@@ -103,15 +108,17 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             if i_gbias >= 0:
                 h[i_gbias + a] = 1.0
                 zp += x[i_gbias + a]
-            ok, nis = update_scalar(x, P, h, zp, gyro[f, a], r_gyro, gate)
             k = M + a
+            ok, nis = update_scalar(x, P, h, zp, gyro[f, a], r_gyro, gate if stats[3, k] < MAX_REJECTED else 1e300)
             if ok:
                 stats[0, k] += 1
                 stats[2, k] += nis
+                stats[3, k] = 0
             else:
                 stats[1, k] += 1
-        models.rate_dot(x, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, wd)
-        models.rate_dot_jacobian(x, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, A)
+                stats[3, k] += 1
+        models.rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, wd)
+        models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A)
         for k in range(M):
             if not accel_ok[f, k]:
                 stats[1, k] += 1
@@ -122,12 +129,21 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
                     j = i_lin + term * M + k
                     h[j] += X_lin[f, k, term]
                     zp += x[j] * X_lin[f, k, term]
-            ok, nis = update_scalar(x, P, h, zp, accel[f, k], r_accel[k], gate)
+            ok, nis = update_scalar(x, P, h, zp, accel[f, k], r_accel[k],
+                                    gate if stats[3, k] < MAX_REJECTED else 1e300)
             if ok:
                 stats[0, k] += 1
                 stats[2, k] += nis
+                stats[3, k] = 0
             else:
                 stats[1, k] += 1
+                stats[3, k] += 1
+        finite = True
+        for i in range(n):
+            if not np.isfinite(x[i]):
+                finite = False
+        if not finite:
+            return -1 - f, written, t_prev
         # Keep P symmetric against round-off over 26 h.
         for i in range(n):
             for j in range(i + 1, n):

@@ -31,6 +31,8 @@ class Block:
 BLOCKS: tuple[Block, ...] = (
     Block("rate_rad_s", 3, "rad/s", "tank axes", "body rate Omega"),
     Block("torque_N_m", 3, "N m", "tank axes", "external torque (leak, damping, unmodelled), random walk"),
+    Block("nutation_damping_per_s", 1, "1/s", "principal axes",
+          "the liquid's damping of the transverse rates, torque -k Q diag(A, B, 0) Q^T Omega"),
     Block("cm_m", 3, "m", "tank axes", "system c.m. d_C, random walk"),
     Block("accel_bias_m_s2", "M", "m/s^2", "sensor axis", "accelerometer bias (Eq. 20's D_b and slow terms)"),
     Block("accel_scale", "M", "1", "sensor axis", "accelerometer scale-factor error (Eq. 20's D_sigma)"),
@@ -81,6 +83,7 @@ class FilterModel:
     layout: StateLayout
     manoeuvre_rate_density: float  # rad/s^2/sqrt(Hz), added during firings and the settling after
     manoeuvre_torque_density: float  # N m/sqrt(s)
+    manoeuvre_cm_density: float  # m/sqrt(s): the liquid's c.m. follows the new spin (Fig. 7)
     settle_s: float
     gate_chi2: float
     average_frames: int  # the filter updates with means of this many frames
@@ -92,6 +95,7 @@ def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
     t = Table.load(path if path is not None else builtin_path("filter.toml"))
     man, meas = t.table("manoeuvre"), t.table("measurement")
     out = FilterModel(_layout(t, body), man.float("rate_rad_s", min=0.0), man.float("torque_N_m", min=0.0),
+                      man.float("cm_m", 0.0, min=0.0),
                       man.float("settle_s", 600.0, min=0.0), meas.float("gate_chi2", 25.0, positive=True),
                       meas.int("average_frames", 10, min=1), t.source)
     for tb in (man, meas, t):
@@ -139,6 +143,7 @@ def _layout(t: Table, body: Body) -> StateLayout:
 
     known_terms = {tt.key: tt.unit for tt in TERMS if tt.key not in ("bias", "scale")}
     known_terms.update({e.name: e.unit for e in fx.REGISTRY.values() if e.target == "accel"})
+    term_sigma = sig.float("accel_terms", 1e-5, positive=True)
     for term in terms:
         if term not in known_terms:
             raise st.error("accel_terms", f"unknown term {term!r}; known: {', '.join(sorted(known_terms))}")
@@ -146,7 +151,7 @@ def _layout(t: Table, body: Body) -> StateLayout:
         blocks.append(b)
         slices[b.name] = slice(i, i + body.n_accel)
         names += [f"{b.name}.{n}" for n in body.accel_names]
-        s0 += [sig.float("accel_terms", positive=True)] * body.n_accel
+        s0 += [term_sigma] * body.n_accel
         qd += [0.0] * body.n_accel
         i += body.n_accel
     for tb in (sig, q, st):

@@ -5,12 +5,12 @@ pB C, C) R(theta)^T Q0^T, integrated per frame by the midpoint rule; the other b
 walks. Measurements: each accelerometer (1 + scale) * Eq. 16 (model.kinematics.reading) + bias,
 with Omega' from the process model; the gyros G Omega + bias.
 
-Jacobians: analytic for Omega and torque (d Omega'/d Omega = -J^-1 ([Omega x] J - [(J Omega) x]),
-d Omega'/d tau = J^-1) and for the measurements (Eq. 16 is quadratic in Omega, linear in r);
+Jacobians: analytic for Omega, torque and damping (d Omega'/d Omega = -J^-1 ([Omega x] J -
+[(J Omega) x] + k M), d Omega'/d tau = J^-1, d Omega'/d k = -J^-1 M Omega) and for the measurements (Eq. 16 is quadratic in Omega, linear in r);
 central differences for the five inertia parameters, whose analytic form is long and which
 enter only through J. tests/test_ekf_models.py checks all of them against finite differences.
 
-Index arguments (i_rate, i_tau, ...) are block starts from ekf.layout, -1 for a block not in the state.
+Index arguments (i_rate, i_tau, i_damp, ...) are block starts from ekf.layout, -1 for a block not in the state.
 """
 
 from __future__ import annotations
@@ -43,8 +43,8 @@ def rotation(theta, out):
 
 
 @njit(cache=True)
-def inertia(Q0, C, ratios, theta, J, J_inv):
-    """J and J^-1 (tank axes) from A/C, B/C, the axes rotation theta and the prior axes Q0."""
+def inertia(Q0, C, ratios, theta, J, J_inv, M):
+    """J, J^-1 and M = Q diag(A, B, 0) Q^T (tank axes) from A/C, B/C, the axes rotation theta and the prior axes Q0."""
     R = np.empty((3, 3))
     rotation(theta, R)
     Q = Q0 @ R
@@ -53,11 +53,15 @@ def inertia(Q0, C, ratios, theta, J, J_inv):
         for j in range(3):
             sj = 0.0
             si = 0.0
+            sm = 0.0
             for k in range(3):
                 sj += Q[i, k] * d[k] * Q[j, k]
                 si += Q[i, k] / d[k] * Q[j, k]
+                if k < 2:
+                    sm += Q[i, k] * d[k] * Q[j, k]
             J[i, j] = sj
             J_inv[i, j] = si
+            M[i, j] = sm
 
 
 @njit(cache=True)
@@ -69,24 +73,29 @@ def _params(x, i_ratio, i_axes, prior_ratios, ratios, theta):
 
 
 @njit(cache=True)
-def rate_dot(x, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, out):
-    """Omega' of the state x (Euler's equations, no internal momentum)."""
+def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, out):
+    """Omega' of the state x: Euler's equations with the external torque and the liquid's
+    nutation damping -k Q diag(A, B, 0) Q^T Omega (as the simulator models it)."""
     ratios = np.empty(2)
     theta = np.empty(3)
     _params(x, i_ratio, i_axes, prior_ratios, ratios, theta)
     J = np.empty((3, 3))
     Ji = np.empty((3, 3))
-    inertia(Q0, C, ratios, theta, J, Ji)
+    M = np.empty((3, 3))
+    inertia(Q0, C, ratios, theta, J, Ji, M)
     tau = np.zeros(3)
     if i_tau >= 0:
         tau[:] = x[i_tau:i_tau + 3]
+    w = x[i_rate:i_rate + 3]
+    if i_damp >= 0:
+        tau -= x[i_damp] * (M @ w)
     z = np.zeros(3)
-    euler_rate_dot(J, Ji, x[i_rate:i_rate + 3], tau, z, z, out)
+    euler_rate_dot(J, Ji, w, tau, z, z, out)
 
 
 @njit(cache=True)
-def rate_dot_jacobian(x, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, A):
-    """A (3, n) = d Omega'/d x: analytic in Omega and tau, central differences in the inertia parameters."""
+def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A):
+    """A (3, n) = d Omega'/d x: analytic in Omega, tau and k, central differences in the inertia parameters."""
     n = x.shape[0]
     for i in range(3):
         for j in range(n):
@@ -96,12 +105,18 @@ def rate_dot_jacobian(x, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, A)
     _params(x, i_ratio, i_axes, prior_ratios, ratios, theta)
     J = np.empty((3, 3))
     Ji = np.empty((3, 3))
-    inertia(Q0, C, ratios, theta, J, Ji)
+    M = np.empty((3, 3))
+    inertia(Q0, C, ratios, theta, J, Ji, M)
     w = x[i_rate:i_rate + 3]
     L = J @ w
     Wx = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
     Lx = np.array([[0.0, -L[2], L[1]], [L[2], 0.0, -L[0]], [-L[1], L[0], 0.0]])
     Dw = -Ji @ (Wx @ J - Lx)
+    if i_damp >= 0:
+        Dw -= x[i_damp] * (Ji @ M)
+        Dk = -(Ji @ (M @ w))
+        for i in range(3):
+            A[i, i_damp] = Dk[i]
     for i in range(3):
         for j in range(3):
             A[i, i_rate + j] = Dw[i, j]
@@ -116,25 +131,25 @@ def rate_dot_jacobian(x, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, A)
         for k in range(count):
             j = base + k
             xp[j] = x[j] + H_INERTIA
-            rate_dot(xp, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, fp)
+            rate_dot(xp, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, fp)
             xp[j] = x[j] - H_INERTIA
-            rate_dot(xp, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, fm)
+            rate_dot(xp, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, fm)
             xp[j] = x[j]
             for i in range(3):
                 A[i, j] = (fp[i] - fm[i]) / (2 * H_INERTIA)
 
 
 @njit(cache=True)
-def propagate(x, dt, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, x_out):
+def propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, x_out):
     """One frame of the process model: the midpoint rule for Omega, the other blocks held."""
     k1 = np.empty(3)
     x_out[:] = x
-    rate_dot(x, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, k1)
+    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, k1)
     xm = x.copy()
     for i in range(3):
         xm[i_rate + i] = x[i_rate + i] + 0.5 * dt * k1[i]
     k2 = np.empty(3)
-    rate_dot(xm, i_rate, i_tau, i_ratio, i_axes, Q0, C, prior_ratios, k2)
+    rate_dot(xm, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, k2)
     for i in range(3):
         x_out[i_rate + i] = x[i_rate + i] + dt * k2[i]
 

@@ -16,9 +16,10 @@ import numpy as np
 from ..config.body import Body
 from ..model import effects as fx
 from ..model.inertia import principal_axes
-from ..model.sensor_output import counts_to_output, lowpass_noise_gain
+from ..model.sensor_output import counts_to_output, lowpass_group_delay_s, lowpass_noise_gain
 from ..telemetry.frames import Telemetry
 from ..telemetry.mcap_io import Recording
+from ..preprocess.pipeline import RESTART_GAP_S, SWITCH_ON_S
 from . import filter as kf
 from .layout import FilterModel, load_model
 
@@ -38,6 +39,7 @@ class EkfRun:
     trace_sig: list = field(default_factory=list)
     hk_last: np.ndarray | None = None  # [T (M), T_b, HPT, V] of the latest housekeeping sample
     frames: int = 0
+    switch_on_s: float = np.nan  # the latest MSS switch-on (accelerometers withheld for SWITCH_ON_S)
 
 
 def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -99,6 +101,21 @@ def run_span(run: EkfRun, tel: Telemetry) -> None:
                          body.stack("scale_poly"), body.stack("t_ref_degC"))
     limit = np.array([x.counts_limit for x in body.accelerometers])
     a_ok = np.abs(f.accel_counts) < limit[None, :]
+    # The switch-on heating transient is not in the model: no accelerometer updates during it.
+    ons = [e.t_s for e in tel.events if e.kind == "mss_on"]
+    if np.isnan(run.t_last) or (len(t) and t[0] - run.t_last > RESTART_GAP_S):
+        ons.append(float(t[0]))
+    for t_on in ons:
+        run.switch_on_s = max(t_on, run.switch_on_s) if not np.isnan(run.switch_on_s) else t_on
+    if not np.isnan(run.switch_on_s):
+        a_ok &= ~((t >= run.switch_on_s) & (t < run.switch_on_s + SWITCH_ON_S))[:, None]
+    # The 3 Hz low-pass delays the accelerometers by ~0.07 s (2 frames): pair each gyro frame with
+    # the accelerometer frame that many samples later (the span's last ones wait for the next span).
+    a0 = body.accelerometers[0]
+    lag = int(round(lowpass_group_delay_s(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order) * body.sample_rate_hz))
+    if lag:
+        a = np.vstack([a[lag:], np.zeros((lag, m))])
+        a_ok = np.vstack([a_ok[lag:], np.zeros((lag, m), bool)])
     g = f.gyro_rad_s.astype(float)
     g_ok = np.isfinite(g)
     # Average blocks of `average_frames` frames: the 3 Hz low-pass leaves 30 Hz samples correlated,
@@ -127,7 +144,8 @@ def run_span(run: EkfRun, tel: Telemetry) -> None:
     q_boost[L.slices["rate_rad_s"]] = model.manoeuvre_rate_density ** 2
     if L.has("torque_N_m"):
         q_boost[L.slices["torque_N_m"]] = model.manoeuvre_torque_density ** 2
-    a0 = body.accelerometers[0]
+    if L.has("cm_m"):
+        q_boost[L.slices["cm_m"]] = model.manoeuvre_cm_density ** 2
     white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)
     r_accel = white ** 2 / nb
     p = principal_axes(body.preflight_inertia_kg_m2)
@@ -136,15 +154,19 @@ def run_span(run: EkfRun, tel: Telemetry) -> None:
     n_out = len(t) // decim + 2
     out_t, out_x, out_sig = np.zeros(n_out), np.zeros((n_out, L.n)), np.zeros((n_out, L.n))
     if run.stats.shape[1] == 0:
-        run.stats = np.zeros((3, m + 3))
+        run.stats = np.zeros((4, m + 3))
     i_lin = L.index(f"accel_term.{terms[0]}") if terms else -1
-    _, written, run.t_last = kf.run_span(
+    done, written, run.t_last = kf.run_span(
         run.x, run.P, t, nb / body.sample_rate_hz, np.ascontiguousarray(a), a_ok, g, g_ok, np.ascontiguousarray(X),
         i_lin, q_var, q_boost, boost, body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
-        body.cm_predicted_m, L.index("rate_rad_s"), L.index("torque_N_m"), L.index("cm_m"), L.index("accel_bias_m_s2"),
+        body.cm_predicted_m, L.index("rate_rad_s"), L.index("torque_N_m"), L.index("nutation_damping_per_s"),
+        L.index("cm_m"), L.index("accel_bias_m_s2"),
         L.index("accel_scale"), L.index("inertia_ratios"), L.index("inertia_axes_rad"), L.index("gyro_bias_rad_s"),
         p.axes, body.preflight_major_moment_kg_m2, prior_ratios, r_accel, body.gyro.noise_rad_s ** 2 / nb, model.gate_chi2,
         run.t_last, decim, out_t, out_x, out_sig, run.stats)
+    if done < 0:
+        raise FloatingPointError(f"the EKF state diverged at t = {t[-1 - done]:.2f} s (frame block {-1 - done} of "
+                                 f"the span starting at {t[0]:.1f} s); the model file's tuning does not fit this pass")
     run.trace_t.append(out_t[:written])
     run.trace_x.append(out_x[:written])
     run.trace_sig.append(out_sig[:written])
