@@ -45,8 +45,12 @@ def predict(x, P, dt, q_var, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prio
 
 
 @njit(cache=True)
-def update_scalar(x, P, h, z_pred, z, r_var, gate):
-    """One scalar measurement: returns (accepted, normalised innovation squared)."""
+def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None):
+    """One scalar measurement: returns (accepted, normalised innovation squared).
+
+    gain_mask (n,) of 0/1 zeroes the gain of states that this measurement must not move (a
+    Schmidt "consider" update); the Joseph form keeps P right for any gain.
+    """
     n = x.shape[0]
     u = P @ h
     S = h @ u + r_var
@@ -55,6 +59,8 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate):
     if nis > gate:
         return False, nis
     K = u / S
+    if gain_mask is not None:
+        K = K * gain_mask
     for i in range(n):
         x[i] += K[i] * y
     # Joseph form, expanded for a scalar: P - K u^T - u K^T + (h P h^T + R) K K^T.
@@ -65,7 +71,7 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate):
 
 
 @njit(cache=True)
-def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin, q_var, q_boost, boost,
+def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin, q_var, q_boost, boost, boost_gain,
              S, R, G, cm_prior, i_rate, i_tau, i_damp, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
              Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, decim, out_t, out_x, out_sig, stats):
     """Filter the frames of a span; returns (frames done, samples written, t of the last frame).
@@ -73,7 +79,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
     accel (N, M) in m/s^2 after Eq. 1, gyro (N, 3) rad/s; *_ok masks (saturated, missing); X_lin
     (N, M, K) regressors of the K linear error terms whose coefficients start at i_lin (term-major,
     M each); while boost[f] the process noise density q_boost is added (manoeuvres, slosh: rate
-    and torque). stats (4, M + 3): accepted, rejected, the sum of NIS of accepted updates, and the
+    and torque), and the gyro updates move only the states where boost_gain is 1. stats (4, M + 3): accepted, rejected, the sum of NIS of accepted updates, and the
     current run of consecutive rejections (after MAX_REJECTED in a row the gate lets the next one
     through, so that a filter that has lost track re-acquires instead of coasting away).
     Returns frames done = -1 - f when the state stops being finite at frame f.
@@ -109,7 +115,10 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
                 h[i_gbias + a] = 1.0
                 zp += x[i_gbias + a]
             k = M + a
-            ok, nis = update_scalar(x, P, h, zp, gyro[f, a], r_gyro, gate if stats[3, k] < MAX_REJECTED else 1e300)
+            # Through a manoeuvre the gyros move only the states of boost_gain (rate, torque): the
+            # liquid's transient must not teach the filter its inertia or the gyro bias.
+            ok, nis = update_scalar(x, P, h, zp, gyro[f, a], r_gyro, gate if stats[3, k] < MAX_REJECTED else 1e300,
+                                    boost_gain if boost[f] > 0 else None)
             if ok:
                 stats[0, k] += 1
                 stats[2, k] += nis

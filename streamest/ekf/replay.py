@@ -40,6 +40,7 @@ class EkfRun:
     hk_last: np.ndarray | None = None  # [T (M), T_b, HPT, V] of the latest housekeeping sample
     frames: int = 0
     switch_on_s: float = np.nan  # the latest MSS switch-on (accelerometers withheld for SWITCH_ON_S)
+    firings: list = field(default_factory=list)  # (t_s, duration_s) of firings seen so far: their settling spans spans
 
 
 def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -132,13 +133,18 @@ def run_span(run: EkfRun, tel: Telemetry) -> None:
     g_ok = cnt_g >= max(1, nb // 2)
     t = np.add.reduceat(t, starts) / (ends - starts)
     rows = rows[starts]
-    ev_t = np.array([e.t_s for e in tel.events if e.kind == "thruster"])
-    ev_d = np.array([e.duration_s for e in tel.events if e.kind == "thruster"])
+    run.firings += [(e.t_s, e.duration_s) for e in tel.events if e.kind == "thruster"]
+    run.firings = [(te, de) for te, de in run.firings if te + de + model.settle_s > t[0] - 1.0]
+    ev_t = np.array([te for te, _ in run.firings])
+    ev_d = np.array([de for _, de in run.firings])
     terms = L.accel_terms
     X = np.stack([_regressors(terms, r, m, NOMINAL_BUS_V) for r in rows]) if terms else np.zeros((len(t), m, 0))
     boost = np.zeros(len(t))
     for te, de in zip(ev_t, ev_d):
         boost[(t >= te - 1.0) & (t < te + de + model.settle_s)] = 1.0
+    # Through a firing and the slosh after it the accelerometers see what the model lacks (the
+    # liquid's motion): the gyros carry the rate, and the c.m. is free to move to its new place.
+    a_ok &= (boost == 0)[:, None]
     q_var = L.process_noise_density ** 2
     q_boost = np.zeros(L.n)
     q_boost[L.slices["rate_rad_s"]] = model.manoeuvre_rate_density ** 2
@@ -146,6 +152,10 @@ def run_span(run: EkfRun, tel: Telemetry) -> None:
         q_boost[L.slices["torque_N_m"]] = model.manoeuvre_torque_density ** 2
     if L.has("cm_m"):
         q_boost[L.slices["cm_m"]] = model.manoeuvre_cm_density ** 2
+    boost_gain = np.zeros(L.n)
+    boost_gain[L.slices["rate_rad_s"]] = 1.0
+    if L.has("torque_N_m"):
+        boost_gain[L.slices["torque_N_m"]] = 1.0
     white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)
     r_accel = white ** 2 / nb
     p = principal_axes(body.preflight_inertia_kg_m2)
@@ -158,7 +168,7 @@ def run_span(run: EkfRun, tel: Telemetry) -> None:
     i_lin = L.index(f"accel_term.{terms[0]}") if terms else -1
     done, written, run.t_last = kf.run_span(
         run.x, run.P, t, nb / body.sample_rate_hz, np.ascontiguousarray(a), a_ok, g, g_ok, np.ascontiguousarray(X),
-        i_lin, q_var, q_boost, boost, body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
+        i_lin, q_var, q_boost, boost, boost_gain, body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
         body.cm_predicted_m, L.index("rate_rad_s"), L.index("torque_N_m"), L.index("nutation_damping_per_s"),
         L.index("cm_m"), L.index("accel_bias_m_s2"),
         L.index("accel_scale"), L.index("inertia_ratios"), L.index("inertia_axes_rad"), L.index("gyro_bias_rad_s"),
