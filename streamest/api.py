@@ -83,6 +83,24 @@ def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path 
     return result
 
 
+def replay(recording: str | Path, output: str | Path | None = None, *, model: str | Path | None = None,
+           body: str | Path | None = None, progress: Callable[[float], None] | None = None) -> dict:
+    """Run the streaming EKF causally over a recording; write the /estimate/ recording when output is given.
+
+    Returns frames, rejected, nis, final.<state> = {value, sigma}, not_yet_observed, and
+    truth_check.<state> = {error, sigma, z} when the recording carries simulation truth.
+    """
+    from .ekf.output import summary, write_estimates
+    from .ekf.replay import replay as _replay
+    from .report.batch_report import json_safe
+
+    run = _replay(recording, model, load_body(body) if body is not None else None, progress=progress)
+    result = summary(run, Recording(recording))
+    if output is not None:
+        result["output"] = str(write_estimates(run, output))
+    return json_safe(result)
+
+
 def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, seed: int | None = None,
          progress: Callable[[float], None] | None = None, echo: Callable[[str], None] | None = print) -> dict:
     """The main job on the built-in default: simulate a pass, then summarise the recording.
@@ -93,17 +111,17 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
     out.mkdir(parents=True, exist_ok=True)
     say = echo or (lambda _s: None)
     path = out / f"{DEMO_SCENARIO}.mcap"
-    say(f"[1/3] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
+    say(f"[1/4] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
     sim = simulate(DEMO_SCENARIO, path, hours=hours, seed=seed, progress=progress)
     s = sim.summary()
     say(f"      {s['frames']} frames in {s['wall_s']:.1f} s wall ({s['realtime_factor']:.0f}x real time), "
         f"{s['firings']} thruster firings")
-    say("[2/3] summarise the recording (telemetry only, no truth)")
+    say("[2/4] summarise the recording (telemetry only, no truth)")
     inf = info(path)
     summ = summarise_recording(path)
     say(format_info(inf))
     say(format_summary(summ))
-    say(f"[3/3] batch calibration (the paper's interval method) -> {out / 'batch'}")
+    say(f"[3/4] batch calibration (the paper's interval method) -> {out / 'batch'}")
     from .report.batch_report import headline
 
     try:
@@ -112,8 +130,22 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
     except ValueError as exc:  # e.g. --hours too short for one near-steady interval
         bres = {"error": str(exc)}
         say(f"      batch: {exc}")
-    return {"simulation": s, "info": inf, "summary": summ, "batch": bres, "output_dir": str(out)}
+    say(f"[4/4] streaming EKF (in progress: no smoother yet) -> {out / 'estimates.mcap'}")
+    try:
+        eres = replay(path, out / "estimates.mcap")
+        f = eres["final"]
+        ir = f.get("inertia_ratios", {})
+        say(f"      {eres['frames']} frames; A/C = {ir['A_over_C']['value']:.4f} +- {ir['A_over_C']['sigma']:.4f}, "
+            f"B/C = {ir['B_over_C']['value']:.4f} +- {ir['B_over_C']['sigma']:.4f}; rate sigma "
+            f"{max(f['rate_rad_s']['sigma']):.1e} rad/s; mean NIS {min(eres['nis'].values()):.2f}-{max(eres['nis'].values()):.2f}")
+        if "truth_check" in eres:
+            z = max(max(abs(v) for v in c["z"]) for c in eres["truth_check"].values())
+            say(f"      against the simulation truth (scoring only): largest |z| {z:.1f}")
+    except (ValueError, FloatingPointError) as exc:
+        eres = {"error": str(exc)}
+        say(f"      replay: {exc}")
+    return {"simulation": s, "info": inf, "summary": summ, "batch": bres, "replay": eres, "output_dir": str(out)}
 
 
-__all__ = ["simulate", "batch", "info", "list_effects", "scenarios", "summarise_recording", "demo",
+__all__ = ["simulate", "batch", "replay", "info", "list_effects", "scenarios", "summarise_recording", "demo",
            "open_recording", "Recording", "SimulationResult"]

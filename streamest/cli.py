@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+
+import numpy as np
 import sys
 import time
 import warnings
@@ -112,6 +114,32 @@ def cmd_batch(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    """streamest replay."""
+    res = api.replay(args.file, args.output, model=args.model, body=args.body,
+                     progress=_progress(not (args.json or args.quiet), "filtering"))
+    if args.json:
+        _print_json(res)
+        return 0
+    print(f"{args.file}: {res['frames']} frames filtered, {res['duplicates_dropped']} duplicates dropped")
+    print("  rejected: " + ", ".join(f"{k} {v}" for k, v in res["rejected"].items()))
+    print("  mean NIS: " + ", ".join(f"{k} {v:.2f}" for k, v in res["nis"].items()))
+    for name, v in res["final"].items():
+        if "value" in v:
+            print(f"  {name:<26} {np.array2string(np.array(v['value']), precision=6)} +- "
+                  f"{np.array2string(np.array(v['sigma']), precision=6)}")
+        else:
+            print(f"  {name:<26} " + ", ".join(f"{k} {e['value']:.3g}+-{e['sigma']:.2g}" for k, e in v.items()))
+    if res["not_yet_observed"]:
+        print(f"  not yet observed (sigma > half its prior): {', '.join(res['not_yet_observed'])}")
+    if "truth_check" in res:
+        worst = max(((k, max(abs(z) for z in v["z"])) for k, v in res["truth_check"].items()), key=lambda kv: kv[1])
+        print(f"  truth check (scoring only): largest |z| {worst[1]:.1f} ({worst[0]})")
+    if args.output:
+        print(f"  estimates in {res['output']}")
+    return 0
+
+
 def cmd_regress(args: argparse.Namespace) -> int:
     """streamest regress."""
     from . import regression
@@ -171,6 +199,15 @@ def build_parser() -> argparse.ArgumentParser:
     bt.add_argument("--json", action="store_true", help="print the results as JSON")
     bt.add_argument("--quiet", action="store_true", help="no progress messages")
     bt.set_defaults(func=cmd_batch)
+
+    rp = sub.add_parser("replay", help="run the streaming EKF over a recording (in progress: no smoother yet)")
+    rp.add_argument("file", help="a recording, FILE.mcap")
+    rp.add_argument("-o", "--output", help="write the estimates as MCAP (topics /estimate/...)")
+    rp.add_argument("--model", help="EKF model file (default: the built-in config/filter.toml)")
+    rp.add_argument("--body", help="body TOML (default: the body the recording carries)")
+    rp.add_argument("--json", action="store_true", help="print the summary as JSON")
+    rp.add_argument("--quiet", action="store_true", help="no progress bar")
+    rp.set_defaults(func=cmd_replay)
 
     rg = sub.add_parser("regress", help="replay the recorded passes in replay/ and compare with their expected results")
     rg.add_argument("cases", nargs="*", help="case names (default: all)")

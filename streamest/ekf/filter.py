@@ -73,7 +73,7 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None):
 @njit(cache=True)
 def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin, q_var, q_boost, boost, boost_gain,
              S, R, G, cm_prior, i_rate, i_tau, i_damp, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
-             Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, decim, out_t, out_x, out_sig, stats):
+             Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, decim, out_t, out_x, out_sig, out_stats, stats):
     """Filter the frames of a span; returns (frames done, samples written, t of the last frame).
 
     accel (N, M) in m/s^2 after Eq. 1, gyro (N, 3) rad/s; *_ok masks (saturated, missing); X_lin
@@ -164,5 +164,8 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             out_x[written] = x
             for i in range(n):
                 out_sig[written, i] = np.sqrt(max(P[i, i], 0.0))
+            for r in range(3):
+                for c in range(stats.shape[1]):
+                    out_stats[written, r, c] = stats[r, c]
             written += 1
     return N, written, t_prev

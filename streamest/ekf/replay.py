@@ -40,7 +40,9 @@ class EkfRun:
     hk_last: np.ndarray | None = None  # [T (M), T_b, HPT, V] of the latest housekeeping sample
     frames: int = 0
     switch_on_s: float = np.nan  # the latest MSS switch-on (accelerometers withheld for SWITCH_ON_S)
-    firings: list = field(default_factory=list)  # (t_s, duration_s) of firings seen so far: their settling spans spans
+    firings: list = field(default_factory=list)
+    trace_stats: list = field(default_factory=list)  # cumulative (3, sensors) counters at each output sample
+    duplicates: int = 0  # frames dropped as duplicated or out of order  # (t_s, duration_s) of firings seen so far: their settling spans spans
 
 
 def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -81,6 +83,15 @@ def run_span(run: EkfRun, tel: Telemetry) -> None:
     """Filter one span of telemetry; the state carries over."""
     body, model, L = run.body, run.model, run.model.layout
     f, hk = tel.frames, tel.housekeeping
+    # Duplicated or out-of-order frames (at or before the last one filtered) are dropped and counted.
+    if len(f):
+        keep = np.ones(len(f), bool)
+        if not np.isnan(run.t_last):
+            keep &= f.t_s > run.t_last + 1e-6
+        keep[1:] &= np.diff(f.t_ns) > 0
+        if not keep.all():
+            run.duplicates += int((~keep).sum())
+            f = f.take(keep)
     if not len(f):
         return
     m = body.n_accel
@@ -163,6 +174,7 @@ def run_span(run: EkfRun, tel: Telemetry) -> None:
     decim = max(1, int(round(body.sample_rate_hz / nb)))  # about one output per second
     n_out = len(t) // decim + 2
     out_t, out_x, out_sig = np.zeros(n_out), np.zeros((n_out, L.n)), np.zeros((n_out, L.n))
+    out_stats = np.zeros((n_out, 3, m + 3))
     if run.stats.shape[1] == 0:
         run.stats = np.zeros((4, m + 3))
     i_lin = L.index(f"accel_term.{terms[0]}") if terms else -1
@@ -173,13 +185,14 @@ def run_span(run: EkfRun, tel: Telemetry) -> None:
         L.index("cm_m"), L.index("accel_bias_m_s2"),
         L.index("accel_scale"), L.index("inertia_ratios"), L.index("inertia_axes_rad"), L.index("gyro_bias_rad_s"),
         p.axes, body.preflight_major_moment_kg_m2, prior_ratios, r_accel, body.gyro.noise_rad_s ** 2 / nb, model.gate_chi2,
-        run.t_last, decim, out_t, out_x, out_sig, run.stats)
+        run.t_last, decim, out_t, out_x, out_sig, out_stats, run.stats)
     if done < 0:
         raise FloatingPointError(f"the EKF state diverged at t = {t[-1 - done]:.2f} s (frame block {-1 - done} of "
                                  f"the span starting at {t[0]:.1f} s); the model file's tuning does not fit this pass")
     run.trace_t.append(out_t[:written])
     run.trace_x.append(out_x[:written])
     run.trace_sig.append(out_sig[:written])
+    run.trace_stats.append(out_stats[:written])
     run.frames += len(f)
 
 
@@ -190,9 +203,13 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
     body = body or rec.body()
     model = load_model(body, model_path)
     run = None
+    end_ns = max((c.end_ns for c in rec.chunks), default=1)
+    start_ns = min((c.start_ns for c in rec.chunks), default=0)
     for span in rec.spans():
         if not len(span.frames):
             continue
+        if progress:
+            progress(min(1.0, (int(span.frames.t_ns[-1]) - start_ns) / max(end_ns - start_ns, 1)))
         if run is None:
             x0, P0 = initial_state(model, body, span.frames.gyro_rad_s[:30].astype(float).mean(axis=0) @ np.linalg.pinv(body.gyro.axes).T)
             run = EkfRun(model, body, x0, P0)

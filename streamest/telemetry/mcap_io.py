@@ -98,7 +98,8 @@ def _decode_merged(kind: str, blob: bytes, first: bytes) -> Series:
     m = MESSAGES[kind]
     try:
         msg = cls.FromString(blob)
-        names = tuple(cls.FromString(first).accel_names) if any(f.width == "names" for f in m.fields) else ()
+        names_field = next((f.name for f in m.fields if f.width == "names"), None)
+        names = tuple(getattr(cls.FromString(first), names_field)) if names_field else ()
     except Exception as exc:  # protobuf raises DecodeError or a RuntimeWarning-like error
         raise RecordingError(f"not a valid {kind} packet ({exc})") from None
     n = len(msg.t_ns)

@@ -2,7 +2,8 @@
 
 Every stream is a *packet* message: a run of consecutive samples, each field a repeated column
 holding `width` values per sample, sample-major (row-major [sample][element]). Width "M" means one
-value per accelerometer, in the order of the packet's `accel_names`. The same table produces the
+value per name of the message's names field (`accel_names` for MSS messages: one per
+accelerometer, in that order; `names` for estimates: one per state element). The same table produces the
 protobuf descriptors embedded in MCAP files and the `.proto` text in docs/ICD.md.
 """
 
@@ -93,7 +94,22 @@ MESSAGES: dict[str, MessageType] = {m.name: m for m in (
         _NAMES)),
 )}
 
-# Topics of a recording and their message types.
+_EST_NAMES = Field("names", "string", "names", "element names, the order of value and sigma")
+MESSAGES.update({m.name: m for m in (
+    MessageType("Estimate", "EKF estimate of one state block with its 1-sigma, one sample per message", (
+        _T_NS,
+        Field("value", "double", "M", "estimate, in the block's unit (see ekf/layout.py)"),
+        Field("sigma", "double", "M", "1-sigma uncertainty, same unit"),
+        _EST_NAMES)),
+    MessageType("Innovations", "EKF innovation statistics per sensor since the previous message", (
+        _T_NS,
+        Field("nis", "double", "M", "mean normalised innovation squared of the accepted updates (1 when consistent)"),
+        Field("accepted", "double", "M", "updates accepted"),
+        Field("rejected", "double", "M", "updates rejected by the gate or withheld (saturation, switch-on, manoeuvre)"),
+        _EST_NAMES)),
+)})
+
+# Topics of a recording and their message types (estimate topics: /estimate/<block>, /estimate/innovations).
 TOPICS: dict[str, str] = {
     "/mss/frames": "MssFrames",
     "/mss/housekeeping": "Housekeeping",

@@ -1,0 +1,104 @@
+"""What a replay produces: the estimate recording (/estimate/<block>, /estimate/innovations at
+about 1 Hz, one sample per message so that Foxglove plots every one), and the summary dictionary
+(final.<state> = {value, sigma}, observability, NIS, counts; truth_check when the recording has
+truth, for scoring only).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..model.inertia import principal_axes
+from ..telemetry.frames import Series
+from ..telemetry.mcap_io import Recording, RecordingWriter
+
+OBSERVED_FRACTION = 0.5  # a state whose sigma is still above this fraction of its prior: "not yet observed"
+
+
+def _blocks(run) -> list[tuple[str, slice, tuple[str, ...]]]:
+    L = run.model.layout
+    return [(b.name, L.slices[b.name], L.names[L.slices[b.name]]) for b in L.blocks]
+
+
+def write_estimates(run, path: str | Path) -> Path:
+    """The estimate recording: one topic per state block and one of innovation statistics."""
+    t = np.concatenate(run.trace_t) if run.trace_t else np.zeros(0)
+    X = np.concatenate(run.trace_x) if run.trace_x else np.zeros((0, run.model.layout.n))
+    SG = np.concatenate(run.trace_sig) if run.trace_sig else np.zeros((0, run.model.layout.n))
+    st = np.concatenate(run.trace_stats) if run.trace_stats else np.zeros((0, 3, 0))
+    t_ns = np.round(t * 1e9).astype(np.int64)
+    sensors = tuple(run.body.accel_names) + tuple(run.body.gyro.names)
+    with RecordingWriter(path) as w:
+        w.add_metadata("streamest.body", run.body.to_dict())
+        w.add_metadata("streamest.ekf", {"model": run.model.source, "names": list(run.model.layout.names)})
+        for name, sl, names in _blocks(run):
+            s = Series("Estimate", {"t_ns": t_ns, "value": X[:, sl], "sigma": SG[:, sl]}, names)
+            w.write_messages(w.packets(f"/estimate/{name}", s, packet_ns=1))
+        if len(st):
+            d = np.diff(np.concatenate([np.zeros((1,) + st.shape[1:]), st]), axis=0)
+            nis = d[:, 2] / np.maximum(d[:, 0], 1)
+            s = Series("Innovations", {"t_ns": t_ns, "nis": nis, "accepted": d[:, 0], "rejected": d[:, 1]}, sensors)
+            w.write_messages(w.packets("/estimate/innovations", s, packet_ns=1))
+    return Path(path)
+
+
+def summary(run, recording: Recording | None = None) -> dict:
+    """Final estimates with 1-sigma, observability, NIS and counts; truth_check if truth is present."""
+    L = run.model.layout
+    x, sig = run.x, np.sqrt(np.maximum(np.diag(run.P), 0.0))
+    final: dict = {}
+    not_observed = []
+    for name, sl, names in _blocks(run):
+        if name in ("accel_bias_m_s2", "accel_scale") or name.startswith("accel_term."):
+            final[name] = {n: {"value": float(x[sl][j]), "sigma": float(sig[sl][j])}
+                           for j, n in enumerate(run.body.accel_names)}
+        elif name == "inertia_ratios":
+            final[name] = {"A_over_C": {"value": float(x[sl][0]), "sigma": float(sig[sl][0])},
+                           "B_over_C": {"value": float(x[sl][1]), "sigma": float(sig[sl][1])}}
+        else:
+            final[name] = {"value": x[sl].tolist(), "sigma": sig[sl].tolist()}
+        ratio = sig[sl] / L.initial_sigma[sl]
+        not_observed += [n for n, r in zip(names, ratio) if r > OBSERVED_FRACTION]
+    sensors = tuple(run.body.accel_names) + tuple(run.body.gyro.names)
+    st = run.stats
+    out = {"frames": run.frames, "duplicates_dropped": run.duplicates,
+           "rejected": dict(zip(sensors, st[1].astype(int).tolist())),
+           "accepted": dict(zip(sensors, st[0].astype(int).tolist())),
+           "nis": dict(zip(sensors, (st[2] / np.maximum(st[0], 1)).tolist())),
+           "final": final, "not_yet_observed": not_observed, "model": run.model.source}
+    if recording is not None and recording.has_truth:
+        out["truth_check"] = truth_check(run, recording)
+    return out
+
+
+def truth_check(run, rec: Recording) -> dict:
+    """Final estimate against the simulation truth: {error, sigma, z} per state (scoring only)."""
+    md = rec.metadata("streamest.simulation") or {}
+    truth = rec.read_truth(start_s=max(run.t_last - 2.0, 0.0))
+    kin, st = truth.get("/truth/kinematics"), truth.get("/truth/state")
+    L, x = run.model.layout, run.x
+    sig = np.sqrt(np.maximum(np.diag(run.P), 0.0))
+    names = run.body.accel_names
+    ref: dict[str, np.ndarray] = {}
+    if kin is not None and len(kin):
+        ref["rate_rad_s"] = kin.rate_rad_s[np.searchsorted(kin.t_s, run.t_last).clip(0, len(kin) - 1)]
+    if st is not None and len(st):
+        ref["cm_m"] = st.cm_m[-1]
+    if "accel_errors" in md:
+        ref["accel_bias_m_s2"] = np.array([md["accel_errors"][n]["bias"] for n in names])
+        ref["accel_scale"] = np.array([md["accel_errors"][n]["scale"] for n in names])
+    if "inertia_kg_m2" in md:
+        p = principal_axes(np.array(md["inertia_kg_m2"]))
+        ref["inertia_ratios"] = p.moments_kg_m2[:2] / run.body.preflight_major_moment_kg_m2
+    if "gyro_bias_rad_s" in md:
+        ref["gyro_bias_rad_s"] = np.array(md["gyro_bias_rad_s"])
+    out = {}
+    for name, value in ref.items():
+        if not L.has(name):
+            continue
+        sl = L.slices[name]
+        e = x[sl] - value
+        out[name] = {"error": e.tolist(), "sigma": sig[sl].tolist(), "z": (e / sig[sl]).tolist()}
+    return out

@@ -1,0 +1,82 @@
+"""The EKF over simulated recordings: consistent against the truth, robust to bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import streamest
+from streamest.telemetry.frames import Series
+from streamest.telemetry.mcap_io import Recording, RecordingWriter
+
+
+@pytest.fixture(scope="module")
+def case1(tmp_path_factory):
+    path = tmp_path_factory.mktemp("ekf") / "case1.mcap"
+    streamest.simulate("case1", path)
+    out = path.with_name("est.mcap")
+    return streamest.replay(path, out), path, out
+
+
+def test_final_state_is_consistent_with_truth(case1):
+    r, _, _ = case1
+    # Every checked state within 3 sigma of the truth: the filter is not confidently wrong.
+    for name, c in r["truth_check"].items():
+        assert np.all(np.abs(c["z"]) < 3.0), (name, c)
+    # NIS of consistent innovations is 1; the 1/3 s means of low-passed noise are nearly independent.
+    for sensor, nis in r["nis"].items():
+        assert 0.7 < nis < 1.3, (sensor, nis)
+    a = r["final"]["inertia_ratios"]["A_over_C"]
+    assert a["sigma"] < 2e-3  # the nutation carries the inertia information
+    # At one spin rate bias, c.m. across the spin and scale are degenerate: the result says so.
+    assert "accel_scale.X3" in r["not_yet_observed"]
+    assert "inertia_ratios.A_over_C" not in r["not_yet_observed"]
+
+
+def test_estimate_recording(case1):
+    r, _, out = case1
+    rec = Recording(out)
+    topics = rec.topics
+    assert "/estimate/rate_rad_s" in topics and "/estimate/innovations" in topics
+    ser, _ = rec.read_series(["/estimate/rate_rad_s"])
+    s = ser["/estimate/rate_rad_s"]
+    assert s.accel_names == ("rate_rad_s[x]", "rate_rad_s[y]", "rate_rad_s[z]")
+    assert len(s) == pytest.approx(4500, abs=3)  # ~1 Hz over 4500 s, one sample per message
+    np.testing.assert_allclose(s.value[-1], r["final"]["rate_rad_s"]["value"], atol=1e-4)
+    json.dumps(r, allow_nan=False)
+
+
+def test_bad_input_is_counted_not_fatal(tmp_path):
+    """Duplicated and out-of-order packets, a housekeeping stream that stops, a gap: no NaN."""
+    path = tmp_path / "steady.mcap"
+    streamest.simulate("steady", path, hours=0.3)
+    rec = Recording(path)
+    tel = rec.read()
+    f, hk = tel.frames, tel.housekeeping
+    bad = tmp_path / "bad.mcap"
+    keep = (f.t_s < 400) | (f.t_s >= 430)  # a 30 s gap
+    with RecordingWriter(bad) as w:
+        w.add_metadata("streamest.body", rec.metadata("streamest.body"))
+        frames = f.take(keep)
+        msgs = w.packets("/mss/frames", frames)
+        msgs += msgs[100:110]  # duplicated packets
+        w.write_messages(msgs)
+        w.write_span({"/mss/housekeeping": hk.take(hk.t_s < 600)}, tel.events)  # housekeeping stops at 600 s
+    r = streamest.replay(bad)
+    assert r["duplicates_dropped"] == 10 * 30
+    assert r["frames"] == int(keep.sum())
+    for v in r["final"].values():
+        vals = [v["value"]] if "value" in v else [e["value"] for e in v.values()]
+        assert np.all(np.isfinite(np.array(vals, float)))
+
+
+def test_cli_replay_json(case1, capsys):
+    from streamest.cli import main
+
+    _, path, _ = case1
+    assert main(["replay", str(path), "--json", "--quiet"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert {"frames", "rejected", "nis", "final", "truth_check"} <= set(d)
+    assert set(d["final"]["inertia_ratios"]) == {"A_over_C", "B_over_C"}
