@@ -63,7 +63,7 @@ def summary(run, recording: Recording | None = None) -> dict:
         not_observed += [n for n, r in zip(names, ratio) if r > OBSERVED_FRACTION]
     sensors = tuple(run.body.accel_names) + tuple(run.body.gyro.names)
     st = run.stats
-    out = {"frames": run.frames, "duplicates_dropped": run.duplicates,
+    out = {"frames": run.frames, "duplicates_dropped": run.duplicates, "passes": run.restarts + 1,
            "rejected": dict(zip(sensors, st[1].astype(int).tolist())),
            "accepted": dict(zip(sensors, st[0].astype(int).tolist())),
            "nis": dict(zip(sensors, (st[2] / np.maximum(st[0], 1)).tolist())),

@@ -42,7 +42,8 @@ class EkfRun:
     switch_on_s: float = np.nan  # the latest MSS switch-on (accelerometers withheld for SWITCH_ON_S)
     firings: list = field(default_factory=list)
     trace_stats: list = field(default_factory=list)  # cumulative (3, sensors) counters at each output sample
-    duplicates: int = 0  # frames dropped as duplicated or out of order  # (t_s, duration_s) of firings seen so far: their settling spans spans
+    duplicates: int = 0  # frames dropped as duplicated or out of order
+    restarts: int = 0  # new passes after long gaps  # (t_s, duration_s) of firings seen so far: their settling spans spans
 
 
 def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -79,8 +80,44 @@ def _regressors(terms: tuple[str, ...], hk_row: np.ndarray, m: int, nominal_V: f
 NOMINAL_BUS_V = 28.0
 
 
+def restart(run: EkfRun, gyro_mean_rad_s: np.ndarray) -> None:
+    """A new pass after a long gap: the motion starts afresh, the calibration carries over.
+
+    The rate is taken from the gyros (less the estimated bias) with its prior uncertainty and no
+    correlation with the rest; the torque likewise; the c.m. is loosened as after a manoeuvre.
+    The filter does not predict through the gap.
+    """
+    L, model = run.model.layout, run.model
+    G = np.linalg.pinv(run.body.gyro.axes)
+    bias = run.x[L.slices["gyro_bias_rad_s"]] if L.has("gyro_bias_rad_s") else np.zeros(3)
+    for name in ("rate_rad_s", "torque_N_m"):
+        if not L.has(name):
+            continue
+        sl = L.slices[name]
+        run.P[sl, :] = 0.0
+        run.P[:, sl] = 0.0
+        run.P[sl, sl] = np.diag(L.initial_sigma[sl] ** 2)
+        run.x[sl] = (gyro_mean_rad_s - bias) @ G.T if name == "rate_rad_s" else 0.0
+    if L.has("cm_m"):
+        sl = L.slices["cm_m"]
+        run.P[sl, sl] += np.eye(3) * model.manoeuvre_cm_density ** 2 * model.settle_s
+    run.t_last = np.nan
+    run.restarts += 1
+
+
 def run_span(run: EkfRun, tel: Telemetry) -> None:
-    """Filter one span of telemetry; the state carries over."""
+    """Filter one span of telemetry; the state carries over (a long gap inside starts a new pass)."""
+    t_all = tel.frames.t_ns
+    cuts = np.flatnonzero(np.diff(t_all) > RESTART_GAP_S * 1e9) + 1 if len(t_all) > 1 else []
+    if len(cuts):
+        edges = [int(t_all[0])] + [int(t_all[i]) for i in cuts] + [int(t_all[-1]) + 1]
+        for a, b in zip(edges[:-1], edges[1:]):
+            _run_piece(run, tel.between(a, b))
+    else:
+        _run_piece(run, tel)
+
+
+def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     body, model, L = run.body, run.model, run.model.layout
     f, hk = tel.frames, tel.housekeeping
     # Duplicated or out-of-order frames (at or before the last one filtered) are dropped and counted.
@@ -117,6 +154,8 @@ def run_span(run: EkfRun, tel: Telemetry) -> None:
     ons = [e.t_s for e in tel.events if e.kind == "mss_on"]
     if np.isnan(run.t_last) or (len(t) and t[0] - run.t_last > RESTART_GAP_S):
         ons.append(float(t[0]))
+    if not np.isnan(run.t_last) and t[0] - run.t_last > RESTART_GAP_S:
+        restart(run, f.gyro_rad_s[: int(body.sample_rate_hz)].astype(float).mean(axis=0))
     for t_on in ons:
         run.switch_on_s = max(t_on, run.switch_on_s) if not np.isnan(run.switch_on_s) else t_on
     if not np.isnan(run.switch_on_s):

@@ -1,0 +1,106 @@
+"""Benchmark: the EKF replay of `mission` (~2.8 M frames) from MCAP to final estimates on one
+core, and a plain filterpy ExtendedKalmanFilter loop with the same models over the first blocks
+of the same data, for the ratio. Targets (issue 4): >= 10,000x real time (floor 1,000x),
+peak memory <= 500 MB.
+Run:  python benchmarks/bench_replay.py [--recording FILE.mcap]
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import streamest
+from streamest.ekf import models
+from streamest.ekf.replay import initial_state, replay
+from streamest.model.inertia import principal_axes
+from streamest.telemetry.mcap_io import Recording
+
+
+def filterpy_loop(path: Path, blocks: int) -> float:
+    """Seconds per 1/3 s block for filterpy's EKF with the same process and measurement models."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    rec = Recording(path)
+    body = rec.body()
+    from streamest.ekf.layout import load_model
+
+    model = load_model(body)
+    L = model.layout
+    tel = rec.read(600, 600 + blocks / 3 + 1)
+    f = tel.frames
+    nb = model.average_frames
+    a = f.accel_counts[: blocks * nb] * body.stack("counts_to_m_s2")
+    a = a.reshape(blocks, nb, -1).mean(axis=1)
+    g = f.gyro_rad_s[: blocks * nb].astype(float).reshape(blocks, nb, 3).mean(axis=1)
+    x0, P0 = initial_state(model, body, g[0])
+    p = principal_axes(body.preflight_inertia_kg_m2)
+    pr = p.moments_kg_m2[:2] / body.preflight_major_moment_kg_m2
+    idx = tuple(L.index(b) for b in ("rate_rad_s", "torque_N_m", "nutation_damping_per_s", "inertia_ratios",
+                                     "inertia_axes_rad"))
+    C, Q0 = body.preflight_major_moment_kg_m2, p.axes
+    S, R = body.stack("direction"), body.stack("position_m")
+    ii = [L.index(b) for b in ("rate_rad_s", "cm_m", "accel_bias_m_s2", "accel_scale")]
+    n, dt = L.n, nb / body.sample_rate_hz
+
+    class Ekf(ExtendedKalmanFilter):
+        def predict_x(self, u=0):
+            out = np.empty(n)
+            models.propagate(self.x, dt, *idx, Q0, C, pr, out)
+            self.x = out
+
+    ekf = Ekf(dim_x=n, dim_z=1)
+    ekf.x, ekf.P, ekf.Q = x0.copy(), P0.copy(), np.diag(L.process_noise_density ** 2 * dt)
+    A = np.empty((3, n))
+    t0 = time.perf_counter()
+    for b in range(blocks):
+        models.rate_dot_jacobian(ekf.x, *idx, Q0, C, pr, A)
+        F = np.eye(n)
+        F[0:3] += A * dt
+        ekf.F = F
+        ekf.predict()
+        for k in range(body.n_accel):
+            def hx(xx, k=k):
+                wd, AA, h = np.empty(3), np.empty((3, n)), np.empty(n)
+                models.rate_dot(xx, *idx, Q0, C, pr, wd)
+                models.rate_dot_jacobian(xx, *idx, Q0, C, pr, AA)
+                return models.accel_measurement(xx, k, S, R, body.cm_predicted_m, *ii, wd, AA, h), h
+            ekf.update(np.array([a[b, k]]), lambda xx: hx(xx)[1][None, :], lambda xx: np.array([hx(xx)[0]]),
+                       R=1e-9)
+    return (time.perf_counter() - t0) / blocks
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--recording")
+    args = ap.parse_args()
+    if args.recording:
+        path = Path(args.recording)
+    else:
+        path = Path(tempfile.mkdtemp(prefix="streamest-bench-replay-")) / "mission.mcap"
+        streamest.simulate("mission", path)
+    streamest.replay(streamest.simulate("steady", path.with_name("warm.mcap"), hours=0.05).path)  # compile
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    t0 = time.perf_counter()
+    r = streamest.replay(path)
+    wall = time.perf_counter() - t0
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    telemetry_s = r["frames"] / 30.0
+    print(f"EKF replay of {path.name}: {r['frames']} frames ({telemetry_s / 3600:.2f} h) in {wall:.1f} s -> "
+          f"{telemetry_s / wall:.0f}x real time; peak memory {rss:.0f} MB (before {rss0:.0f} MB)")
+    per_block = wall / (r["frames"] / 10)
+    fp = filterpy_loop(path, 300)
+    print(f"per 1/3 s block: streamest {per_block * 1e6:.1f} us, filterpy loop (accelerometer updates only, "
+          f"same models) {fp * 1e6:.0f} us -> {fp / per_block:.0f}x")
+    if "truth_check" in r:
+        worst = {k: round(max(abs(z) for z in v["z"]), 1) for k, v in r["truth_check"].items()}
+        print(f"final |z| against the truth: {worst}")
+
+
+if __name__ == "__main__":
+    main()
