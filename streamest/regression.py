@@ -40,9 +40,29 @@ def _load_case(case: Path) -> dict:
         spec = tomllib.loads((case / "case.toml").read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{case / 'case.toml'}: {exc}") from None
-    if spec.get("kind") != "batch":
-        raise ConfigError(f"{case / 'case.toml'}: kind: only \"batch\" cases exist so far, got {spec.get('kind')!r}")
+    if spec.get("kind") not in ("batch", "ekf"):
+        raise ConfigError(f"{case / 'case.toml'}: kind: \"batch\" or \"ekf\", got {spec.get('kind')!r}")
     return spec
+
+
+def _run_ekf(case: Path, spec: dict) -> dict:
+    """The EKF's summary and its estimate trace every `trace_every_s` seconds."""
+    from .ekf.output import summary
+    from .ekf.replay import replay
+    from .report.batch_report import json_safe
+
+    (rec_name,) = spec["recordings"]
+    run = replay(case / rec_name)
+    res = summary(run)
+    res.pop("model", None)
+    t = np.concatenate(run.trace_t)
+    X = np.concatenate(run.trace_x)
+    S = np.concatenate(run.trace_sig)
+    every = float(spec.get("trace_every_s", 10.0))
+    pick = np.flatnonzero(np.diff(np.floor(t / every), prepend=-1) > 0)
+    res["trace"] = {"t_s": t[pick].tolist(), "names": list(run.model.layout.names),
+                    "value": X[pick].tolist(), "sigma": S[pick].tolist()}
+    return json.loads(json.dumps(json_safe(res)))
 
 
 def run_case(case: Path) -> dict:
@@ -50,6 +70,8 @@ def run_case(case: Path) -> dict:
     from .api import batch
 
     spec = _load_case(case)
+    if spec["kind"] == "ekf":
+        return _run_ekf(case, spec)
     res = batch([case / r for r in spec["recordings"]])
     res.pop("sources", None)  # paths differ between checkouts
     for p in res.get("preprocessing", []):
