@@ -72,6 +72,7 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None):
 
 @njit(cache=True)
 def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin, q_var, q_boost, boost, boost_gain,
+             freeze,
              S, R, G, cm_prior, i_rate, i_tau, i_damp, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
              Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, decim, out_t, out_x, out_sig, out_stats, stats):
     """Filter the frames of a span; returns (frames done, samples written, t of the last frame).
@@ -118,7 +119,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             # Through a manoeuvre the gyros move only the states of boost_gain (rate, torque): the
             # liquid's transient must not teach the filter its inertia or the gyro bias.
             ok, nis = update_scalar(x, P, h, zp, gyro[f, a], r_gyro, gate if stats[3, k] < MAX_REJECTED else 1e300,
-                                    boost_gain if boost[f] > 0 else None)
+                                    boost_gain if (boost[f] > 0 or freeze[f] > 0) else None)
             if ok:
                 stats[0, k] += 1
                 stats[2, k] += nis

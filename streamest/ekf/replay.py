@@ -158,8 +158,10 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
         restart(run, f.gyro_rad_s[: int(body.sample_rate_hz)].astype(float).mean(axis=0))
     for t_on in ons:
         run.switch_on_s = max(t_on, run.switch_on_s) if not np.isnan(run.switch_on_s) else t_on
+    switching_on = np.zeros(len(t), bool)
     if not np.isnan(run.switch_on_s):
-        a_ok &= ~((t >= run.switch_on_s) & (t < run.switch_on_s + SWITCH_ON_S))[:, None]
+        switching_on = (t >= run.switch_on_s) & (t < run.switch_on_s + SWITCH_ON_S)
+        a_ok &= ~switching_on[:, None]
     # The 3 Hz low-pass delays the accelerometers by ~0.07 s (2 frames): pair each gyro frame with
     # the accelerometer frame that many samples later (the span's last ones wait for the next span).
     a0 = body.accelerometers[0]
@@ -183,6 +185,7 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     g_ok = cnt_g >= max(1, nb // 2)
     t = np.add.reduceat(t, starts) / (ends - starts)
     rows = rows[starts]
+    freeze = switching_on[starts].astype(float)
     run.firings += [(e.t_s, e.duration_s) for e in tel.events if e.kind == "thruster"]
     run.firings = [(te, de) for te, de in run.firings if te + de + model.settle_s > t[0] - 1.0]
     ev_t = np.array([te for te, _ in run.firings])
@@ -202,6 +205,8 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
         q_boost[L.slices["torque_N_m"]] = model.manoeuvre_torque_density ** 2
     if L.has("cm_m"):
         q_boost[L.slices["cm_m"]] = model.manoeuvre_cm_density ** 2
+    # Without the accelerometers (manoeuvres, switch-on) the gyros alone cannot tell the inertia
+    # along the curve of equal nutation frequency: there they move only rate and torque.
     boost_gain = np.zeros(L.n)
     boost_gain[L.slices["rate_rad_s"]] = 1.0
     if L.has("torque_N_m"):
@@ -219,7 +224,7 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     i_lin = L.index(f"accel_term.{terms[0]}") if terms else -1
     done, written, run.t_last = kf.run_span(
         run.x, run.P, t, nb / body.sample_rate_hz, np.ascontiguousarray(a), a_ok, g, g_ok, np.ascontiguousarray(X),
-        i_lin, q_var, q_boost, boost, boost_gain, body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
+        i_lin, q_var, q_boost, boost, boost_gain, freeze, body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
         body.cm_predicted_m, L.index("rate_rad_s"), L.index("torque_N_m"), L.index("nutation_damping_per_s"),
         L.index("cm_m"), L.index("accel_bias_m_s2"),
         L.index("accel_scale"), L.index("inertia_ratios"), L.index("inertia_axes_rad"), L.index("gyro_bias_rad_s"),
