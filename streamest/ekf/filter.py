@@ -71,6 +71,18 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None):
 
 
 @njit(cache=True)
+def _count(stats, k, ok, nis):
+    """Book one update of sensor k: accepted (with its NIS) or rejected, and the rejection run."""
+    if ok:
+        stats[0, k] += 1
+        stats[2, k] += nis
+        stats[3, k] = 0
+    else:
+        stats[1, k] += 1
+        stats[3, k] += 1
+
+
+@njit(cache=True)
 def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin, q_var, q_boost, boost, boost_gain,
              freeze,
              S, R, G, cm_prior, i_rate, i_tau, i_damp, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
@@ -120,13 +132,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             # liquid's transient must not teach the filter its inertia or the gyro bias.
             ok, nis = update_scalar(x, P, h, zp, gyro[f, a], r_gyro, gate if stats[3, k] < MAX_REJECTED else 1e300,
                                     boost_gain if (boost[f] > 0 or freeze[f] > 0) else None)
-            if ok:
-                stats[0, k] += 1
-                stats[2, k] += nis
-                stats[3, k] = 0
-            else:
-                stats[1, k] += 1
-                stats[3, k] += 1
+            _count(stats, k, ok, nis)
         models.rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, wd)
         models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A)
         for k in range(M):
@@ -141,13 +147,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
                     zp += x[j] * X_lin[f, k, term]
             ok, nis = update_scalar(x, P, h, zp, accel[f, k], r_accel[k],
                                     gate if stats[3, k] < MAX_REJECTED else 1e300)
-            if ok:
-                stats[0, k] += 1
-                stats[2, k] += nis
-                stats[3, k] = 0
-            else:
-                stats[1, k] += 1
-                stats[3, k] += 1
+            _count(stats, k, ok, nis)
         finite = True
         for i in range(n):
             if not np.isfinite(x[i]):

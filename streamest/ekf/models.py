@@ -73,9 +73,8 @@ def _params(x, i_ratio, i_axes, prior_ratios, ratios, theta):
 
 
 @njit(cache=True)
-def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, out):
-    """Omega' of the state x: Euler's equations with the external torque and the liquid's
-    nutation damping -k Q diag(A, B, 0) Q^T Omega (as the simulator models it)."""
+def state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios):
+    """J, J^-1 and M of the state x (its inertia parameters, or the prior where not estimated)."""
     ratios = np.empty(2)
     theta = np.empty(3)
     _params(x, i_ratio, i_axes, prior_ratios, ratios, theta)
@@ -83,6 +82,14 @@ def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, out
     Ji = np.empty((3, 3))
     M = np.empty((3, 3))
     inertia(Q0, C, ratios, theta, J, Ji, M)
+    return J, Ji, M
+
+
+@njit(cache=True)
+def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, out):
+    """Omega' of the state x: Euler's equations with the external torque and the liquid's
+    nutation damping -k Q diag(A, B, 0) Q^T Omega (as the simulator models it)."""
+    J, Ji, M = state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios)
     tau = np.zeros(3)
     if i_tau >= 0:
         tau[:] = x[i_tau:i_tau + 3]
@@ -100,13 +107,7 @@ def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ra
     for i in range(3):
         for j in range(n):
             A[i, j] = 0.0
-    ratios = np.empty(2)
-    theta = np.empty(3)
-    _params(x, i_ratio, i_axes, prior_ratios, ratios, theta)
-    J = np.empty((3, 3))
-    Ji = np.empty((3, 3))
-    M = np.empty((3, 3))
-    inertia(Q0, C, ratios, theta, J, Ji, M)
+    J, Ji, M = state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios)
     w = x[i_rate:i_rate + 3]
     L = J @ w
     Wx = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
