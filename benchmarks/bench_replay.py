@@ -17,7 +17,7 @@ import numpy as np
 
 import streamest
 from streamest.ekf import models
-from streamest.ekf.replay import initial_state, replay
+from streamest.ekf.replay import initial_state
 from streamest.model.inertia import principal_axes
 from streamest.telemetry.mcap_io import Recording
 

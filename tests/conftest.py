@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 import streamest
@@ -34,7 +33,3 @@ def pass_recording(tmp_path_factory):
     path = tmp_path_factory.mktemp("rec") / "pass.mcap"
     streamest.simulate("pass", path, hours=5100 / 3600)
     return path
-
-
-def rms(x) -> float:
-    return float(np.sqrt(np.mean(np.square(x))))

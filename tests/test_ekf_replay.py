@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 import streamest
-from streamest.telemetry.frames import Series
 from streamest.telemetry.mcap_io import Recording, RecordingWriter
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import warnings
 
 import numpy as np
 import pytest
@@ -13,7 +12,6 @@ from streamest.interval_method import cm_rate, inertia
 from streamest.interval_method.euler_fit import RateFit, fit_interval
 from streamest.model import analytic
 from streamest.model.inertia import principal_axes
-from streamest.telemetry.frames import Series
 from streamest.telemetry.mcap_io import Recording, RecordingWriter
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import shutil
-import warnings
 
 import numpy as np
 import pytest
@@ -107,7 +106,7 @@ def test_truncated_recording_recovers_every_complete_chunk(tmp_path, pass_record
         assert_series_equal(full.frames.take(slice(0, len(part.frames))), part.frames)
         assert rec.body().accel_names == NAMES  # metadata written at the start survives
         note = rec.recovery_note()
-        assert f"data up to t = " in note
+        assert "data up to t = " in note
 
 
 def test_killed_writer_loses_at_most_the_chunk_in_progress(tmp_path):

@@ -13,7 +13,6 @@ from streamest.sim.simulator import Simulator
 from streamest.sim.world import load_world
 from streamest.telemetry.mcap_io import Recording
 
-from conftest import rms
 
 
 def test_same_seed_same_data_whatever_the_chunking(tmp_path):

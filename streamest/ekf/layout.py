@@ -14,7 +14,7 @@ import numpy as np
 
 from ..config.body import Body
 from ..config.builtin import builtin_path
-from ..config.tables import ConfigError, Table
+from ..config.tables import Table
 
 
 @dataclass(frozen=True)

@@ -15,8 +15,10 @@ import numpy as np
 
 from ..config.body import Body
 from ..model import effects as fx
+from ..model import error_model
 from ..model.inertia import principal_axes
-from ..model.sensor_output import counts_to_output, lowpass_group_delay_s, lowpass_noise_gain
+from ..model.sensor_output import lowpass_group_delay_s, lowpass_noise_gain
+from ..preprocess import convert
 from ..telemetry.frames import Telemetry
 from ..telemetry.mcap_io import Recording
 from ..preprocess.pipeline import RESTART_GAP_S, SWITCH_ON_S
@@ -40,10 +42,10 @@ class EkfRun:
     hk_last: np.ndarray | None = None  # [T (M), T_b, HPT, V] of the latest housekeeping sample
     frames: int = 0
     switch_on_s: float = np.nan  # the latest MSS switch-on (accelerometers withheld for SWITCH_ON_S)
-    firings: list = field(default_factory=list)
+    firings: list = field(default_factory=list)  # (t_s, duration_s) of firings whose settling is not over
     trace_stats: list = field(default_factory=list)  # cumulative (3, sensors) counters at each output sample
     duplicates: int = 0  # frames dropped as duplicated or out of order
-    restarts: int = 0  # new passes after long gaps  # (t_s, duration_s) of firings seen so far: their settling spans spans
+    restarts: int = 0  # new passes after long gaps
 
 
 def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -59,25 +61,29 @@ def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) 
     return x, np.diag(L.initial_sigma ** 2)
 
 
-def _regressors(terms: tuple[str, ...], hk_row: np.ndarray, m: int, nominal_V: float) -> np.ndarray:
-    """(M, K) regressors of the linear terms from one housekeeping sample [T (M), T_b, HPT, V]."""
-    T, Tb, hpt, V = hk_row[:m], hk_row[m], hk_row[m + 1], hk_row[m + 2]
+def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int) -> np.ndarray:
+    """(N, M, K) regressors of the linear terms from housekeeping rows [T (M), T_b, HPT, V] (N, M + 3).
+
+    Eq. 20's terms come from model.error_model, effects from their registry entry: one definition each.
+    """
+    T, Tb, hpt, V = rows[:, :m], rows[:, m], rows[:, m + 1], rows[:, m + 2]
+    eq20 = error_model.regressors(T, Tb[:, None], hpt[:, None], np.zeros_like(T))
+    ctx = fx.EffectContext(accel_nominal_m_s2=np.zeros_like(T), accel_temperature_degC=T,
+                           box_temperature_degC=Tb, hpt_bar=hpt, bus_voltage_V=V,
+                           bus_voltage_nominal_V=NOMINAL_BUS_V)
     cols = []
     for term in terms:
-        if term == "temperature":
-            cols.append(T)
-        elif term == "box_temperature":
-            cols.append(np.full(m, Tb))
-        elif term == "hpt":
-            cols.append(np.full(m, hpt))
-        elif term == "accel_bias_bus_voltage":
-            cols.append(np.full(m, V - nominal_V))
+        if term in error_model.TERM_KEYS:
+            cols.append(eq20[..., error_model.TERM_KEYS.index(term)])
         else:
-            raise ValueError(f"the EKF cannot compute the regressor of {term!r} from telemetry yet")
-    return np.stack(cols, axis=1) if cols else np.zeros((m, 0))
+            try:
+                cols.append(np.broadcast_to(fx.get(term).regressor(ctx), T.shape))
+            except AttributeError as exc:
+                raise ValueError(f"the EKF cannot compute the regressor of effect {term!r} from telemetry: {exc}") from None
+    return np.stack(cols, axis=2) if cols else np.zeros(T.shape + (0,))
 
 
-NOMINAL_BUS_V = 28.0
+NOMINAL_BUS_V = 28.0  # the bus-voltage effect's reference, V (its regressor is V - nominal)
 
 
 def restart(run: EkfRun, gyro_mean_rad_s: np.ndarray) -> None:
@@ -139,15 +145,13 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     idx = np.searchsorted(hk.t_ns, f.t_ns, side="right") - 1 if len(hk) else np.full(len(t), -1)
     if run.hk_last is None and len(hk_rows):
         run.hk_last = hk_rows[0]
-    rows = np.empty((len(t), m + 3))
-    for i in range(len(t)):
-        if idx[i] >= 0:
-            run.hk_last = hk_rows[idx[i]]
-        rows[i] = run.hk_last if run.hk_last is not None else np.concatenate(
-            [body.stack("t_ref_degC"), [20.0, 0.0, NOMINAL_BUS_V]])
+    default = run.hk_last if run.hk_last is not None else np.concatenate(
+        [body.stack("t_ref_degC"), [20.0, 0.0, NOMINAL_BUS_V]])
+    rows = np.where((idx >= 0)[:, None], hk_rows[np.maximum(idx, 0)] if len(hk_rows) else default, default)
+    if len(hk_rows) and idx[-1] >= 0:
+        run.hk_last = hk_rows[idx[-1]]
     T = rows[:, :m]
-    a = counts_to_output(f.accel_counts, T, body.stack("counts_to_m_s2"), body.stack("bias_poly_m_s2"),
-                         body.stack("scale_poly"), body.stack("t_ref_degC"))
+    a = convert.to_m_s2(f.accel_counts, T, body)
     limit = np.array([x.counts_limit for x in body.accelerometers])
     a_ok = np.abs(f.accel_counts) < limit[None, :]
     # The switch-on heating transient is not in the model: no accelerometer updates during it.
@@ -191,7 +195,7 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     ev_t = np.array([te for te, _ in run.firings])
     ev_d = np.array([de for _, de in run.firings])
     terms = L.accel_terms
-    X = np.stack([_regressors(terms, r, m, NOMINAL_BUS_V) for r in rows]) if terms else np.zeros((len(t), m, 0))
+    X = _regressors(terms, rows, m)
     boost = np.zeros(len(t))
     for te, de in zip(ev_t, ev_d):
         boost[(t >= te - 1.0) & (t < te + de + model.settle_s)] = 1.0
