@@ -14,6 +14,7 @@ import numpy as np
 from scipy.stats import chi2
 
 import streamest
+from streamest.ekf.output import OBSERVED_FRACTION
 from streamest.ekf.replay import replay
 from streamest.model.inertia import principal_axes
 from streamest.telemetry.mcap_io import Recording
@@ -21,8 +22,9 @@ from streamest.telemetry.mcap_io import Recording
 CHECKED = ("rate_rad_s", "cm_m", "accel_bias_m_s2", "accel_scale", "inertia_ratios", "gyro_bias_rad_s")
 
 
-def nees(path: Path) -> tuple[float, int, np.ndarray]:
-    """NEES of the checked states at the end of the recording, their count, and the mean NIS per sensor."""
+def nees(path: Path) -> tuple[float, int, np.ndarray, float, int]:
+    """NEES of the checked states at the end of the recording, their count, the mean NIS per
+    sensor, and the NEES and count over the checked states the filter reports as observed."""
     run = replay(path)
     rec = Recording(path)
     md = rec.metadata("streamest.simulation")
@@ -40,7 +42,13 @@ def nees(path: Path) -> tuple[float, int, np.ndarray]:
     idx = np.concatenate([np.arange(L.n)[L.slices[k]] for k in CHECKED if L.has(k)])
     e = np.concatenate([run.x[L.slices[k]] - truth[k] for k in CHECKED if L.has(k)])
     P = run.P[np.ix_(idx, idx)]
-    return float(e @ np.linalg.solve(P, e)), len(e), run.stats[2] / np.maximum(run.stats[0], 1)
+    # The simulated errors are the world's fixed values, not draws from the filter's prior, so in
+    # the directions the prior still holds (reported "not yet observed") the error is not a chi2
+    # variate; the observed states are where consistency is testable.
+    obs = np.sqrt(np.diag(P)) < OBSERVED_FRACTION * L.initial_sigma[idx]
+    Po = P[np.ix_(obs, obs)]
+    return (float(e @ np.linalg.solve(P, e)), len(e), run.stats[2] / np.maximum(run.stats[0], 1),
+            float(e[obs] @ np.linalg.solve(Po, e[obs])), int(obs.sum()))
 
 
 def main() -> None:
@@ -50,13 +58,14 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20)
     args = ap.parse_args()
     out = Path(tempfile.mkdtemp(prefix="streamest-mc-"))
-    values, nis_all = [], []
+    values, nis_all, obs_values = [], [], []
     dim = 0
     for seed in range(1, args.seeds + 1):
         path = out / f"{args.scenario}_{seed}.mcap"
         streamest.simulate(args.scenario, path, hours=args.hours, seed=seed)
-        v, dim, nis = nees(path)
+        v, dim, nis, vo, do = nees(path)
         values.append(v)
+        obs_values.append((vo, do))
         nis_all.append(nis)
         path.unlink()
     lo, hi = chi2.ppf([0.025, 0.975], dim)
@@ -66,6 +75,11 @@ def main() -> None:
     print("  NEES per seed: " + " ".join(f"{v:.1f}" for v in values))
     print(f"  inside the bounds: {inside} of {args.seeds} (target >= 18 of 20); mean NEES {np.mean(values):.1f} "
           f"(expected {dim})")
+    inside_o = sum(chi2.ppf(0.025, d) <= v <= chi2.ppf(0.975, d) for v, d in obs_values)
+    print("  over the observed states only (sigma < half the prior): NEES/dof per seed "
+          + " ".join(f"{v:.1f}/{d}" for v, d in obs_values))
+    print(f"  inside their 95 % bounds: {inside_o} of {args.seeds}; mean NEES/dof "
+          f"{np.mean([v / d for v, d in obs_values]):.2f}")
     print(f"  mean NIS per sensor over seeds: {np.round(np.mean(nis_all, axis=0), 2)}")
 
 

@@ -1,14 +1,18 @@
 """Benchmark: the EKF replay of `mission` (~2.8 M frames) from MCAP to final estimates on one
 core, and a plain filterpy ExtendedKalmanFilter loop with the same models over the first blocks
-of the same data, for the ratio. Targets (issue 4): >= 10,000x real time (floor 1,000x),
-peak memory <= 500 MB.
+of the same data, for the ratio; then, in a child process (for its own peak memory), the same
+replay with the RTS smoother. Targets (issue 4): >= 10,000x real time (floor 1,000x), peak
+memory <= 500 MB, <= 2 GB with --smooth.
 Run:  python benchmarks/bench_replay.py [--recording FILE.mcap]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import resource
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -100,6 +104,14 @@ def main() -> None:
     if "truth_check" in r:
         worst = {k: round(max(abs(z) for z in v["z"]), 1) for k, v in r["truth_check"].items()}
         print(f"final |z| against the truth: {worst}")
+    child = ("import json, resource, sys, time, streamest\n"
+             "t0 = time.perf_counter(); r = streamest.replay(sys.argv[1], smooth=True)\n"
+             "print(json.dumps({'wall': time.perf_counter() - t0, 'samples': r['smoothed']['samples'],"
+             " 'rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))")
+    out = subprocess.run([sys.executable, "-c", child, str(path)], check=True, capture_output=True, text=True)
+    sm = json.loads(out.stdout.strip().splitlines()[-1])
+    print(f"with --smooth: {sm['wall']:.1f} s ({telemetry_s / sm['wall']:.0f}x real time), {sm['samples']} smoothed "
+          f"samples, peak memory {sm['rss_mb']:.0f} MB")
 
 
 if __name__ == "__main__":

@@ -84,17 +84,19 @@ def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path 
 
 
 def replay(recording: str | Path, output: str | Path | None = None, *, model: str | Path | None = None,
-           body: str | Path | None = None, progress: Callable[[float], None] | None = None) -> dict:
+           body: str | Path | None = None, smooth: bool = False,
+           progress: Callable[[float], None] | None = None) -> dict:
     """Run the streaming EKF causally over a recording; write the /estimate/ recording when output is given.
 
-    Returns frames, rejected, nis, final.<state> = {value, sigma}, not_yet_observed, and
-    truth_check.<state> = {error, sigma, z} when the recording carries simulation truth.
+    Returns frames, rejected, withheld, nis, final.<state> = {value, sigma}, not_yet_observed, and
+    truth_check.<state> = {error, sigma, z} when the recording carries simulation truth. smooth=True
+    adds the RTS smoother (topics /smoothed/<block>, and "smoothed" in the result).
     """
     from .ekf.output import summary, write_estimates
     from .ekf.replay import replay as _replay
     from .report.batch_report import json_safe
 
-    run = _replay(recording, model, load_body(body) if body is not None else None, progress=progress)
+    run = _replay(recording, model, load_body(body) if body is not None else None, progress=progress, smooth=smooth)
     result = summary(run, Recording(recording))
     if output is not None:
         result["output"] = str(write_estimates(run, output))
@@ -130,9 +132,9 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
     except ValueError as exc:  # e.g. --hours too short for one near-steady interval
         bres = {"error": str(exc)}
         say(f"      batch: {exc}")
-    say(f"[4/4] streaming EKF (in progress: no smoother yet) -> {out / 'estimates.mcap'}")
+    say(f"[4/4] streaming EKF and RTS smoother -> {out / 'estimates.mcap'}")
     try:
-        eres = replay(path, out / "estimates.mcap")
+        eres = replay(path, out / "estimates.mcap", smooth=True)
         f = eres["final"]
         ir = f.get("inertia_ratios", {})
         say(f"      {eres['frames']} frames; A/C = {ir['A_over_C']['value']:.4f} +- {ir['A_over_C']['sigma']:.4f}, "
@@ -141,6 +143,11 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
         if "truth_check" in eres:
             z = max(max(abs(v) for v in c["z"]) for c in eres["truth_check"].values())
             say(f"      against the simulation truth (scoring only): largest |z| {z:.1f}")
+            tc = eres.get("smoothed", {}).get("truth_check", {})
+            if tc:
+                say("      rate rms error over the pass: filtered "
+                    f"{max(tc['filtered']['rate_rms_error_rad_s']):.1e}, smoothed "
+                    f"{max(tc['smoothed']['rate_rms_error_rad_s']):.1e} rad/s")
     except (ValueError, FloatingPointError) as exc:
         eres = {"error": str(exc)}
         say(f"      replay: {exc}")

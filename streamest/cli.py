@@ -116,13 +116,14 @@ def cmd_batch(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     """streamest replay."""
-    res = api.replay(args.file, args.output, model=args.model, body=args.body,
+    res = api.replay(args.file, args.output, model=args.model, body=args.body, smooth=args.smooth,
                      progress=_progress(not (args.json or args.quiet), "filtering"))
     if args.json:
         _print_json(res)
         return 0
     print(f"{args.file}: {res['frames']} frames filtered, {res['duplicates_dropped']} duplicates dropped")
-    print("  rejected: " + ", ".join(f"{k} {v}" for k, v in res["rejected"].items()))
+    print("  rejected by the gate: " + ", ".join(f"{k} {v}" for k, v in res["rejected"].items()))
+    print("  withheld (saturated, switch-on, manoeuvres): " + ", ".join(f"{k} {v}" for k, v in res["withheld"].items()))
     print("  mean NIS: " + ", ".join(f"{k} {v:.2f}" for k, v in res["nis"].items()))
     for name, v in res["final"].items():
         if "value" in v:
@@ -135,6 +136,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if "truth_check" in res:
         worst = max(((k, max(abs(z) for z in v["z"])) for k, v in res["truth_check"].items()), key=lambda kv: kv[1])
         print(f"  truth check (scoring only): largest |z| {worst[1]:.1f} ({worst[0]})")
+    if "smoothed" in res:
+        print(f"  smoothed: {res['smoothed']['samples']} samples (topics /smoothed/...)")
+        tc = res["smoothed"].get("truth_check", {})
+        for key, v in tc.items():
+            print(f"    {key:<9} rate rms error " + " ".join(f"{e:.2e}" for e in v['rate_rms_error_rad_s']) + " rad/s, "
+                  f"rms z {np.array2string(np.array(v['rate_rms_z']), precision=2)}")
     if args.output:
         print(f"  estimates in {res['output']}")
     return 0
@@ -200,12 +207,13 @@ def build_parser() -> argparse.ArgumentParser:
     bt.add_argument("--quiet", action="store_true", help="no progress messages")
     bt.set_defaults(func=cmd_batch)
 
-    rp = sub.add_parser("replay", help="run the streaming EKF over a recording (in progress: no smoother yet)")
+    rp = sub.add_parser("replay", help="run the streaming EKF over a recording (and the RTS smoother with --smooth)")
     rp.add_argument("file", help="a recording, FILE.mcap")
     rp.add_argument("-o", "--output", help="write the estimates as MCAP (topics /estimate/...)")
     rp.add_argument("--model", help="EKF model file (default: the built-in config/filter.toml)")
     rp.add_argument("--body", help="body TOML (default: the body the recording carries)")
     rp.add_argument("--json", action="store_true", help="print the summary as JSON")
+    rp.add_argument("--smooth", action="store_true", help="add the RTS smoother (topics /smoothed/...; about 2x the time)")
     rp.add_argument("--quiet", action="store_true", help="no progress bar")
     rp.set_defaults(func=cmd_replay)
 

@@ -83,3 +83,26 @@ def test_missing_housekeeping_is_reported(steady_recording, body):
     assert not p.report.temperatures_from_housekeeping
     assert any("no housekeeping" in w for w in p.report.warnings)
     assert np.isfinite(p.accel_m_s2).all()
+
+
+def test_causal_dip_deficit_is_the_dip_without_the_drift_and_streams():
+    from streamest.preprocess.dips import causal_deficit
+
+    rng = np.random.default_rng(7)
+    t = np.arange(0, 3600, 1 / 3)
+    period = 2 * np.pi / 0.1  # a dip on a third of each revolution at 0.1 rad/s
+    dip = np.where((t % period) < period / 3, 1.2, 0.0)
+    drift = 0.4 * np.sin(2 * np.pi * t / 20000)
+    v = 28.0 + drift - dip + rng.normal(0, 0.01, len(t))
+    whole, _ = causal_deficit(t, v)
+    settled = t > 300  # after the first baseline window
+    # The deficit is the dip: the drift (0.2 V over the hour) stays out, the noise lifts the
+    # baseline by about one noise sigma over a 3 s mean maximum.
+    err = whole[settled] - dip[settled]
+    assert abs(np.median(err)) < 0.03 and np.percentile(np.abs(err), 99) < 0.06
+    # Span by span with the carried tail: the same numbers (it never looks ahead).
+    parts, hist = [], None
+    for a in range(0, len(t), 1000):
+        d, hist = causal_deficit(t[a:a + 1000], v[a:a + 1000], hist)
+        parts.append(d)
+    np.testing.assert_allclose(np.concatenate(parts), whole, atol=1e-9)  # running sums: round-off only

@@ -86,14 +86,18 @@ def _count(stats, k, ok, nis):
 def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin, q_var, q_boost, boost, boost_gain,
              freeze,
              S, R, G, cm_prior, i_rate, i_tau, i_damp, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
-             Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, decim, out_t, out_x, out_sig, out_stats, stats):
+             Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, decim, out_t, out_x, out_sig, out_stats, stats,
+             st_xp, st_Pp, st_xf, st_Pf, st_D):
     """Filter the frames of a span; returns (frames done, samples written, t of the last frame).
 
+    For the smoother, when st_xf has rows: per frame the predicted state and covariance (st_xp,
+    st_Pp), the filtered ones (st_xf, st_Pf) and the rate rows of Phi - I of the prediction (st_D,
+    (N, 3, n); Phi = I + D is the transition, since F differs from I only in the rate rows).
     accel (N, M) in m/s^2 after Eq. 1, gyro (N, 3) rad/s; *_ok masks (saturated, missing); X_lin
     (N, M, K) regressors of the K linear error terms whose coefficients start at i_lin (term-major,
     M each); while boost[f] the process noise density q_boost is added (manoeuvres, slosh: rate
-    and torque), and the gyro updates move only the states where boost_gain is 1. stats (4, M + 3): accepted, rejected, the sum of NIS of accepted updates, and the
-    current run of consecutive rejections (after MAX_REJECTED in a row the gate lets the next one
+    and torque), and the gyro updates move only the states where boost_gain is 1. stats (5, M + 3): accepted, rejected by the gate, the sum of NIS of accepted updates, the
+    current run of consecutive rejections, and withheld (not offered to the filter) (after MAX_REJECTED in a row the gate lets the next one
     through, so that a filter that has lost track re-acquires instead of coasting away).
     Returns frames done = -1 - f when the state stops being finite at frame f.
     """
@@ -105,8 +109,12 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
     wd = np.empty(3)
     written = 0
     t_prev = t_last
+    store = st_xf.shape[0] > 0
+    D = np.zeros((3, n))
     for f in range(N):
         # Predict up to this frame, in steps of at most one nominal frame (gaps are predicted through).
+        if store:
+            D[:] = 0.0
         if not np.isnan(t_prev):
             gap = t_s[f] - t_prev
             steps = max(1, int(np.ceil(gap / dt_nominal - 1e-6)))
@@ -114,6 +122,13 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             qs = q_var + q_boost * boost[f]
             for _ in range(steps):
                 predict(x, P, step, qs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A)
+                if store:  # Phi <- (I + E) Phi, with E = A dt in the rate rows only
+                    E = A * step
+                    D[:] = D + E + np.ascontiguousarray(E[:, i_rate:i_rate + 3]) @ D
+        if store:
+            st_xp[f] = x
+            st_Pp[f] = P
+            st_D[f] = D
         t_prev = t_s[f]
         for a in range(3):
             if not gyro_ok[f, a]:
@@ -137,7 +152,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
         models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A)
         for k in range(M):
             if not accel_ok[f, k]:
-                stats[1, k] += 1
+                stats[4, k] += 1  # withheld: saturated, missing, switch-on, manoeuvre
                 continue
             zp = models.accel_measurement(x, k, S, R, cm_prior, i_rate, i_cm, i_bias, i_scale, wd, A, h)
             if i_lin >= 0:
@@ -160,6 +175,9 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
                 v = 0.5 * (P[i, j] + P[j, i])
                 P[i, j] = v
                 P[j, i] = v
+        if store:
+            st_xf[f] = x
+            st_Pf[f] = P
         if decim > 0 and f % decim == 0 and written < out_t.shape[0]:
             out_t[written] = t_s[f]
             out_x[written] = x

@@ -88,6 +88,7 @@ class FilterModel:
     gate_chi2: float
     average_frames: int  # the filter updates with means of this many frames
     source: str
+    use_accelerometers: bool = True  # False: the gyros alone (to measure what the accelerometer array adds)
 
 
 def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
@@ -97,7 +98,7 @@ def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
     out = FilterModel(_layout(t, body), man.float("rate_rad_s", min=0.0), man.float("torque_N_m", min=0.0),
                       man.float("cm_m", 0.0, min=0.0),
                       man.float("settle_s", 600.0, min=0.0), meas.float("gate_chi2", 25.0, positive=True),
-                      meas.int("average_frames", 10, min=1), t.source)
+                      meas.int("average_frames", 10, min=1), t.source, meas.bool("accelerometers", True))
     for tb in (man, meas, t):
         tb.finish()
     return out
@@ -140,9 +141,11 @@ def _layout(t: Table, body: Body) -> StateLayout:
         i += k
     from ..model import effects as fx
     from ..model.error_model import TERMS
+    from ..preprocess.dips import DIP_TERM
 
     known_terms = {tt.key: tt.unit for tt in TERMS if tt.key not in ("bias", "scale")}
     known_terms.update({e.name: e.unit for e in fx.REGISTRY.values() if e.target == "accel"})
+    known_terms[DIP_TERM] = "m/s^2/V"
     term_sigma = sig.float("accel_terms", 1e-5, positive=True)
     for term in terms:
         if term not in known_terms:

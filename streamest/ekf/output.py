@@ -36,6 +36,12 @@ def write_estimates(run, path: str | Path) -> Path:
         for name, sl, names in _blocks(run):
             s = Series("Estimate", {"t_ns": t_ns, "value": X[:, sl], "sigma": SG[:, sl]}, names)
             w.write_messages(w.packets(f"/estimate/{name}", s, packet_ns=1))
+        sm = getattr(run, "smoothed", None)
+        if sm is not None and len(sm.t):
+            sm_ns = np.round(sm.t * 1e9).astype(np.int64)
+            for name, sl, names in _blocks(run):
+                s = Series("Estimate", {"t_ns": sm_ns, "value": sm.x[:, sl], "sigma": sm.sigma[:, sl]}, names)
+                w.write_messages(w.packets(f"/smoothed/{name}", s, packet_ns=1))
         if len(st):
             d = np.diff(np.concatenate([np.zeros((1,) + st.shape[1:]), st]), axis=0)
             nis = d[:, 2] / np.maximum(d[:, 0], 1)
@@ -61,16 +67,75 @@ def summary(run, recording: Recording | None = None) -> dict:
             final[name] = {"value": x[sl].tolist(), "sigma": sig[sl].tolist()}
         ratio = sig[sl] / L.initial_sigma[sl]
         not_observed += [n for n, r in zip(names, ratio) if r > OBSERVED_FRACTION]
+    final.update(derived(run.model.layout, run.body, x, run.P))
     sensors = tuple(run.body.accel_names) + tuple(run.body.gyro.names)
     st = run.stats
     out = {"frames": run.frames, "duplicates_dropped": run.duplicates, "passes": run.restarts + 1,
            "rejected": dict(zip(sensors, st[1].astype(int).tolist())),
+           "withheld": dict(zip(sensors, st[4].astype(int).tolist())),
            "accepted": dict(zip(sensors, st[0].astype(int).tolist())),
            "nis": dict(zip(sensors, (st[2] / np.maximum(st[0], 1)).tolist())),
            "final": final, "not_yet_observed": not_observed, "model": run.model.source}
+    sm = getattr(run, "smoothed", None)
+    if sm is not None:
+        out["smoothed"] = {"samples": int(len(sm.t)),
+                           "first": {n: {"value": float(v), "sigma": float(s)}
+                                     for n, v, s in zip(L.names, sm.x_first, np.sqrt(np.maximum(np.diag(sm.P_first), 0)))}}
     if recording is not None and recording.has_truth:
         out["truth_check"] = truth_check(run, recording)
+        if sm is not None and len(sm.t):
+            out["smoothed"]["truth_check"] = trace_truth_check(run, recording)
     return out
+
+
+def trace_truth_check(run, rec: Recording) -> dict:
+    """Rate error of the filtered and smoothed traces against truth over the pass: rms error and rms z."""
+    L = run.model.layout
+    kin = rec.read_truth().get("/truth/kinematics")
+    if kin is None or not len(kin) or not L.has("rate_rad_s"):
+        return {}
+    sm = run.smoothed
+    t = np.concatenate(run.trace_t)
+    r = L.slices["rate_rad_s"]
+    out = {}
+    for key, tt, X, S in (("filtered", t, np.concatenate(run.trace_x), np.concatenate(run.trace_sig)),
+                          ("smoothed", sm.t, sm.x, sm.sigma)):
+        ref = kin.rate_rad_s[np.searchsorted(kin.t_s, tt).clip(0, len(kin) - 1)]
+        e = X[:, r] - ref
+        out[key] = {"rate_rms_error_rad_s": np.sqrt((e ** 2).mean(0)).tolist(),
+                    "rate_rms_z": np.sqrt(((e / S[:, r]) ** 2).mean(0)).tolist()}
+    return out
+
+
+REF_TERMS = ("temperature", "box_temperature")  # Eq. 20's bias terms evaluated at the reference temperature
+
+
+def bias_at_reference(layout, body) -> np.ndarray | None:
+    """(M, n) rows that map the state to Eq. 20's bias at T = T_b = t_ref_degC, HPT = 0.
+
+    D_b alone is the bias extrapolated to 0 degC, as uncertain as the temperature coefficients
+    times 20 degC; the bias at the reference temperature is what the sensor shows in operation.
+    """
+    if not layout.has("accel_bias_m_s2"):
+        return None
+    m = body.n_accel
+    J = np.zeros((m, layout.n))
+    J[np.arange(m), layout.slices["accel_bias_m_s2"].start + np.arange(m)] = 1.0
+    t_ref = body.stack("t_ref_degC")
+    for term in REF_TERMS:
+        if layout.has(f"accel_term.{term}"):
+            J[np.arange(m), layout.slices[f"accel_term.{term}"].start + np.arange(m)] = t_ref
+    return J
+
+
+def derived(layout, body, x: np.ndarray, P: np.ndarray) -> dict:
+    """Derived estimates with their 1-sigma: accel_bias_at_ref_m_s2.<name> (see bias_at_reference)."""
+    J = bias_at_reference(layout, body)
+    if J is None:
+        return {}
+    v, s = J @ x, np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", J, P, J), 0.0))
+    return {"accel_bias_at_ref_m_s2": {n: {"value": float(v[j]), "sigma": float(s[j])}
+                                       for j, n in enumerate(body.accel_names)}}
 
 
 def truth_check(run, rec: Recording) -> dict:
@@ -101,4 +166,13 @@ def truth_check(run, rec: Recording) -> dict:
         sl = L.slices[name]
         e = x[sl] - value
         out[name] = {"error": e.tolist(), "sigma": sig[sl].tolist(), "z": (e / sig[sl]).tolist()}
+    J = bias_at_reference(L, run.body)
+    if J is not None and "accel_errors" in md:
+        t_ref = run.body.stack("t_ref_degC")
+        ae = md["accel_errors"]
+        true_ref = np.array([ae[n]["bias"] + sum(ae[n].get(tm, 0.0) for tm in REF_TERMS) * t_ref[j]
+                             for j, n in enumerate(names)])
+        e = J @ x - true_ref
+        s = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", J, run.P, J), 0.0))
+        out["accel_bias_at_ref_m_s2"] = {"error": e.tolist(), "sigma": s.tolist(), "z": (e / s).tolist()}
     return out

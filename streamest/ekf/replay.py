@@ -18,7 +18,7 @@ from ..model import effects as fx
 from ..model import error_model
 from ..model.inertia import principal_axes
 from ..model.sensor_output import lowpass_group_delay_s, lowpass_noise_gain
-from ..preprocess import convert
+from ..preprocess import convert, dips
 from ..telemetry.frames import Telemetry
 from ..telemetry.mcap_io import Recording
 from ..preprocess.pipeline import RESTART_GAP_S, SWITCH_ON_S
@@ -39,13 +39,16 @@ class EkfRun:
     trace_t: list = field(default_factory=list)
     trace_x: list = field(default_factory=list)
     trace_sig: list = field(default_factory=list)
-    hk_last: np.ndarray | None = None  # [T (M), T_b, HPT, V] of the latest housekeeping sample
+    hk_last: np.ndarray | None = None  # [T (M), T_b, HPT, V, dip] of the latest housekeeping sample
+    dip_history: tuple | None = None  # the bus-voltage tail that the causal dip baseline needs
     frames: int = 0
     switch_on_s: float = np.nan  # the latest MSS switch-on (accelerometers withheld for SWITCH_ON_S)
     firings: list = field(default_factory=list)  # (t_s, duration_s) of firings whose settling is not over
     trace_stats: list = field(default_factory=list)  # cumulative (3, sensors) counters at each output sample
     duplicates: int = 0  # frames dropped as duplicated or out of order
     restarts: int = 0  # new passes after long gaps
+    store: list | None = None  # the smoother's second pass: per piece, what each filter step did
+    smoothed: object = None  # smoother.Smoothed after replay(smooth=True)
 
 
 def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -62,11 +65,12 @@ def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) 
 
 
 def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int) -> np.ndarray:
-    """(N, M, K) regressors of the linear terms from housekeeping rows [T (M), T_b, HPT, V] (N, M + 3).
+    """(N, M, K) regressors of the linear terms from housekeeping rows [T (M), T_b, HPT, V, dip] (N, M + 4).
 
-    Eq. 20's terms come from model.error_model, effects from their registry entry: one definition each.
+    Eq. 20's terms come from model.error_model, effects from their registry entry, the dip shift
+    from preprocess.dips (its causal deficit): one definition each.
     """
-    T, Tb, hpt, V = rows[:, :m], rows[:, m], rows[:, m + 1], rows[:, m + 2]
+    T, Tb, hpt, V, dip = rows[:, :m], rows[:, m], rows[:, m + 1], rows[:, m + 2], rows[:, m + 3]
     eq20 = error_model.regressors(T, Tb[:, None], hpt[:, None], np.zeros_like(T))
     ctx = fx.EffectContext(accel_nominal_m_s2=np.zeros_like(T), accel_temperature_degC=T,
                            box_temperature_degC=Tb, hpt_bar=hpt, bus_voltage_V=V,
@@ -75,6 +79,8 @@ def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int) -> np.ndarray:
     for term in terms:
         if term in error_model.TERM_KEYS:
             cols.append(eq20[..., error_model.TERM_KEYS.index(term)])
+        elif term == dips.DIP_TERM:
+            cols.append(np.broadcast_to(-dip[:, None], T.shape))  # the reading drops by k per volt of dip
         else:
             try:
                 cols.append(np.broadcast_to(fx.get(term).regressor(ctx), T.shape))
@@ -140,13 +146,17 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     m = body.n_accel
     t = f.t_s
     # Housekeeping held from its latest sample at or before each frame (causal).
-    hk_rows = np.column_stack([hk.accel_temperature_degC, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V]
-                              ).astype(float) if len(hk) else np.zeros((0, m + 3))
+    if len(hk):
+        deficit, run.dip_history = dips.causal_deficit(hk.t_s, hk.bus_voltage_V, run.dip_history)
+        hk_rows = np.column_stack([hk.accel_temperature_degC, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V,
+                                   deficit]).astype(float)
+    else:
+        hk_rows = np.zeros((0, m + 4))
     idx = np.searchsorted(hk.t_ns, f.t_ns, side="right") - 1 if len(hk) else np.full(len(t), -1)
     if run.hk_last is None and len(hk_rows):
         run.hk_last = hk_rows[0]
     default = run.hk_last if run.hk_last is not None else np.concatenate(
-        [body.stack("t_ref_degC"), [20.0, 0.0, NOMINAL_BUS_V]])
+        [body.stack("t_ref_degC"), [20.0, 0.0, NOMINAL_BUS_V, 0.0]])
     rows = np.where((idx >= 0)[:, None], hk_rows[np.maximum(idx, 0)] if len(hk_rows) else default, default)
     if len(hk_rows) and idx[-1] >= 0:
         run.hk_last = hk_rows[idx[-1]]
@@ -158,7 +168,8 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     ons = [e.t_s for e in tel.events if e.kind == "mss_on"]
     if np.isnan(run.t_last) or (len(t) and t[0] - run.t_last > RESTART_GAP_S):
         ons.append(float(t[0]))
-    if not np.isnan(run.t_last) and t[0] - run.t_last > RESTART_GAP_S:
+    restarted = not np.isnan(run.t_last) and t[0] - run.t_last > RESTART_GAP_S
+    if restarted:
         restart(run, f.gyro_rad_s[: int(body.sample_rate_hz)].astype(float).mean(axis=0))
     for t_on in ons:
         run.switch_on_s = max(t_on, run.switch_on_s) if not np.isnan(run.switch_on_s) else t_on
@@ -202,6 +213,8 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     # Through a firing and the slosh after it the accelerometers see what the model lacks (the
     # liquid's motion): the gyros carry the rate, and the c.m. is free to move to its new place.
     a_ok &= (boost == 0)[:, None]
+    if not model.use_accelerometers:
+        a_ok[:] = False
     q_var = L.process_noise_density ** 2
     q_boost = np.zeros(L.n)
     q_boost[L.slices["rate_rad_s"]] = model.manoeuvre_rate_density ** 2
@@ -224,8 +237,11 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     out_t, out_x, out_sig = np.zeros(n_out), np.zeros((n_out, L.n)), np.zeros((n_out, L.n))
     out_stats = np.zeros((n_out, 3, m + 3))
     if run.stats.shape[1] == 0:
-        run.stats = np.zeros((4, m + 3))
+        run.stats = np.zeros((5, m + 3))
     i_lin = L.index(f"accel_term.{terms[0]}") if terms else -1
+    nst = len(t) if run.store is not None else 0
+    st = (np.empty((nst, L.n)), np.empty((nst, L.n, L.n)), np.empty((nst, L.n)), np.empty((nst, L.n, L.n)),
+          np.empty((nst, 3, L.n)))
     done, written, run.t_last = kf.run_span(
         run.x, run.P, t, nb / body.sample_rate_hz, np.ascontiguousarray(a), a_ok, g, g_ok, np.ascontiguousarray(X),
         i_lin, q_var, q_boost, boost, boost_gain, freeze, body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
@@ -233,7 +249,7 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
         L.index("cm_m"), L.index("accel_bias_m_s2"),
         L.index("accel_scale"), L.index("inertia_ratios"), L.index("inertia_axes_rad"), L.index("gyro_bias_rad_s"),
         p.axes, body.preflight_major_moment_kg_m2, prior_ratios, r_accel, body.gyro.noise_rad_s ** 2 / nb, model.gate_chi2,
-        run.t_last, decim, out_t, out_x, out_sig, out_stats, run.stats)
+        run.t_last, decim, out_t, out_x, out_sig, out_stats, run.stats, *st)
     if done < 0:
         raise FloatingPointError(f"the EKF state diverged at t = {t[-1 - done]:.2f} s (frame block {-1 - done} of "
                                  f"the span starting at {t[0]:.1f} s); the model file's tuning does not fit this pass")
@@ -242,26 +258,43 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     run.trace_sig.append(out_sig[:written])
     run.trace_stats.append(out_stats[:written])
     run.frames += len(f)
+    if run.store is not None:
+        out_steps = np.arange(0, len(t), decim)[:written]
+        run.store.append({"t": t, "xp": st[0], "Pp": st[1], "xf": st[2], "Pf": st[3], "D": st[4],
+                          "restart": restarted, "out": out_steps})
 
 
 def replay(path: str | Path, model_path: str | Path | None = None, body: Body | None = None,
-           progress: Callable[[float], None] | None = None) -> EkfRun:
-    """Run the EKF over a recording (truth topics are never read)."""
+           progress: Callable[[float], None] | None = None, smooth: bool = False) -> EkfRun:
+    """Run the EKF over a recording (truth topics are never read); smooth=True adds the RTS pass (run.smoothed)."""
+    from . import smoother
+
     rec = Recording(path)
     body = body or rec.body()
     model = load_model(body, model_path)
     run = None
     end_ns = max((c.end_ns for c in rec.chunks), default=1)
     start_ns = min((c.start_ns for c in rec.chunks), default=0)
-    for span in rec.spans():
+    share = 0.5 if smooth else 1.0  # the smoother's backward pass costs about as much as the forward one
+    segments: list = []  # (checkpoint, chunk indices) for the smoother
+    seg_start = -np.inf
+    for i, span in rec.chunk_spans():
         if not len(span.frames):
             continue
         if progress:
-            progress(min(1.0, (int(span.frames.t_ns[-1]) - start_ns) / max(end_ns - start_ns, 1)))
+            progress(share * min(1.0, (int(span.frames.t_ns[-1]) - start_ns) / max(end_ns - start_ns, 1)))
         if run is None:
             x0, P0 = initial_state(model, body, span.frames.gyro_rad_s[:30].astype(float).mean(axis=0) @ np.linalg.pinv(body.gyro.axes).T)
             run = EkfRun(model, body, x0, P0)
+        if smooth:
+            if span.frames.t_s[0] - seg_start >= smoother.SEGMENT_S:
+                segments.append((smoother.checkpoint(run), []))
+                seg_start = span.frames.t_s[0]
+            segments[-1][1].append(i)
         run_span(run, span)
     if run is None:
         raise ValueError(f"{path}: no MSS frames to filter")
+    if smooth:
+        run.smoothed = smoother.smooth(run, rec, segments,
+                                       (lambda u: progress(0.5 + 0.5 * u)) if progress else None)
     return run

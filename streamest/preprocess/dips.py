@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import median_filter
+from scipy.ndimage import maximum_filter1d, median_filter
 
 from ..telemetry.frames import Series
 
@@ -100,3 +100,37 @@ def correct(a_m_s2: np.ndarray, t_s: np.ndarray, housekeeping: Series) -> tuple[
         stderr[j] = 1.2533 * 1.4826 * np.median(np.abs(ratio - k[j])) / np.sqrt(max(len(ratio), 1))
     corrected = a_m_s2 - np.outer(d_frames, k)
     return corrected, DipSummary(len(spans), int((d_frames > 0).sum()), k, stderr)
+
+
+DIP_TERM = "bus_voltage_dip"  # the EKF's name for the dip shift as a linear error term, m/s^2 per V of dip
+CAUSAL_BASELINE_S = 200.0  # longer than a revolution at the slowest plateau (0.05 rad/s: 126 s), a dip's third of it
+CAUSAL_MEAN_S = 3.0  # the baseline is the highest 3 s mean, so the voltage noise hardly lifts it
+
+
+def causal_deficit(t_s: np.ndarray, v_V: np.ndarray, history: tuple[np.ndarray, np.ndarray] | None = None
+                   ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """How far the bus voltage is below its recent undipped level (V, >= 0), from past samples only.
+
+    The streaming counterpart of voltage_deficit: the baseline is the highest CAUSAL_MEAN_S mean of
+    the last CAUSAL_BASELINE_S, so the deficit is the dip alone, without the bus's slow drift (a
+    regressor V - nominal would carry the drift into the accelerometer model). history is the
+    (t_s, V) tail that the previous call returned; returns the deficit and the new tail.
+    """
+    t_s, v_V = np.asarray(t_s, float), np.asarray(v_V, float)
+    th, vh = history if history is not None else (np.zeros(0), np.zeros(0))
+    t = np.concatenate([th, t_s])
+    v = np.concatenate([vh, v_V])
+    if len(t) == 0:
+        return np.zeros(0), (th, vh)
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / 3.0
+    n_mean = max(1, int(round(CAUSAL_MEAN_S / dt)))
+    n_base = max(n_mean, int(round(CAUSAL_BASELINE_S / dt)) | 1)
+    c = np.cumsum(np.r_[0.0, v])
+    i = np.arange(1, len(v) + 1)
+    lo = np.maximum(i - n_mean, 0)
+    mean = (c[i] - c[lo]) / (i - lo)  # trailing means
+    # A trailing window [k - n_base + 1, k]: maximum_filter1d's origin shifts the window into the past.
+    base = maximum_filter1d(mean, size=n_base, origin=n_base // 2, mode="nearest")
+    deficit = np.maximum(base - v, 0.0)
+    keep = t > t[-1] - CAUSAL_BASELINE_S - CAUSAL_MEAN_S - 3 * dt  # the next baseline window and its first mean
+    return deficit[len(th):], (t[keep], v[keep])

@@ -381,11 +381,13 @@ class Recording:
         return ch.topic if ch else ""
 
     def iter_raw(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
-                 end_ns: int | None = None) -> Iterator[tuple[ChunkInfo, list[tuple[str, int, bytes]]]]:
-        """Per chunk, the selected messages as (topic, log_time, data), in file order."""
+                 end_ns: int | None = None, chunk_indices: Iterable[int] | None = None
+                 ) -> Iterator[tuple[ChunkInfo, list[tuple[str, int, bytes]]]]:
+        """Per chunk (all, or those of chunk_indices), the selected messages as (topic, log_time, data), in file order."""
         wanted = set(topics) if topics is not None else None
+        chunks = self._scan.chunks if chunk_indices is None else [self._scan.chunks[i] for i in chunk_indices]
         with open(self.path, "rb") as fh:
-            for c in self._scan.chunks:
+            for c in chunks:
                 if (start_ns is not None and c.end_ns < start_ns) or (end_ns is not None and c.start_ns >= end_ns):
                     continue
                 try:
@@ -480,9 +482,17 @@ class Recording:
 
     def spans(self, start_s: float | None = None, end_s: float | None = None) -> Iterator[Telemetry]:
         """Telemetry chunk by chunk in time order, never holding more than a chunk's worth."""
+        for _i, span in self.chunk_spans(start_s, end_s):
+            yield span
+
+    def chunk_spans(self, start_s: float | None = None, end_s: float | None = None,
+                    chunk_indices: Iterable[int] | None = None) -> Iterator[tuple[int, Telemetry]]:
+        """(position in .chunks, telemetry) chunk by chunk; chunk_indices reads just those again
+        (a smoother's second pass over one segment)."""
         start_ns = None if start_s is None else int(round(start_s * 1e9))
         end_ns = None if end_s is None else int(round(end_s * 1e9))
-        for _c, msgs in self.iter_raw(TELEMETRY_TOPICS, start_ns, end_ns):
+        where = {id(c): i for i, c in enumerate(self._scan.chunks)}
+        for c, msgs in self.iter_raw(TELEMETRY_TOPICS, start_ns, end_ns, chunk_indices):
             ser, ev = self._decode_chunk(msgs)
             f = ser.get("/mss/frames")
             h = ser.get("/mss/housekeeping")
@@ -490,7 +500,7 @@ class Recording:
             span = Telemetry(_sorted(f) if f is not None else Series.empty("MssFrames", names),
                              _sorted(h) if h is not None else Series.empty("Housekeeping", names),
                              sorted(ev, key=lambda e: e.t_ns))
-            yield span.between(start_ns, end_ns)
+            yield where[id(c)], span.between(start_ns, end_ns)
 
     def read_truth(self, start_s: float | None = None, end_s: float | None = None) -> dict[str, Series]:
         """Simulation truth topics (scoring and reports only), empty for a real recording."""
