@@ -65,7 +65,7 @@ def filterpy_loop(path: Path, blocks: int) -> float:
     for b in range(blocks):
         models.rate_dot_jacobian(ekf.x, *idx, Q0, C, pr, A)
         F = np.eye(n)
-        F[0:3] += A * dt
+        F[0:3] += A * dt + 0.5 * (A[:, 0:3] * dt) @ (A * dt)
         ekf.F = F
         ekf.predict()
         for k in range(body.n_accel):

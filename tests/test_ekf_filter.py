@@ -36,10 +36,12 @@ def test_predict_and_updates_match_filterpy(body):
     x, P = x0.copy(), P0.copy()
     A = np.empty((3, n))
     for step in range(5):
-        # filterpy: F from the same Jacobian, then its predict (x = f(x), P = F P F^T + Q).
+        # filterpy: F from the same Jacobian (to second order in dt, in the rate rows), then its
+        # predict (x = f(x), P = F P F^T + Q).
         models.rate_dot_jacobian(ref.x, *idx, Q0, C, pr, A)
+        Arr = A[:, i_rate:i_rate + 3] * dt
         F = np.eye(n)
-        F[i_rate:i_rate + 3] += A * dt
+        F[i_rate:i_rate + 3] += A * dt + 0.5 * Arr @ (A * dt)
         ref.F = F
         ref.predict()
         kf.predict(x, P, dt, q_var, *idx, Q0, C, pr, A)

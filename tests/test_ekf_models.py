@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from streamest.ekf import models
 from streamest.ekf.layout import load_layout
@@ -29,8 +30,12 @@ def setup(body):
     return L, x, idx, P0.axes, C, prior_ratios
 
 
-def test_rate_dot_jacobian(body):
+@pytest.mark.parametrize("axes_rad", [[0.01, -0.02, 0.015], [0.004, -0.003, -0.25]])
+def test_rate_dot_jacobian(body, axes_rad):
+    # The second point is 14 deg about e3, as far as case 1's tensor is from the preflight one:
+    # there the rotation's right Jacobian differs from the identity by ~12 %.
     L, x, idx, Q0, C, pr = setup(body)
+    x[L.slices["inertia_axes_rad"]] = axes_rad
     A = np.empty((3, L.n))
     models.rate_dot_jacobian(x, *idx, Q0, C, pr, A)
     num = np.empty((3, L.n))

@@ -37,8 +37,9 @@ def test_backward_recursion_equals_filterpy_rts():
     out_steps = np.arange(N)
     out_x, out_sig = np.zeros((N, n)), np.zeros((N, n))
     z = np.zeros(n)
-    smoother._backward(np.array(xp), np.array(Pp), np.array(xf), np.array(Pf), D, np.zeros(N, np.bool_), 0,
-                       np.zeros(n, np.bool_), z, np.eye(n), z, np.eye(n), np.zeros((3, n)), False, False,
+    smoother._backward(np.array(xp), np.array(Pp), np.array(xf), np.array(Pf), D, np.zeros((N, n), np.bool_),
+                       np.zeros(N, np.bool_), 0,
+                       z, np.eye(n), z, np.eye(n), np.zeros((3, n)), np.zeros(n, np.bool_), False,
                        out_steps, out_x, out_sig)
     np.testing.assert_allclose(out_x, xs_ref, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(out_sig, np.sqrt(np.einsum("kii->ki", Ps_ref)), rtol=1e-9)
@@ -69,13 +70,17 @@ def test_smoother_only_adds_information(short_pass):
     assert np.all(sm.sigma <= S * (1 + 1e-9) + 1e-18)
     # The last output is within a frame block of the end: there the smoother is the filter.
     np.testing.assert_allclose(sm.sigma[-1], S[-1], rtol=0.05)
-    # Constant states (inertia ratios) smoothed to their start equal the final filtered value.
+    # The inertia ratios are constants: from the acquisition on (before it they were a different
+    # estimate, reset there) the smoothed value is the final filtered one, and so is its sigma.
     L = run.model.layout
     sl = L.slices["inertia_ratios"]
-    np.testing.assert_allclose(sm.x_first[sl], run.x[sl], atol=1e-9)
-    # At the start the smoother knows the inertia as well as the filter does at the end.
-    assert np.all(sm.sigma[0, sl] < 0.2 * S[0, sl])
-    np.testing.assert_allclose(sm.sigma[0, sl], S[-1, sl], rtol=0.05)
+    after = np.searchsorted(sm.t, run.acquisition.result["t_s"]) + 1
+    assert run.acquisition.result["used"] and after < len(sm.t) // 2
+    np.testing.assert_allclose(sm.x[after, sl], run.x[sl], atol=1e-9)
+    np.testing.assert_allclose(sm.sigma[after, sl], S[-1, sl], rtol=0.02)
+    assert np.all(sm.sigma[after, sl] < 0.7 * S[after, sl])  # 25 min of data after it, folded back
+    # Through the switch-on the filter's updates were partial (consider): there it is the filter.
+    np.testing.assert_allclose(sm.x[0], X[0], rtol=1e-12)
 
 
 def test_replay_api_smooth_writes_topics(short_pass, tmp_path):

@@ -21,16 +21,32 @@ MAX_REJECTED = 30  # consecutive gated updates of one sensor (10 s of 1/3 s mean
 
 
 @njit(cache=True)
+def transition_rows(A, dt, i_rate):
+    """A (3, n) = d Omega'/dx becomes in place E, the rate rows of F - I over dt, to second order."""
+    n = A.shape[1]
+    Arr = np.empty((3, 3))
+    for i in range(3):
+        for k in range(3):
+            Arr[i, k] = A[i, i_rate + k] * dt
+    E = A * dt
+    for i in range(3):
+        for j in range(n):
+            A[i, j] = E[i, j] + 0.5 * (Arr[i, 0] * E[0, j] + Arr[i, 1] * E[1, j] + Arr[i, 2] * E[2, j])
+
+
+@njit(cache=True)
 def predict(x, P, dt, q_var, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A):
-    """x <- f(x), P <- F P F^T + Q (in place); A is scratch (3, n)."""
+    """x <- f(x), P <- F P F^T + Q (in place); A is scratch (3, n), E (the rate rows of F - I) on return."""
     n = x.shape[0]
     models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A)
     xn = np.empty(n)
     models.propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, xn)
     x[:] = xn
     # F = I + E with E nonzero only in the three rate rows: F P F^T = P + E P + (E P)^T + E P E^T.
-    EP = (A * dt) @ P  # (3, n): the rate rows of E P
-    EPE = EP @ (A * dt).T  # (3, 3)
+    # E to second order, E = A dt + (A_rr dt)(A dt)/2, still in the rate rows only.
+    transition_rows(A, dt, i_rate)
+    EP = A @ P  # (3, n): the rate rows of E P
+    EPE = EP @ A.T  # (3, 3)
     for i in range(3):
         for j in range(n):
             P[i_rate + i, j] += EP[i, j]
@@ -49,11 +65,26 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None):
     """One scalar measurement: returns (accepted, normalised innovation squared).
 
     gain_mask (n,) of 0/1 zeroes the gain of states that this measurement must not move (a
-    Schmidt "consider" update); the Joseph form keeps P right for any gain.
+    Schmidt "consider" update); the Joseph form keeps P right for any gain. P stays exactly
+    symmetric to round-off (run_span symmetrises once per frame).
     """
     n = x.shape[0]
-    u = P @ h
-    S = h @ u + r_var
+    # u = P h over the nonzero entries of h only (a gyro's h has four).
+    nz = np.empty(n, np.int64)
+    m = 0
+    for j in range(n):
+        if h[j] != 0.0:
+            nz[m] = j
+            m += 1
+    u = np.zeros(n)
+    for i in range(n):
+        acc = 0.0
+        for q in range(m):
+            acc += P[i, nz[q]] * h[nz[q]]
+        u[i] = acc
+    S = r_var
+    for q in range(m):
+        S += h[nz[q]] * u[nz[q]]
     y = z - z_pred
     nis = y * y / S
     if nis > gate:
@@ -63,10 +94,13 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None):
         K = K * gain_mask
     for i in range(n):
         x[i] += K[i] * y
-    # Joseph form, expanded for a scalar: P - K u^T - u K^T + (h P h^T + R) K K^T.
+    # Joseph form, expanded for a scalar: P - K u^T - u K^T + (h P h^T + R) K K^T
+    #                                     = P + K w^T - u K^T,  w = S K - u.
+    w = S * K - u
     for i in range(n):
+        ki, ui = K[i], u[i]
         for j in range(n):
-            P[i, j] += -K[i] * u[j] - u[i] * K[j] + S * K[i] * K[j]
+            P[i, j] += ki * w[j] - ui * K[j]
     return True, nis
 
 
@@ -84,7 +118,7 @@ def _count(stats, k, ok, nis):
 
 @njit(cache=True)
 def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin, q_var, q_boost, boost, boost_gain,
-             freeze,
+             freeze, freeze_gain,
              S, R, G, cm_prior, i_rate, i_tau, i_damp, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
              Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, decim, out_t, out_x, out_sig, out_stats, stats,
              st_xp, st_Pp, st_xf, st_Pf, st_D):
@@ -96,7 +130,8 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
     accel (N, M) in m/s^2 after Eq. 1, gyro (N, 3) rad/s; *_ok masks (saturated, missing); X_lin
     (N, M, K) regressors of the K linear error terms whose coefficients start at i_lin (term-major,
     M each); while boost[f] the process noise density q_boost is added (manoeuvres, slosh: rate
-    and torque), and the gyro updates move only the states where boost_gain is 1. stats (5, M + 3): accepted, rejected by the gate, the sum of NIS of accepted updates, the
+    and torque), and the gyro updates move only the states where boost_gain is 1 (freeze_gain
+    where freeze[f], the switch-on). stats (5, M + 3): accepted, rejected by the gate, the sum of NIS of accepted updates, the
     current run of consecutive rejections, and withheld (not offered to the filter) (after MAX_REJECTED in a row the gate lets the next one
     through, so that a filter that has lost track re-acquires instead of coasting away).
     Returns frames done = -1 - f when the state stops being finite at frame f.
@@ -122,9 +157,8 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             qs = q_var + q_boost * boost[f]
             for _ in range(steps):
                 predict(x, P, step, qs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A)
-                if store:  # Phi <- (I + E) Phi, with E = A dt in the rate rows only
-                    E = A * step
-                    D[:] = D + E + np.ascontiguousarray(E[:, i_rate:i_rate + 3]) @ D
+                if store:  # Phi <- (I + E) Phi, E (predict's A on return) in the rate rows only
+                    D[:] = D + A + np.ascontiguousarray(A[:, i_rate:i_rate + 3]) @ D
         if store:
             st_xp[f] = x
             st_Pp[f] = P
@@ -146,7 +180,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             # Through a manoeuvre the gyros move only the states of boost_gain (rate, torque): the
             # liquid's transient must not teach the filter its inertia or the gyro bias.
             ok, nis = update_scalar(x, P, h, zp, gyro[f, a], r_gyro, gate if stats[3, k] < MAX_REJECTED else 1e300,
-                                    boost_gain if (boost[f] > 0 or freeze[f] > 0) else None)
+                                    boost_gain if boost[f] > 0 else (freeze_gain if freeze[f] > 0 else None))
             _count(stats, k, ok, nis)
         models.rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, wd)
         models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A)
@@ -169,7 +203,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
                 finite = False
         if not finite:
             return -1 - f, written, t_prev
-        # Keep P symmetric against round-off over 26 h.
+        # Keep P symmetric against round-off over 26 h (the updates mirror; the prediction may not).
         for i in range(n):
             for j in range(i + 1, n):
                 v = 0.5 * (P[i, j] + P[j, i])

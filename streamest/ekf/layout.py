@@ -89,17 +89,23 @@ class FilterModel:
     average_frames: int  # the filter updates with means of this many frames
     source: str
     use_accelerometers: bool = True  # False: the gyros alone (to measure what the accelerometer array adds)
+    acquire_s: float = 0.0  # inertia acquisition (ekf/acquisition.py) after this much quiet gyro data; 0: off
+    acquire_ratio_sigma: float = 3e-3
+    acquire_axes_sigma_rad: tuple = (3e-3, 3e-3, 0.15)
 
 
 def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
     """A model file (None: config/filter.toml) for a body: layout and tuning."""
     t = Table.load(path if path is not None else builtin_path("filter.toml"))
     man, meas = t.table("manoeuvre"), t.table("measurement")
+    acq = t.table("acquisition", {})
     out = FilterModel(_layout(t, body), man.float("rate_rad_s", min=0.0), man.float("torque_N_m", min=0.0),
                       man.float("cm_m", 0.0, min=0.0),
                       man.float("settle_s", 600.0, min=0.0), meas.float("gate_chi2", 25.0, positive=True),
-                      meas.int("average_frames", 10, min=1), t.source, meas.bool("accelerometers", True))
-    for tb in (man, meas, t):
+                      meas.int("average_frames", 10, min=1), t.source, meas.bool("accelerometers", True),
+                      acq.float("seconds", 0.0, min=0.0), acq.float("ratio_sigma", 3e-3, positive=True),
+                      tuple(_per_element(acq, "axes_sigma_rad", 3)) if acq.has("axes_sigma_rad") else (3e-3, 3e-3, 0.15))
+    for tb in (man, meas, acq, t):
         tb.finish()
     return out
 
@@ -107,6 +113,16 @@ def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
 def load_layout(body: Body, path: str | Path | None = None) -> StateLayout:
     """The state layout of a model file (None: config/filter.toml)."""
     return load_model(body, path).layout
+
+
+def _per_element(tb: Table, name: str, k: int) -> list[float]:
+    """A prior sigma for each of a block's k elements: one number for all, or a list of k."""
+    if isinstance(tb.raw(name), list):
+        v = tb.vector(name, k)
+        if np.any(v <= 0):
+            raise tb.error(name, f"every sigma must be > 0, got {v.tolist()}")
+        return v.tolist()
+    return [tb.float(name, positive=True)] * k
 
 
 def _layout(t: Table, body: Body) -> StateLayout:
@@ -136,7 +152,7 @@ def _layout(t: Table, body: Body) -> StateLayout:
             names += ["inertia_ratios.A_over_C", "inertia_ratios.B_over_C"]
         else:
             names += [f"{b.name}[{j}]" for j in range(k)]
-        s0 += [sig.float(b.name, positive=True)] * k
+        s0 += _per_element(sig, b.name, k)
         qd += [q.float(b.name, 0.0, min=0.0)] * k
         i += k
     from ..model import effects as fx

@@ -1,14 +1,13 @@
 """Process and measurement models of the EKF, compiled, built on model/ (one source per equation).
 
 Process: Euler's equations (model.rigid_body.euler_rate_dot) with J = Q0 R(theta) diag(pA C,
-pB C, C) R(theta)^T Q0^T, integrated per frame by the midpoint rule; the other blocks are random
-walks. Measurements: each accelerometer (1 + scale) * Eq. 16 (model.kinematics.reading) + bias,
+pB C, C) R(theta)^T Q0^T, integrated per step by RK4; the other blocks are random walks. Measurements: each accelerometer (1 + scale) * Eq. 16 (model.kinematics.reading) + bias,
 with Omega' from the process model; the gyros G Omega + bias.
 
-Jacobians: analytic for Omega, torque and damping (d Omega'/d Omega = -J^-1 ([Omega x] J -
-[(J Omega) x] + k M), d Omega'/d tau = J^-1, d Omega'/d k = -J^-1 M Omega) and for the measurements (Eq. 16 is quadratic in Omega, linear in r);
-central differences for the five inertia parameters, whose analytic form is long and which
-enter only through J. tests/test_ekf_models.py checks all of them against finite differences.
+Jacobians, all analytic: d Omega'/d Omega = -J^-1 ([Omega x] J - [(J Omega) x] + k M),
+d Omega'/d tau = J^-1, d Omega'/d k = -J^-1 M Omega, the five inertia parameters through dJ and
+dM (rate_dot_jacobian), and the measurements (Eq. 16 is quadratic in Omega, linear in r).
+tests/test_ekf_models.py checks all of them against finite differences.
 
 Index arguments (i_rate, i_tau, i_damp, ...) are block starts from ekf.layout, -1 for a block not in the state.
 """
@@ -21,7 +20,36 @@ from numba import njit
 from ..model.kinematics import reading
 from ..model.rigid_body import euler_rate_dot
 
-H_INERTIA = 1e-6  # central-difference step for the inertia parameters (ratios: 1e-6; angles: 1e-6 rad)
+
+
+@njit(cache=True, inline="always")
+def mm3(a, b):
+    """a b for 3x3 (explicit loops: numba's @ calls BLAS, microseconds for a 3x3)."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+    return out
+
+
+@njit(cache=True, inline="always")
+def mv3(a, v):
+    """a v for a 3x3 and a 3-vector."""
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = a[i, 0] * v[0] + a[i, 1] * v[1] + a[i, 2] * v[2]
+    return out
+
+
+@njit(cache=True, inline="always")
+def congruence3(Q, X):
+    """Q X Q^T for 3x3."""
+    T = mm3(Q, X)
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = T[i, 0] * Q[j, 0] + T[i, 1] * Q[j, 1] + T[i, 2] * Q[j, 2]
+    return out
 
 
 @njit(cache=True)
@@ -36,7 +64,7 @@ def rotation(theta, out):
     k0, k1, k2 = theta[0] / a, theta[1] / a, theta[2] / a
     s, c = np.sin(a), 1.0 - np.cos(a)
     K = np.array([[0.0, -k2, k1], [k2, 0.0, -k0], [-k1, k0, 0.0]])
-    KK = K @ K
+    KK = mm3(K, K)
     for i in range(3):
         for j in range(3):
             out[i, j] += s * K[i, j] + c * KK[i, j]
@@ -47,7 +75,7 @@ def inertia(Q0, C, ratios, theta, J, J_inv, M):
     """J, J^-1 and M = Q diag(A, B, 0) Q^T (tank axes) from A/C, B/C, the axes rotation theta and the prior axes Q0."""
     R = np.empty((3, 3))
     rotation(theta, R)
-    Q = Q0 @ R
+    Q = mm3(Q0, R)
     d = np.array([ratios[0] * C, ratios[1] * C, C])
     for i in range(3):
         for j in range(3):
@@ -95,27 +123,27 @@ def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, out
         tau[:] = x[i_tau:i_tau + 3]
     w = x[i_rate:i_rate + 3]
     if i_damp >= 0:
-        tau -= x[i_damp] * (M @ w)
+        tau -= x[i_damp] * mv3(M, w)
     z = np.zeros(3)
     euler_rate_dot(J, Ji, w, tau, z, z, out)
 
 
 @njit(cache=True)
 def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A):
-    """A (3, n) = d Omega'/d x: analytic in Omega, tau and k, central differences in the inertia parameters."""
+    """A (3, n) = d Omega'/d x, analytic in every parameter (Omega, tau, k, the inertia ratios and axes)."""
     n = x.shape[0]
     for i in range(3):
         for j in range(n):
             A[i, j] = 0.0
     J, Ji, M = state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios)
     w = x[i_rate:i_rate + 3]
-    L = J @ w
+    L = mv3(J, w)
     Wx = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
     Lx = np.array([[0.0, -L[2], L[1]], [L[2], 0.0, -L[0]], [-L[1], L[0], 0.0]])
-    Dw = -Ji @ (Wx @ J - Lx)
+    Dw = -mm3(Ji, mm3(Wx, J) - Lx)
     if i_damp >= 0:
-        Dw -= x[i_damp] * (Ji @ M)
-        Dk = -(Ji @ (M @ w))
+        Dw -= x[i_damp] * mm3(Ji, M)
+        Dk = -mv3(Ji, mv3(M, w))
         for i in range(3):
             A[i, i_damp] = Dk[i]
     for i in range(3):
@@ -123,36 +151,105 @@ def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ra
             A[i, i_rate + j] = Dw[i, j]
             if i_tau >= 0:
                 A[i, i_tau + j] = Ji[i, j]
-    xp = x.copy()
-    fp = np.empty(3)
-    fm = np.empty(3)
-    for base, count in ((i_ratio, 2), (i_axes, 3)):
-        if base < 0:
-            continue
-        for k in range(count):
-            j = base + k
-            xp[j] = x[j] + H_INERTIA
-            rate_dot(xp, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, fp)
-            xp[j] = x[j] - H_INERTIA
-            rate_dot(xp, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, fm)
-            xp[j] = x[j]
+    if i_ratio < 0 and i_axes < 0:
+        return
+    # The inertia parameters p enter through J and M only: J Omega' = g(J, M) gives
+    #   d Omega'/dp = -J^-1 (dJ Omega' + Omega x (dJ Omega) + k dM Omega),
+    # with dJ = dM = C q_a q_a^T for a ratio, and, for an axis angle, dQ = Q [v x] (v the right
+    # Jacobian of the rotation times e_k), dJ = Q ([v x] D - D [v x]) Q^T (D_M for dM).
+    ratios = np.empty(2)
+    theta = np.empty(3)
+    _params(x, i_ratio, i_axes, prior_ratios, ratios, theta)
+    Rm = np.empty((3, 3))
+    rotation(theta, Rm)
+    Q = mm3(Q0, Rm)
+    wd = np.empty(3)
+    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, wd)
+    kd = x[i_damp] if i_damp >= 0 else 0.0
+    if i_ratio >= 0:
+        for a in range(2):
+            q = Q[:, a]
+            dJ = np.empty((3, 3))
             for i in range(3):
-                A[i, j] = (fp[i] - fm[i]) / (2 * H_INERTIA)
+                for j in range(3):
+                    dJ[i, j] = C * q[i] * q[j]
+            col = _inertia_column(Ji, dJ, dJ, w, wd, kd)
+            for i in range(3):
+                A[i, i_ratio + a] = col[i]
+    if i_axes >= 0:
+        Jr = np.empty((3, 3))
+        right_jacobian(theta, Jr)
+        d = np.array([ratios[0] * C, ratios[1] * C, C])
+        dm = np.array([ratios[0] * C, ratios[1] * C, 0.0])
+        X = np.empty((3, 3))
+        XM = np.empty((3, 3))
+        for kk in range(3):
+            v = Jr[:, kk]
+            V = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+            for i in range(3):  # [v x] D - D [v x] with D diagonal
+                for j in range(3):
+                    X[i, j] = V[i, j] * (d[j] - d[i])
+                    XM[i, j] = V[i, j] * (dm[j] - dm[i])
+            dJ = congruence3(Q, X)
+            dM = congruence3(Q, XM)
+            col = _inertia_column(Ji, dJ, dM, w, wd, kd)
+            for i in range(3):
+                A[i, i_axes + kk] = col[i]
+
+
+@njit(cache=True)
+def _inertia_column(Ji, dJ, dM, w, wd, kd):
+    """d Omega'/dp for one inertia parameter with derivatives dJ, dM (see rate_dot_jacobian)."""
+    dJw = mv3(dJ, w)
+    c = np.empty(3)
+    c[0] = w[1] * dJw[2] - w[2] * dJw[1]
+    c[1] = w[2] * dJw[0] - w[0] * dJw[2]
+    c[2] = w[0] * dJw[1] - w[1] * dJw[0]
+    return -mv3(Ji, mv3(dJ, wd) + c + kd * mv3(dM, w))
+
+
+@njit(cache=True)
+def right_jacobian(theta, out):
+    """The right Jacobian of exp: R(theta + d) = R(theta) exp({J_r d}) to first order (3x3)."""
+    a2 = theta[0] ** 2 + theta[1] ** 2 + theta[2] ** 2
+    a = np.sqrt(a2)
+    T = np.array([[0.0, -theta[2], theta[1]], [theta[2], 0.0, -theta[0]], [-theta[1], theta[0], 0.0]])
+    if a < 1e-6:
+        c1, c2 = 0.5, 1.0 / 6.0
+    else:
+        c1, c2 = (1.0 - np.cos(a)) / a2, (a - np.sin(a)) / (a2 * a)
+    TT = mm3(T, T)
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = (1.0 if i == j else 0.0) - c1 * T[i, j] + c2 * TT[i, j]
 
 
 @njit(cache=True)
 def propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, x_out):
-    """One frame of the process model: the midpoint rule for Omega, the other blocks held."""
-    k1 = np.empty(3)
+    """One step of the process model: classical Runge-Kutta for Omega, the other blocks held.
+
+    RK4, not the midpoint rule: the midpoint rule's frequency error (w dt)^2 / 12 is 4.5e-4 of
+    the nutation frequency at 0.6 rad/s with 1/3 s steps, and the inertia ratios come from that
+    frequency (over the 26 h mission it left A/C and B/C 4 sigma off).
+    """
     x_out[:] = x
-    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, k1)
-    xm = x.copy()
-    for i in range(3):
-        xm[i_rate + i] = x[i_rate + i] + 0.5 * dt * k1[i]
+    k1 = np.empty(3)
     k2 = np.empty(3)
-    rate_dot(xm, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, k2)
+    k3 = np.empty(3)
+    k4 = np.empty(3)
+    xs = x.copy()
+    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, k1)
     for i in range(3):
-        x_out[i_rate + i] = x[i_rate + i] + dt * k2[i]
+        xs[i_rate + i] = x[i_rate + i] + 0.5 * dt * k1[i]
+    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, k2)
+    for i in range(3):
+        xs[i_rate + i] = x[i_rate + i] + 0.5 * dt * k2[i]
+    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, k3)
+    for i in range(3):
+        xs[i_rate + i] = x[i_rate + i] + dt * k3[i]
+    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, k4)
+    for i in range(3):
+        x_out[i_rate + i] = x[i_rate + i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
 @njit(cache=True)

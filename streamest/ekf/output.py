@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model.inertia import principal_axes
+from .acquisition import axes_rotation
 from ..telemetry.frames import Series
 from ..telemetry.mcap_io import Recording, RecordingWriter
 
@@ -75,7 +76,8 @@ def summary(run, recording: Recording | None = None) -> dict:
            "withheld": dict(zip(sensors, st[4].astype(int).tolist())),
            "accepted": dict(zip(sensors, st[0].astype(int).tolist())),
            "nis": dict(zip(sensors, (st[2] / np.maximum(st[0], 1)).tolist())),
-           "final": final, "not_yet_observed": not_observed, "model": run.model.source}
+           "final": final, "not_yet_observed": not_observed, "model": run.model.source,
+           "acquisition": run.acquisition.result}
     sm = getattr(run, "smoothed", None)
     if sm is not None:
         out["smoothed"] = {"samples": int(len(sm.t)),
@@ -151,12 +153,14 @@ def truth_check(run, rec: Recording) -> dict:
         ref["rate_rad_s"] = kin.rate_rad_s[np.searchsorted(kin.t_s, run.t_last).clip(0, len(kin) - 1)]
     if st is not None and len(st):
         ref["cm_m"] = st.cm_m[-1]
+        ref["torque_N_m"] = st.torque_N_m[-1]  # external (leak, thrusters, effects); damping is its own state
     if "accel_errors" in md:
         ref["accel_bias_m_s2"] = np.array([md["accel_errors"][n]["bias"] for n in names])
         ref["accel_scale"] = np.array([md["accel_errors"][n]["scale"] for n in names])
     if "inertia_kg_m2" in md:
         p = principal_axes(np.array(md["inertia_kg_m2"]))
         ref["inertia_ratios"] = p.moments_kg_m2[:2] / run.body.preflight_major_moment_kg_m2
+        ref["inertia_axes_rad"] = axes_rotation(principal_axes(run.body.preflight_inertia_kg_m2).axes, p.axes)
     if "gyro_bias_rad_s" in md:
         ref["gyro_bias_rad_s"] = np.array(md["gyro_bias_rad_s"])
     out = {}

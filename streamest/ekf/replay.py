@@ -22,6 +22,7 @@ from ..preprocess import convert, dips
 from ..telemetry.frames import Telemetry
 from ..telemetry.mcap_io import Recording
 from ..preprocess.pipeline import RESTART_GAP_S, SWITCH_ON_S
+from . import acquisition
 from . import filter as kf
 from .layout import FilterModel, load_model
 
@@ -49,6 +50,7 @@ class EkfRun:
     restarts: int = 0  # new passes after long gaps
     store: list | None = None  # the smoother's second pass: per piece, what each filter step did
     smoothed: object = None  # smoother.Smoothed after replay(smooth=True)
+    acquisition: acquisition.Acquisition = field(default_factory=acquisition.Acquisition)
 
 
 def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -228,40 +230,106 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     boost_gain[L.slices["rate_rad_s"]] = 1.0
     if L.has("torque_N_m"):
         boost_gain[L.slices["torque_N_m"]] = 1.0
+    freeze_gain = boost_gain
     white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)
     r_accel = white ** 2 / nb
     p = principal_axes(body.preflight_inertia_kg_m2)
     prior_ratios = p.moments_kg_m2[:2] / body.preflight_major_moment_kg_m2
     decim = max(1, int(round(body.sample_rate_hz / nb)))  # about one output per second
-    n_out = len(t) // decim + 2
-    out_t, out_x, out_sig = np.zeros(n_out), np.zeros((n_out, L.n)), np.zeros((n_out, L.n))
-    out_stats = np.zeros((n_out, 3, m + 3))
     if run.stats.shape[1] == 0:
         run.stats = np.zeros((5, m + 3))
     i_lin = L.index(f"accel_term.{terms[0]}") if terms else -1
-    nst = len(t) if run.store is not None else 0
-    st = (np.empty((nst, L.n)), np.empty((nst, L.n, L.n)), np.empty((nst, L.n)), np.empty((nst, L.n, L.n)),
-          np.empty((nst, 3, L.n)))
-    done, written, run.t_last = kf.run_span(
-        run.x, run.P, t, nb / body.sample_rate_hz, np.ascontiguousarray(a), a_ok, g, g_ok, np.ascontiguousarray(X),
-        i_lin, q_var, q_boost, boost, boost_gain, freeze, body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
-        body.cm_predicted_m, L.index("rate_rad_s"), L.index("torque_N_m"), L.index("nutation_damping_per_s"),
-        L.index("cm_m"), L.index("accel_bias_m_s2"),
-        L.index("accel_scale"), L.index("inertia_ratios"), L.index("inertia_axes_rad"), L.index("gyro_bias_rad_s"),
-        p.axes, body.preflight_major_moment_kg_m2, prior_ratios, r_accel, body.gyro.noise_rad_s ** 2 / nb, model.gate_chi2,
-        run.t_last, decim, out_t, out_x, out_sig, out_stats, run.stats, *st)
-    if done < 0:
-        raise FloatingPointError(f"the EKF state diverged at t = {t[-1 - done]:.2f} s (frame block {-1 - done} of "
-                                 f"the span starting at {t[0]:.1f} s); the model file's tuning does not fit this pass")
-    run.trace_t.append(out_t[:written])
-    run.trace_x.append(out_x[:written])
-    run.trace_sig.append(out_sig[:written])
-    run.trace_stats.append(out_stats[:written])
+    a, X = np.ascontiguousarray(a), np.ascontiguousarray(X)
+    reset = _restart_rows(L) if restarted else None
+    if restarted:
+        run.acquisition.t_s.clear()
+        run.acquisition.rate_rad_s.clear()
+    # The inertia acquisition splits the piece where its stretch of quiet gyro data is complete.
+    split = None
+    if model.acquire_s > 0 and not run.acquisition.done and L.has("inertia_ratios"):
+        quiet = (boost == 0) & g_ok.all(axis=1)
+        split = acquisition.gather(run.acquisition, t, g @ np.linalg.pinv(body.gyro.axes).T, quiet, model.acquire_s)
+    bounds = [(0, len(t))] if split is None else [(0, split + 1), (split + 1, len(t))]
+    for i0, i1 in bounds:
+        if i0 > 0:
+            reset = _acquire(run, p.axes)
+        if i1 <= i0:
+            continue
+        sl = slice(i0, i1)
+        n_blk = i1 - i0
+        n_out = n_blk // decim + 2
+        out_t, out_x, out_sig = np.zeros(n_out), np.zeros((n_out, L.n)), np.zeros((n_out, L.n))
+        out_stats = np.zeros((n_out, 3, m + 3))
+        nst = n_blk if run.store is not None else 0
+        st = (np.empty((nst, L.n)), np.empty((nst, L.n, L.n)), np.empty((nst, L.n)), np.empty((nst, L.n, L.n)),
+              np.empty((nst, 3, L.n)))
+        done, written, run.t_last = kf.run_span(
+            run.x, run.P, t[sl], nb / body.sample_rate_hz, a[sl], a_ok[sl], g[sl], g_ok[sl], X[sl],
+            i_lin, q_var, q_boost, boost[sl], boost_gain, freeze[sl], freeze_gain, body.stack("direction"),
+            body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
+            body.cm_predicted_m, L.index("rate_rad_s"), L.index("torque_N_m"), L.index("nutation_damping_per_s"),
+            L.index("cm_m"), L.index("accel_bias_m_s2"),
+            L.index("accel_scale"), L.index("inertia_ratios"), L.index("inertia_axes_rad"), L.index("gyro_bias_rad_s"),
+            p.axes, body.preflight_major_moment_kg_m2, prior_ratios, r_accel, body.gyro.noise_rad_s ** 2 / nb,
+            model.gate_chi2, run.t_last, decim, out_t, out_x, out_sig, out_stats, run.stats, *st)
+        if done < 0:
+            raise FloatingPointError(f"the EKF state diverged at t = {t[i0 - 1 - done]:.2f} s (frame block {-1 - done} "
+                                     f"of the span starting at {t[0]:.1f} s); the model file's tuning does not fit this pass")
+        run.trace_t.append(out_t[:written])
+        run.trace_x.append(out_x[:written])
+        run.trace_sig.append(out_sig[:written])
+        run.trace_stats.append(out_stats[:written])
+        if run.store is not None:
+            run.store.append({"t": t[sl], "xp": st[0], "Pp": st[1], "xf": st[2], "Pf": st[3], "D": st[4],
+                              "reset": reset, "out": np.arange(0, n_blk, decim)[:written],
+                              "consider": (boost[sl] > 0) | (freeze[sl] > 0)})
+        reset = None
     run.frames += len(f)
-    if run.store is not None:
-        out_steps = np.arange(0, len(t), decim)[:written]
-        run.store.append({"t": t, "xp": st[0], "Pp": st[1], "xf": st[2], "Pf": st[3], "D": st[4],
-                          "restart": restarted, "out": out_steps})
+
+
+def _restart_rows(L) -> np.ndarray:
+    """The states a restart sets afresh (the smoother's transition has zero rows there)."""
+    mask = np.zeros(L.n, bool)
+    for name in ("rate_rad_s", "torque_N_m"):
+        if L.has(name):
+            mask[L.slices[name]] = True
+    return mask
+
+
+
+
+def _acquire(run: EkfRun, Q0: np.ndarray) -> np.ndarray | None:
+    """Restart the inertia (and torque) from Eqs. 9-15 on the acquisition stretch; the rows reset."""
+    L, model, acq = run.model.layout, run.model, run.acquisition
+    bias = run.x[L.slices["gyro_bias_rad_s"]] if L.has("gyro_bias_rad_s") else np.zeros(3)
+    est, reason = acquisition.identify(acq, run.body, Q0, bias)
+    t_end = acq.t_s[-1]
+    acq.done = True
+    acq.t_s, acq.rate_rad_s = [], []
+    if est is None:
+        acq.result = {"t_s": t_end, "used": False, "reason": reason}
+        return None
+    C = run.body.preflight_major_moment_kg_m2
+    values = {"inertia_ratios": est.moments_kg_m2[:2] / C}
+    sigmas = {"inertia_ratios": np.full(2, model.acquire_ratio_sigma)}
+    if L.has("inertia_axes_rad"):
+        values["inertia_axes_rad"] = acquisition.axes_rotation(Q0, est.axes)
+        sigmas["inertia_axes_rad"] = np.asarray(model.acquire_axes_sigma_rad, float)
+    if L.has("torque_N_m"):  # the torque learnt so far compensated the old axes
+        values["torque_N_m"] = est.torque_tank_N_m
+        sigmas["torque_N_m"] = L.initial_sigma[L.slices["torque_N_m"]]
+    mask = np.zeros(L.n, bool)
+    for name, v in values.items():
+        sl = L.slices[name]
+        run.x[sl] = v
+        run.P[sl, :] = 0.0
+        run.P[:, sl] = 0.0
+        run.P[sl, sl] = np.diag(sigmas[name] ** 2)
+        mask[sl] = True
+    acq.result = {"t_s": t_end, "used": True, "inertia_ratios": values["inertia_ratios"].tolist(),
+                  "inertia_axes_rad": values.get("inertia_axes_rad", np.zeros(3)).tolist(),
+                  "torque_N_m": values.get("torque_N_m", np.zeros(3)).tolist()}
+    return mask
 
 
 def replay(path: str | Path, model_path: str | Path | None = None, body: Body | None = None,

@@ -12,7 +12,8 @@ and keeps the smoothed state at the output rate (~1 Hz). The re-run is the same 
 the same chunks, so it reproduces the forward pass exactly; the cost is a second forward pass.
 
 A restart after a long gap is a transition whose rate and torque rows are zero (they start
-afresh from the gyros), so the smoothed motion does not cross it while the calibration does.
+afresh from the gyros), so the smoothed motion does not cross it while the calibration does;
+the inertia acquisition likewise for the inertia and torque.
 """
 
 from __future__ import annotations
@@ -43,24 +44,28 @@ def checkpoint(run):
     c.trace_t, c.trace_x, c.trace_sig, c.trace_stats = [], [], [], []
     c.x, c.P, c.stats = run.x.copy(), run.P.copy(), run.stats.copy()
     c.firings = list(run.firings)
+    c.acquisition = copy.deepcopy(run.acquisition)
     c.store = None
     return c
 
 
 @njit(cache=True)
-def _backward(xp, Pp, xf, Pf, D, restart, i_rate, reset_mask, xs_next, Ps_next, xp_next, Pp_next, D_next,
-              restart_next, has_next, out_steps, out_x, out_sig):
+def _backward(xp, Pp, xf, Pf, D, reset, consider, i_rate, xs_next, Ps_next, xp_next, Pp_next, D_next,
+              reset_next, has_next, out_steps, out_x, out_sig):
     """RTS over one segment's steps, last to first; returns the smoothed (x, P) of its first step.
 
-    The step after the segment (the next segment's first) comes in as *_next; has_next is False
-    for the last segment of the pass.
+    reset (N, n) marks the states that a step sets afresh (restart, inertia acquisition);
+    consider (N,) the steps whose gyro updates moved only some states (switch-on, manoeuvres):
+    the RTS recursion assumes the filter's gains optimal, and through such steps it can return
+    a covariance larger than the filter's, so there the smoother restarts from the filter. The step
+    after the segment (the next segment's first) comes in as *_next; has_next is False for the
+    last segment of the pass.
     """
     N, n = xf.shape
     xs = xf[N - 1].copy()
     Ps = Pf[N - 1].copy()
-    if has_next:
-        xs, Ps = _rts_step(xf[N - 1], Pf[N - 1], xp_next, Pp_next, D_next, restart_next, i_rate, reset_mask,
-                           xs_next, Ps_next)
+    if has_next and not consider[N - 1]:
+        xs, Ps = _rts_step(xf[N - 1], Pf[N - 1], xp_next, Pp_next, D_next, reset_next, i_rate, xs_next, Ps_next)
     k_out = out_steps.shape[0] - 1
     if k_out >= 0 and out_steps[k_out] == N - 1:
         out_x[k_out] = xs
@@ -68,7 +73,10 @@ def _backward(xp, Pp, xf, Pf, D, restart, i_rate, reset_mask, xs_next, Ps_next, 
             out_sig[k_out, i] = np.sqrt(max(Ps[i, i], 0.0))
         k_out -= 1
     for k in range(N - 2, -1, -1):
-        xs, Ps = _rts_step(xf[k], Pf[k], xp[k + 1], Pp[k + 1], D[k + 1], restart[k + 1], i_rate, reset_mask, xs, Ps)
+        if consider[k]:
+            xs, Ps = xf[k].copy(), Pf[k].copy()
+        else:
+            xs, Ps = _rts_step(xf[k], Pf[k], xp[k + 1], Pp[k + 1], D[k + 1], reset[k + 1], i_rate, xs, Ps)
         if k_out >= 0 and out_steps[k_out] == k:
             out_x[k_out] = xs
             for i in range(n):
@@ -78,17 +86,16 @@ def _backward(xp, Pp, xf, Pf, D, restart, i_rate, reset_mask, xs_next, Ps_next, 
 
 
 @njit(cache=True)
-def _rts_step(xf, Pf, xp1, Pp1, D1, restart1, i_rate, reset_mask, xs1, Ps1):
+def _rts_step(xf, Pf, xp1, Pp1, D1, reset1, i_rate, xs1, Ps1):
     """One RTS step from k+1 back to k."""
     n = xf.shape[0]
-    # Phi P_k|k: Phi = I + D (rate rows), or, at a restart, I with the restarted rows zero.
+    # Phi P_k|k with Phi = (I + D) Z: Z zeroes the rows of the states set afresh (reset1), then the
+    # prediction's I + D (rate rows) acts on what is left.
     PhiP = Pf.copy()
-    if restart1:
-        for i in range(n):
-            if reset_mask[i]:
-                PhiP[i, :] = 0.0
-    else:
-        PhiP[i_rate:i_rate + 3, :] += D1 @ Pf
+    for i in range(n):
+        if reset1[i]:
+            PhiP[i, :] = 0.0
+    PhiP[i_rate:i_rate + 3, :] += D1 @ PhiP
     # C^T = Pp^-1 Phi Pf, solved on the covariance scaled to unit diagonal (variances span 1e-16..1e-4).
     s = np.sqrt(np.maximum(np.diag(Pp1), 1e-300))
     Pn = Pp1 / np.outer(s, s)
@@ -106,10 +113,6 @@ def smooth(run, rec, segments, progress=None) -> Smoothed:
 
     L = run.model.layout
     n = L.n
-    reset_mask = np.zeros(n, np.bool_)
-    for name in ("rate_rad_s", "torque_N_m"):
-        if L.has(name):
-            reset_mask[L.slices[name]] = True
     i_rate = L.index("rate_rad_s")
     nxt = None  # (xs, Ps, xp, Pp, D, restart) of the step after the current segment
     parts = []
@@ -124,20 +127,21 @@ def smooth(run, rec, segments, progress=None) -> Smoothed:
                 run_span(r, span)
         if not r.store:
             continue
-        cat = {k: np.concatenate([p[k] for p in r.store]) for k in ("t", "xp", "Pp", "xf", "Pf", "D")}
-        restart = np.zeros(len(cat["t"]), np.bool_)
+        cat = {k: np.concatenate([p[k] for p in r.store]) for k in ("t", "xp", "Pp", "xf", "Pf", "D", "consider")}
+        reset = np.zeros((len(cat["t"]), n), np.bool_)
         offs = np.cumsum([0] + [len(p["t"]) for p in r.store])
         out_steps = np.concatenate([p["out"] + o for p, o in zip(r.store, offs[:-1])]).astype(np.int64)
         for p, o in zip(r.store, offs[:-1]):
-            restart[o] = p["restart"]
+            if p["reset"] is not None:
+                reset[o] = p["reset"]
         out_x = np.zeros((len(out_steps), n))
         out_sig = np.zeros((len(out_steps), n))
         has_next = nxt is not None
         if not has_next:
-            nxt = (np.zeros(n), np.zeros((n, n)), np.zeros(n), np.eye(n), np.zeros((3, n)), False)
-        xs0, Ps0 = _backward(cat["xp"], cat["Pp"], cat["xf"], cat["Pf"], cat["D"], restart, i_rate, reset_mask,
+            nxt = (np.zeros(n), np.zeros((n, n)), np.zeros(n), np.eye(n), np.zeros((3, n)), np.zeros(n, np.bool_))
+        xs0, Ps0 = _backward(cat["xp"], cat["Pp"], cat["xf"], cat["Pf"], cat["D"], reset, cat["consider"], i_rate,
                              nxt[0], nxt[1], nxt[2], nxt[3], nxt[4], nxt[5], has_next, out_steps, out_x, out_sig)
-        nxt = (xs0, Ps0, cat["xp"][0], cat["Pp"][0], cat["D"][0], bool(restart[0]))
+        nxt = (xs0, Ps0, cat["xp"][0], cat["Pp"][0], cat["D"][0], reset[0].copy())
         x_first, P_first = xs0, Ps0
         parts.append((cat["t"][out_steps], out_x, out_sig))
         del cat, r
