@@ -79,3 +79,22 @@ def test_cli_replay_json(case1, capsys):
     d = json.loads(capsys.readouterr().out)
     assert {"frames", "rejected", "nis", "final", "truth_check"} <= set(d)
     assert set(d["final"]["inertia_ratios"]) == {"A_over_C", "B_over_C"}
+
+
+def test_small_monte_carlo_nees(tmp_path):
+    # Four seeds of 40 min of `steady`, each world's calibration errors drawn from the filter's
+    # prior: the NEES summed over seeds is chi2 with 4 x 23 dof; 99 % bounds [60, 130].
+    from scipy.stats import chi2
+
+    from streamest.report.consistency import drawn_world, nees
+
+    total, dof = 0.0, 0
+    for seed in range(1, 5):
+        path = tmp_path / f"steady_{seed}.mcap"
+        streamest.simulate("steady", path, hours=40 / 60, seed=seed, world=drawn_world(seed, tmp_path))
+        v, d, nis, *_ = nees(path)
+        total += v
+        dof += d
+        assert np.all((nis > 0.75) & (nis < 1.2)), nis
+    lo, hi = chi2.ppf([0.005, 0.995], dof)
+    assert lo < total < hi, (total, dof, lo, hi)
