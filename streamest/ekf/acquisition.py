@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..config.body import Body
 from ..interval_method import euler_fit, inertia
 from ..model.inertia import principal_axes
 
@@ -51,7 +52,8 @@ def gather(acq: Acquisition, t_s: np.ndarray, rate_rad_s: np.ndarray, quiet: np.
     return None
 
 
-def identify(acq: Acquisition, body, Q0: np.ndarray, gyro_bias_rad_s: np.ndarray):
+def identify(acq: Acquisition, body: Body, Q0: np.ndarray, gyro_bias_rad_s: np.ndarray
+             ) -> tuple[inertia.InertiaEstimate | None, str]:
     """Eqs. 9-15 on the gathered stretch: (InertiaEstimate or None, reason)."""
     t = np.asarray(acq.t_s)
     w = np.asarray(acq.rate_rad_s) - gyro_bias_rad_s

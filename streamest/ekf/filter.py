@@ -65,26 +65,11 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None):
     """One scalar measurement: returns (accepted, normalised innovation squared).
 
     gain_mask (n,) of 0/1 zeroes the gain of states that this measurement must not move (a
-    Schmidt "consider" update); the Joseph form keeps P right for any gain. P stays exactly
-    symmetric to round-off (run_span symmetrises once per frame).
+    Schmidt "consider" update); the Joseph form keeps P right for any gain.
     """
     n = x.shape[0]
-    # u = P h over the nonzero entries of h only (a gyro's h has four).
-    nz = np.empty(n, np.int64)
-    m = 0
-    for j in range(n):
-        if h[j] != 0.0:
-            nz[m] = j
-            m += 1
-    u = np.zeros(n)
-    for i in range(n):
-        acc = 0.0
-        for q in range(m):
-            acc += P[i, nz[q]] * h[nz[q]]
-        u[i] = acc
-    S = r_var
-    for q in range(m):
-        S += h[nz[q]] * u[nz[q]]
+    u = P @ h
+    S = h @ u + r_var
     y = z - z_pred
     nis = y * y / S
     if nis > gate:
@@ -94,13 +79,10 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None):
         K = K * gain_mask
     for i in range(n):
         x[i] += K[i] * y
-    # Joseph form, expanded for a scalar: P - K u^T - u K^T + (h P h^T + R) K K^T
-    #                                     = P + K w^T - u K^T,  w = S K - u.
-    w = S * K - u
+    # Joseph form, expanded for a scalar: P - K u^T - u K^T + (h P h^T + R) K K^T.
     for i in range(n):
-        ki, ui = K[i], u[i]
         for j in range(n):
-            P[i, j] += ki * w[j] - ui * K[j]
+            P[i, j] += -K[i] * u[j] - u[i] * K[j] + S * K[i] * K[j]
     return True, nis
 
 
@@ -118,7 +100,7 @@ def _count(stats, k, ok, nis):
 
 @njit(cache=True)
 def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin, q_var, q_boost, boost, boost_gain,
-             freeze, freeze_gain,
+             freeze,
              S, R, G, cm_prior, i_rate, i_tau, i_damp, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
              Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, decim, out_t, out_x, out_sig, out_stats, stats,
              st_xp, st_Pp, st_xf, st_Pf, st_D):
@@ -129,11 +111,12 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
     (N, 3, n); Phi = I + D is the transition, since F differs from I only in the rate rows).
     accel (N, M) in m/s^2 after Eq. 1, gyro (N, 3) rad/s; *_ok masks (saturated, missing); X_lin
     (N, M, K) regressors of the K linear error terms whose coefficients start at i_lin (term-major,
-    M each); while boost[f] the process noise density q_boost is added (manoeuvres, slosh: rate
-    and torque), and the gyro updates move only the states where boost_gain is 1 (freeze_gain
-    where freeze[f], the switch-on). stats (5, M + 3): accepted, rejected by the gate, the sum of NIS of accepted updates, the
-    current run of consecutive rejections, and withheld (not offered to the filter) (after MAX_REJECTED in a row the gate lets the next one
-    through, so that a filter that has lost track re-acquires instead of coasting away).
+    M each); while boost[f] the process noise density q_boost is added (manoeuvres, slosh), and
+    while boost[f] or freeze[f] (switch-on) the gyro updates move only the states where
+    boost_gain is 1. stats (5, M + 3): accepted, rejected by the gate, the sum of NIS of accepted
+    updates, the current run of consecutive rejections (after MAX_REJECTED in a row the gate
+    lets the next one through, so that a filter that has lost track re-acquires instead of
+    coasting away), and withheld (not offered to the filter).
     Returns frames done = -1 - f when the state stops being finite at frame f.
     """
     n = x.shape[0]
@@ -180,7 +163,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             # Through a manoeuvre the gyros move only the states of boost_gain (rate, torque): the
             # liquid's transient must not teach the filter its inertia or the gyro bias.
             ok, nis = update_scalar(x, P, h, zp, gyro[f, a], r_gyro, gate if stats[3, k] < MAX_REJECTED else 1e300,
-                                    boost_gain if boost[f] > 0 else (freeze_gain if freeze[f] > 0 else None))
+                                    boost_gain if (boost[f] > 0 or freeze[f] > 0) else None)
             _count(stats, k, ok, nis)
         models.rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, wd)
         models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A)

@@ -94,6 +94,9 @@ def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int) -> np.ndarray:
 NOMINAL_BUS_V = 28.0  # the bus-voltage effect's reference, V (its regressor is V - nominal)
 
 
+RESTART_BLOCKS = ("rate_rad_s", "torque_N_m")  # what a new pass starts afresh
+
+
 def restart(run: EkfRun, gyro_mean_rad_s: np.ndarray) -> None:
     """A new pass after a long gap: the motion starts afresh, the calibration carries over.
 
@@ -104,7 +107,7 @@ def restart(run: EkfRun, gyro_mean_rad_s: np.ndarray) -> None:
     L, model = run.model.layout, run.model
     G = np.linalg.pinv(run.body.gyro.axes)
     bias = run.x[L.slices["gyro_bias_rad_s"]] if L.has("gyro_bias_rad_s") else np.zeros(3)
-    for name in ("rate_rad_s", "torque_N_m"):
+    for name in RESTART_BLOCKS:
         if not L.has(name):
             continue
         sl = L.slices[name]
@@ -230,7 +233,6 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     boost_gain[L.slices["rate_rad_s"]] = 1.0
     if L.has("torque_N_m"):
         boost_gain[L.slices["torque_N_m"]] = 1.0
-    freeze_gain = boost_gain
     white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)
     r_accel = white ** 2 / nb
     p = principal_axes(body.preflight_inertia_kg_m2)
@@ -265,7 +267,7 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
               np.empty((nst, 3, L.n)))
         done, written, run.t_last = kf.run_span(
             run.x, run.P, t[sl], nb / body.sample_rate_hz, a[sl], a_ok[sl], g[sl], g_ok[sl], X[sl],
-            i_lin, q_var, q_boost, boost[sl], boost_gain, freeze[sl], freeze_gain, body.stack("direction"),
+            i_lin, q_var, q_boost, boost[sl], boost_gain, freeze[sl], body.stack("direction"),
             body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
             body.cm_predicted_m, L.index("rate_rad_s"), L.index("torque_N_m"), L.index("nutation_damping_per_s"),
             L.index("cm_m"), L.index("accel_bias_m_s2"),
@@ -290,7 +292,7 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
 def _restart_rows(L) -> np.ndarray:
     """The states a restart sets afresh (the smoother's transition has zero rows there)."""
     mask = np.zeros(L.n, bool)
-    for name in ("rate_rad_s", "torque_N_m"):
+    for name in RESTART_BLOCKS:
         if L.has(name):
             mask[L.slices[name]] = True
     return mask

@@ -20,9 +20,14 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from numba import njit
+
+if TYPE_CHECKING:
+    from ..telemetry.mcap_io import Recording
+    from .replay import EkfRun
 
 SEGMENT_S = 600.0  # telemetry per checkpoint: the backward pass holds one segment's steps
 
@@ -38,7 +43,7 @@ class Smoothed:
     x_first: np.ndarray  # (n,)
 
 
-def checkpoint(run):
+def checkpoint(run: "EkfRun") -> "EkfRun":
     """A copy of the filter's state between spans, without its traces."""
     c = copy.copy(run)
     c.trace_t, c.trace_x, c.trace_sig, c.trace_stats = [], [], [], []
@@ -107,7 +112,8 @@ def _rts_step(xf, Pf, xp1, Pp1, D1, reset1, i_rate, xs1, Ps1):
     return xs, Ps
 
 
-def smooth(run, rec, segments, progress=None) -> Smoothed:
+def smooth(run: "EkfRun", rec: "Recording", segments: list, progress: Callable[[float], None] | None = None
+           ) -> Smoothed:
     """Smooth a finished forward run: segments are (checkpoint, chunk indices) in time order."""
     from .replay import run_span
 
