@@ -103,27 +103,49 @@ def replay(recording: str | Path, output: str | Path | None = None, *, model: st
     return json_safe(result)
 
 
+def compare(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
+            body: str | Path | None = None, model: str | Path | None = None,
+            progress: Callable[[str], None] | None = None) -> dict:
+    """EKF, RTS smoother and batch on the same recordings, interval by interval; the report when output_dir is given.
+
+    Returns intervals[] (per parameter: batch, ekf, smoother {value, sigma}, z_ekf_batch,
+    z_smoother_batch, and truth/error on simulated data), consistency (pairs, within_3sigma,
+    fraction_within_3sigma, by_parameter, larger[] with notes), nees and rms_error_against_truth.
+    """
+    from .report.compare import compare as _compare
+    from .report.compare import write
+
+    paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
+    if not paths:
+        raise ValueError("compare needs at least one recording")
+    r = _compare(paths, load_body(body) if body is not None else None, model, progress=progress)
+    if output_dir is not None:
+        return write(r, output_dir)
+    from .report.batch_report import json_safe
+
+    return json_safe({k: v for k, v in r.items() if k != "_traces"})
+
+
 def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, seed: int | None = None,
          progress: Callable[[float], None] | None = None, echo: Callable[[str], None] | None = print) -> dict:
-    """The main job on the built-in default: simulate a pass, then summarise the recording.
-
-    Later stages (replay, batch, compare, diagnose) join this chain as they are built.
+    """The main job on the built-in default: simulate a pass, summarise it, batch-calibrate it, run the
+    EKF and smoother over it, and compare recursive against batch (diagnose joins when it is built).
     """
     out = Path(output_dir) if output_dir is not None else Path(tempfile.mkdtemp(prefix="streamest-demo-"))
     out.mkdir(parents=True, exist_ok=True)
     say = echo or (lambda _s: None)
     path = out / f"{DEMO_SCENARIO}.mcap"
-    say(f"[1/4] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
+    say(f"[1/5] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
     sim = simulate(DEMO_SCENARIO, path, hours=hours, seed=seed, progress=progress)
     s = sim.summary()
     say(f"      {s['frames']} frames in {s['wall_s']:.1f} s wall ({s['realtime_factor']:.0f}x real time), "
         f"{s['firings']} thruster firings")
-    say("[2/4] summarise the recording (telemetry only, no truth)")
+    say("[2/5] summarise the recording (telemetry only, no truth)")
     inf = info(path)
     summ = summarise_recording(path)
     say(format_info(inf))
     say(format_summary(summ))
-    say(f"[3/4] batch calibration (the paper's interval method) -> {out / 'batch'}")
+    say(f"[3/5] batch calibration (the paper's interval method) -> {out / 'batch'}")
     from .report.batch_report import headline
 
     try:
@@ -132,7 +154,7 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
     except ValueError as exc:  # e.g. --hours too short for one near-steady interval
         bres = {"error": str(exc)}
         say(f"      batch: {exc}")
-    say(f"[4/4] streaming EKF and RTS smoother -> {out / 'estimates.mcap'}")
+    say(f"[4/5] streaming EKF and RTS smoother -> {out / 'estimates.mcap'}")
     try:
         eres = replay(path, out / "estimates.mcap", smooth=True)
         f = eres["final"]
@@ -151,8 +173,19 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
     except (ValueError, FloatingPointError) as exc:
         eres = {"error": str(exc)}
         say(f"      replay: {exc}")
-    return {"simulation": s, "info": inf, "summary": summ, "batch": bres, "replay": eres, "output_dir": str(out)}
+    say(f"[5/5] recursive against batch, interval by interval -> {out / 'compare' / 'report.md'}")
+    try:
+        cres = compare(path, out / "compare")
+        c = cres["consistency"]
+        say(f"      {c['pairs']} interval/parameter pairs: EKF within 3 combined sigma of the batch for "
+            f"{c['fraction_within_3sigma'] * 100:.1f} %, smoother {c['smoother_fraction_within_3sigma'] * 100:.1f} %; "
+            f"{len(c['larger'])} larger difference(s), each with its note in the report")
+    except (ValueError, FloatingPointError) as exc:
+        cres = {"error": str(exc)}
+        say(f"      compare: {exc}")
+    return {"simulation": s, "info": inf, "summary": summ, "batch": bres, "replay": eres, "compare": cres,
+            "output_dir": str(out)}
 
 
-__all__ = ["simulate", "batch", "replay", "info", "list_effects", "scenarios", "summarise_recording", "demo",
+__all__ = ["simulate", "batch", "replay", "compare", "info", "list_effects", "scenarios", "summarise_recording", "demo",
            "open_recording", "Recording", "SimulationResult"]

@@ -147,6 +147,25 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    """streamest compare."""
+    say = None if args.json or args.quiet else (lambda m: print(m, file=sys.stderr))
+    res = api.compare(args.files, args.output, body=args.body, model=args.model, progress=say)
+    if args.json:
+        _print_json(res)
+        return 0
+    c = res["consistency"]
+    print(f"{len(res['intervals'])} intervals, {c['pairs']} interval/parameter pairs: EKF within 3 combined sigma of "
+          f"the batch for {c['within_3sigma']} ({c['fraction_within_3sigma'] * 100:.1f} %), smoother "
+          f"{c['smoother_fraction_within_3sigma'] * 100:.1f} %")
+    for g, v in c["by_parameter"].items():
+        print(f"  {g:<8} {v['within_3sigma']:4d}/{v['pairs']:<4d} max |z| {v['max_abs_z']:.2f}")
+    for x in c["larger"][:10]:
+        print(f"  beyond 3 sigma: interval {x['interval']} {x['parameter']} z {x['z']:+.2f}: {x['note']}")
+    print(f"report.md, compare.json and figures in {args.output}")
+    return 0
+
+
 def cmd_regress(args: argparse.Namespace) -> int:
     """streamest regress."""
     from . import regression
@@ -216,6 +235,15 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--smooth", action="store_true", help="add the RTS smoother (topics /smoothed/...; about 2x the time)")
     rp.add_argument("--quiet", action="store_true", help="no progress bar")
     rp.set_defaults(func=cmd_replay)
+
+    cp = sub.add_parser("compare", help="EKF, smoother and batch on the same recordings: one comparison report")
+    cp.add_argument("files", nargs="+", help="recordings, FILE.mcap")
+    cp.add_argument("-o", "--output", required=True, help="report folder (report.md, compare.json, figures)")
+    cp.add_argument("--model", help="EKF model file (default: the built-in config/filter.toml)")
+    cp.add_argument("--body", help="body TOML (default: the body each recording carries)")
+    cp.add_argument("--json", action="store_true", help="print the results as JSON")
+    cp.add_argument("--quiet", action="store_true", help="no progress messages")
+    cp.set_defaults(func=cmd_compare)
 
     rg = sub.add_parser("regress", help="replay the recorded passes in replay/ and compare with their expected results")
     rg.add_argument("cases", nargs="*", help="case names (default: all)")

@@ -54,10 +54,18 @@ class GlobalFit:
     parameters: int
     singular_values: np.ndarray
     intervals: int
+    covariance: np.ndarray  # (9 + M K)^2 over [gyro bias, d0, D, coefficients (M, K) row-major]
 
     def cm_at(self, spin_rad_s: float) -> np.ndarray:
         """The fitted c.m. curve at a rate magnitude, m, tank axes."""
         return self.cm_zero_spin_m + self.cm_spin_shift_m_per_rad2_s2 * spin_rad_s ** 2
+
+    def cm_sigma_at(self, spin_rad_s: float) -> np.ndarray:
+        """Standard error of the c.m. curve at a rate magnitude, m (d0 and D with their covariance)."""
+        J = np.zeros((3, self.covariance.shape[0]))
+        J[:, 3:6] = np.eye(3)
+        J[:, 6:9] = np.eye(3) * spin_rad_s ** 2
+        return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", J, self.covariance, J), 0.0))
 
 
 def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None = None,
@@ -123,4 +131,4 @@ def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None 
     r_accel = r.reshape(len(db), M)
     return GlobalFit(g[0:3].copy(), se[0:3], g[3:6].copy(), g[6:9].copy(), se[3:6], g[9:].reshape(M, K).copy(),
                      se[9:].reshape(M, K), names, float(np.sqrt(s2)), np.sqrt((r_accel ** 2).mean(axis=0)), it,
-                     int(keep.sum()), NG, s, len(db))
+                     int(keep.sum()), NG, s, len(db), cov)

@@ -168,6 +168,17 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
                               "principal_moments_kg_m2": est.moments_kg_m2.tolist() if est.converged else None,
                               "torque_principal_N_m": est.torque_principal_N_m.tolist() if est.converged else None,
                               "integration_rms_rad_s": chk, "note": est.reason}})
+        if cal.fit is not None:
+            # The batch's own rate and c.m. per interval, with standard errors: the gyro mean less the
+            # fitted gyro bias, and the fitted c.m. curve at this interval's spin.
+            w = iv.fit.mean_rate()
+            spin = float(np.linalg.norm(w))
+            n = max((iv.t1_s - iv.t0_s) * body.sample_rate_hz, 1.0)
+            r["rate_rad_s"] = (w - cal.fit.gyro_bias_rad_s).tolist()
+            r["rate_sigma_rad_s"] = np.sqrt(cal.fit.gyro_bias_stderr_rad_s ** 2
+                                            + iv.fit.residual_rms_rad_s ** 2 / n).tolist()
+            r["cm_curve_m"] = cal.fit.cm_at(spin).tolist()
+            r["cm_curve_sigma_m"] = cal.fit.cm_sigma_at(spin).tolist()
         rows.append(r)
     f = cal.fit
     return {
