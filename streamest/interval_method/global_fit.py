@@ -55,6 +55,7 @@ class GlobalFit:
     singular_values: np.ndarray
     intervals: int
     covariance: np.ndarray  # (9 + M K)^2 over [gyro bias, d0, D, coefficients (M, K) row-major]
+    residuals_m_s2: np.ndarray  # (J, M) per interval and accelerometer, after the fit
 
     def cm_at(self, spin_rad_s: float) -> np.ndarray:
         """The fitted c.m. curve at a rate magnitude, m, tank axes."""
@@ -131,4 +132,4 @@ def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None 
     r_accel = r.reshape(len(db), M)
     return GlobalFit(g[0:3].copy(), se[0:3], g[3:6].copy(), g[6:9].copy(), se[3:6], g[9:].reshape(M, K).copy(),
                      se[9:].reshape(M, K), names, float(np.sqrt(s2)), np.sqrt((r_accel ** 2).mean(axis=0)), it,
-                     int(keep.sum()), NG, s, len(db), cov)
+                     int(keep.sum()), NG, s, len(db), cov, r_accel)

@@ -58,9 +58,9 @@ def _gyro_checks(passes: list[PassData], sols_by_index: dict) -> list[dict]:
     return out
 
 
-def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[[str], None] | None = None) -> dict:
-    """The paper's batch calibration over one or more recordings; returns the results dictionary."""
-    say = progress or (lambda _s: None)
+def database(paths: list[str | Path], body: Body | None, say: Callable[[str], None]
+             ) -> tuple[list[PassData], list[IntervalData], Body]:
+    """Read and preprocess the recordings, select their near-steady intervals: passes, intervals, body."""
     passes: list[PassData] = []
     db: list[IntervalData] = []
     for path in paths:
@@ -77,6 +77,13 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
     if not db:
         raise ValueError(f"{', '.join(map(str, paths))}: no usable near-steady interval (every part of the "
                          "data is a manoeuvre, slosh, switch-on, a gap, or too slow a spin)")
+    return passes, db, body
+
+
+def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[[str], None] | None = None) -> dict:
+    """The paper's batch calibration over one or more recordings; returns the results dictionary."""
+    say = progress or (lambda _s: None)
+    passes, db, body = database(paths, body, say)
     say(f"{len(db)} intervals; calibrating (Eq. 18, Eq. 20)")
     cal = calibrate(db, body)
     names = body.accel_names

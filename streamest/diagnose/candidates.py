@@ -1,0 +1,94 @@
+"""Candidate effects for the residual diagnosis, with regressors built from telemetry and the
+estimated state, never from what was simulated.
+
+Each candidate is a regressor per interval and accelerometer (J, M) that the batch path's joint
+Eq. 20 fit can take as one more coefficient per accelerometer (interval_method.global_fit's
+`extra`), and, where one exists, the registry effect (model.effects) that has this regressor:
+the name the EKF's model file and the simulator share. A candidate without a registry effect
+can still be found; it is then reported as an effect the registry lacks.
+
+The regressors are interval means, so they see effects that differ between intervals (with the
+spin, the temperatures, the voltage, the time); an effect that averages out within an interval
+(once per revolution) is not seen at this level.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..config.body import Body
+from ..interval_method import cm_rate
+from ..interval_method.database import IntervalData
+from ..model.effects import tilt_directions
+
+NOMINAL_BUS_V = 28.0
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One candidate effect: its name, regressor description, registry effect (or None), values (J, M)."""
+
+    name: str
+    regressor: str
+    effect: str | None
+    values: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Spec:
+    name: str
+    regressor: str
+    effect: str | None
+    build: Callable
+
+
+def _cross_axis(db, sols, body, fit, second: bool) -> np.ndarray:
+    """Mean specific force along a direction across each sensitive axis (misalignment), m/s^2."""
+    S, R = body.stack("direction"), body.stack("position_m")
+    P = tilt_directions(S)
+    if second:
+        P = np.cross(S, P)
+    out = []
+    for iv in db:
+        w = iv.fit.mean_rate()
+        d = fit.cm_at(float(np.linalg.norm(w)))
+        rates, rd = iv.fit.rates(iv.t_s), iv.fit.rate_dots(iv.t_s)
+        out.append(cm_rate.mean_readings(P, R, d, rates, rd, -fit.gyro_bias_rad_s))
+    return np.array(out)
+
+
+SPECS: tuple[_Spec, ...] = (
+    _Spec("bus_voltage", "bus_voltage_V - 28 V", "accel_bias_bus_voltage",
+          lambda db, sols, body, fit: np.repeat([[iv.bus_voltage_V - NOMINAL_BUS_V] for iv in db], body.n_accel, 1)),
+    _Spec("temperature_rate", "dT/dt of each accelerometer, degC/s", "accel_thermal_lag",
+          lambda db, sols, body, fit: np.array([iv.temperature_rate_degC_s for iv in db])),
+    _Spec("predicted_reading_squared", "a_p^2, (m/s^2)^2", "accel_scale_quadratic",
+          lambda db, sols, body, fit: np.array([s.predicted_m_s2 ** 2 for s in sols])),
+    _Spec("cross_axis_force", "specific force along the registry's tilt direction, m/s^2", "accel_misalignment",
+          lambda db, sols, body, fit: _cross_axis(db, sols, body, fit, False)),
+    _Spec("cross_axis_force_2", "specific force across the axis, the other perpendicular, m/s^2", None,
+          lambda db, sols, body, fit: _cross_axis(db, sols, body, fit, True)),
+    _Spec("spin_squared", "|Omega|^2, (rad/s)^2", None,
+          lambda db, sols, body, fit: np.repeat([[float(np.sum(iv.fit.mean_rate() ** 2))] for iv in db],
+                                                body.n_accel, 1)),
+    _Spec("time", "time since the first interval, h", None,
+          lambda db, sols, body, fit: np.repeat([[(0.5 * (iv.t0_s + iv.t1_s) - db[0].t0_s) / 3600.0] for iv in db],
+                                                body.n_accel, 1)),
+    _Spec("box_temperature_squared", "(T_b - mean)^2, degC^2", None,
+          lambda db, sols, body, fit: np.repeat(
+              [[(iv.box_temperature_degC - np.mean([v.box_temperature_degC for v in db])) ** 2] for iv in db],
+              body.n_accel, 1)),
+)
+
+
+def build(db: list[IntervalData], sols: list, body: Body, fit) -> dict[str, Candidate]:
+    """Every candidate's regressor over the intervals (the state from the current fit)."""
+    out = {}
+    for sp in SPECS:
+        v = np.asarray(sp.build(db, sols, body, fit), float)
+        if v.shape == (len(db), body.n_accel) and np.all(np.isfinite(v)) and np.ptp(v, axis=0).max() > 0:
+            out[sp.name] = Candidate(sp.name, sp.regressor, sp.effect, v)
+    return out

@@ -1,0 +1,139 @@
+"""The closed loop on the batch path: find the residual, trace it to an effect, add it, repeat.
+
+Each round fits the joint Eq. 20 model (interval_method.global_fit) once more per candidate with
+the candidate's regressor added (one coefficient per accelerometer) and tests the drop of the
+residual sum of squares with an F-test; the threshold is Bonferroni-corrected over the
+candidates tried (alpha / K), so that K candidates on clean data raise a false alarm with
+probability alpha at most. The best significant candidate must then replicate out of sample: fit
+separately on the even and on the odd intervals, its strongest sensors' coefficients keep their
+sign and stay beyond 2 standard errors in both halves. It is added, and the next round starts from
+the augmented model, until nothing passes. The sensors named are those whose coefficient is
+beyond the Bonferroni-corrected t over candidates and sensors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+from ..config.body import Body
+from ..interval_method import global_fit
+from ..interval_method.calibrate import calibrate
+from ..interval_method.database import IntervalData
+from . import candidates as cands
+
+ALPHA = 0.01
+MAX_ROUNDS = 4
+HALF_T = 2.0
+
+
+@dataclass
+class Finding:
+    """One effect found and added."""
+
+    candidate: str
+    effect: str | None
+    regressor: str
+    sensors: list[str]
+    coefficient: dict  # sensor -> {value, sigma, t}
+    F: float
+    p_value: float
+    threshold_p: float
+    halves_t: dict  # "even"/"odd" -> t of the strongest sensor
+    rss_drop_fraction: float
+
+
+@dataclass
+class LoopResult:
+    """Before, after and what was found."""
+
+    found: list[Finding]
+    tried: list[dict] = field(default_factory=list)  # per round, per candidate: F, p
+    before: global_fit.GlobalFit | None = None
+    after: global_fit.GlobalFit | None = None
+    intervals: int = 0
+
+
+def _rss(f: global_fit.GlobalFit) -> tuple[float, int, int]:
+    n = f.intervals * len(f.residual_std_per_accel_m_s2)
+    return f.residual_std_m_s2 ** 2 * max(n - f.rank, 1), n, f.rank
+
+
+def _halves(db, body, extra, name) -> dict:
+    out = {}
+    for key, part in (("even", db[0::2]), ("odd", db[1::2])):
+        sub = {k: v[0::2] if key == "even" else v[1::2] for k, v in extra.items()}
+        try:
+            f = global_fit.fit(part, body, extra=sub)
+        except ValueError:
+            return {}
+        j = list(f.keys).index(name)
+        out[key] = (f.coefficients[:, j], f.stderr[:, j])
+    return out
+
+
+def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: int = MAX_ROUNDS) -> LoopResult:
+    """The loop over the iterated intervals of a batch calibration."""
+    cal = calibrate(db, body)
+    chosen = [(iv, s) for iv, s in zip(db, cal.solutions) if s.iterated and np.all(np.isfinite(iv.temperature_degC))]
+    if len(chosen) < 6 or cal.fit is None:
+        raise ValueError(f"diagnosis needs Eq. 20 determined over at least 6 iterated intervals (at several spin "
+                         f"rates); got {len(chosen)} and {'a' if cal.fit is not None else 'no'} Eq. 20 fit")
+    ivs = [c[0] for c in chosen]
+    sols = [c[1] for c in chosen]
+    current = global_fit.fit(ivs, body)
+    res = LoopResult([], [], current, current, len(ivs))
+    pool = cands.build(ivs, sols, body, current)
+    extra: dict[str, np.ndarray] = {}
+    names = body.accel_names
+    M = body.n_accel
+    for _round in range(max_rounds):
+        left = {k: c for k, c in pool.items() if k not in extra}
+        if not left:
+            break
+        thr = alpha / len(pool)
+        rss0, n, r0 = _rss(current)
+        tried = {}
+        best = None
+        for k, c in left.items():
+            try:
+                f = global_fit.fit(ivs, body, extra={**extra, k: c.values})
+            except ValueError:
+                continue
+            rss1, _, r1 = _rss(f)
+            q = max(r1 - r0, 1)
+            F = ((rss0 - rss1) / q) / (rss1 / max(n - r1, 1))
+            p = float(stats.f.sf(F, q, max(n - r1, 1))) if F > 0 else 1.0
+            tried[k] = {"F": float(F), "p": p, "dof": [q, n - r1]}
+            # F < 0: the augmented fit ended above the current one (it did not converge there).
+            if F > 0 and p < thr and (best is None or F > best[1]):
+                best = (k, F, p, f, rss1)
+        res.tried.append(tried)
+        if best is None:
+            break
+        k, F, p, f, rss1 = best
+        j = list(f.keys).index(k)
+        coef, se = f.coefficients[:, j], f.stderr[:, j]
+        t = coef / np.where(se > 0, se, np.inf)
+        t_crit = stats.t.isf(alpha / (2 * len(pool) * M), max(n - f.rank, 1))
+        named = [names[m] for m in range(M) if abs(t[m]) > t_crit]
+        halves = _halves(ivs, body, {**extra, k: pool[k].values}, k)
+        strongest = int(np.argmax(np.abs(t)))
+        ok = bool(halves) and all(
+            np.sign(halves[h][0][strongest]) == np.sign(coef[strongest])
+            and abs(halves[h][0][strongest]) > HALF_T * halves[h][1][strongest] for h in halves)
+        tried[k]["replicated"] = ok
+        if not ok or not named:
+            break
+        extra[k] = pool[k].values
+        res.found.append(Finding(k, pool[k].effect, pool[k].regressor, named,
+                                 {names[m]: {"value": float(coef[m]), "sigma": float(se[m]), "t": float(t[m])}
+                                  for m in range(M)},
+                                 float(F), p, thr,
+                                 {h: float(halves[h][0][strongest] / halves[h][1][strongest]) for h in halves},
+                                 float(1 - rss1 / rss0)))
+        current = f
+    res.after = current
+    return res

@@ -1,0 +1,50 @@
+"""The residual-diagnosis loop on the batch path (issue 7, in progress): its test is calibrated,
+and an undeclared effect is found, named, measured and removed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import streamest
+from streamest.diagnose import diagnose
+from streamest.diagnose.loop import _rss
+from streamest.interval_method import global_fit
+from streamest.interval_method.calibrate import calibrate
+from streamest.interval_method.run import database
+
+
+@pytest.fixture(scope="module")
+def bus_voltage_pass(tmp_path_factory):
+    """The 6 h pass with an undeclared bus-voltage bias on Z2 (2e-4 m/s^2/V)."""
+    path = tmp_path_factory.mktemp("dg") / "pass_bv.mcap"
+    streamest.simulate("pass", path, effects=["accel_bias_bus_voltage:Z2=2e-4"])
+    return path
+
+
+@pytest.mark.slow
+def test_f_test_is_calibrated_on_noise_regressors(bus_voltage_pass):
+    # Regressors of pure noise must not look like effects: F stays inside its own distribution.
+    _p, db, body = database([bus_voltage_pass], None, lambda s: None)
+    cal = calibrate(db, body)
+    ivs = [iv for iv, s in zip(db, cal.solutions) if s.iterated]
+    f0 = global_fit.fit(ivs, body)
+    rss0, n, r0 = _rss(f0)
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        f1 = global_fit.fit(ivs, body, extra={"noise": rng.normal(size=(len(ivs), body.n_accel))})
+        rss1, _, r1 = _rss(f1)
+        F = ((rss0 - rss1) / (r1 - r0)) / (rss1 / (n - r1))
+        assert F < stats.f.isf(0.001, r1 - r0, n - r1), F
+
+
+@pytest.mark.slow
+def test_undeclared_bus_voltage_effect_is_found_named_and_removed(bus_voltage_pass):
+    r = diagnose([bus_voltage_pass])
+    first = r["found"][0]
+    assert first["effect"] == "accel_bias_bus_voltage" and first["sensors"] == ["Z2"], first
+    c = first["coefficient"]["Z2"]
+    assert abs(c["value"] - 2e-4) < 3 * c["sigma"], c  # the truth, within 3 sigma
+    assert r["after"]["residual_rms_m_s2"]["Z2"] < 0.4 * r["before"]["residual_rms_m_s2"]["Z2"]
+    assert "replicated on even and odd intervals" in first["evidence"]
