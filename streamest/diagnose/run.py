@@ -6,7 +6,6 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
 
 from ..config.body import Body
 from ..interval_method.run import database
