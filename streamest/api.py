@@ -126,6 +126,23 @@ def compare(recordings: str | Path | Iterable[str | Path], output_dir: str | Pat
     return json_safe({k: v for k, v in r.items() if k != "_traces"})
 
 
+def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
+             body: str | Path | None = None, model: str | Path | None = None,
+             progress: Callable[[str], None] | None = None) -> dict:
+    """Trace residuals to effects the model lacks, add them, report before and after (batch path; in progress).
+
+    Returns found[] (effect, sensor, regressor, coefficient {value, sigma}, evidence), before and
+    after (residual_rms_m_s2.<sensor>), and with output_dir the model file (the EKF's model with
+    the found effects it can estimate), the EKF's NIS before and after, report.md and figures.
+    """
+    from .diagnosis import diagnose as _diagnose
+
+    paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
+    if not paths:
+        raise ValueError("diagnose needs at least one recording")
+    return _diagnose(paths, output_dir, load_body(body) if body is not None else None, model, progress=progress)
+
+
 def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, seed: int | None = None,
          progress: Callable[[float], None] | None = None, echo: Callable[[str], None] | None = print) -> dict:
     """The main job on the built-in default: simulate a pass, summarise it, batch-calibrate it, run the
@@ -187,5 +204,5 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
             "output_dir": str(out)}
 
 
-__all__ = ["simulate", "batch", "replay", "compare", "info", "list_effects", "scenarios", "summarise_recording", "demo",
+__all__ = ["simulate", "batch", "replay", "compare", "diagnose", "info", "list_effects", "scenarios", "summarise_recording", "demo",
            "open_recording", "Recording", "SimulationResult"]

@@ -166,6 +166,26 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_diagnose(args: argparse.Namespace) -> int:
+    """streamest diagnose."""
+    say = None if args.json or args.quiet else (lambda m: print(m, file=sys.stderr))
+    res = api.diagnose(args.files, args.output, body=args.body, model=args.model, progress=say)
+    if args.json:
+        _print_json(res)
+        return 0
+    print(f"{res['intervals']} intervals; found {len(res['found'])} effect(s)")
+    for f in res["found"]:
+        for s, c in f["coefficient"].items():
+            print(f"  {f['effect']} on {s}: {c['value']:.4e} +- {c['sigma']:.2e} ({f['regressor']})")
+        print(f"    {f['evidence']}")
+    for k in ("before", "after"):
+        print(f"  residual rms {k:<6} " + " ".join(f"{n} {v * 1e6:.2f}" for n, v in res[k]["residual_rms_m_s2"].items())
+              + "  (1e-6 m/s^2)")
+    if args.output:
+        print(f"report.md, diagnose.json, model.toml and figures in {args.output}")
+    return 0
+
+
 def cmd_regress(args: argparse.Namespace) -> int:
     """streamest regress."""
     from . import regression
@@ -244,6 +264,16 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--json", action="store_true", help="print the results as JSON")
     cp.add_argument("--quiet", action="store_true", help="no progress messages")
     cp.set_defaults(func=cmd_compare)
+
+    dg = sub.add_parser("diagnose", help="trace residuals to effects the model lacks, add them, before and after "
+                                         "(batch path; in progress)")
+    dg.add_argument("files", nargs="+", help="recordings, FILE.mcap")
+    dg.add_argument("-o", "--output", help="report folder (report.md, diagnose.json, model.toml, figures)")
+    dg.add_argument("--model", help="EKF model file to start from (default: the built-in config/filter.toml)")
+    dg.add_argument("--body", help="body TOML (default: the body each recording carries)")
+    dg.add_argument("--json", action="store_true", help="print the results as JSON")
+    dg.add_argument("--quiet", action="store_true", help="no progress messages")
+    dg.set_defaults(func=cmd_diagnose)
 
     rg = sub.add_parser("regress", help="replay the recorded passes in replay/ and compare with their expected results")
     rg.add_argument("cases", nargs="*", help="case names (default: all)")

@@ -1,5 +1,6 @@
 """The residual-diagnosis loop on the batch path (issue 7, in progress): its test is calibrated,
-and an undeclared effect is found, named, measured and removed."""
+an undeclared effect is found, named, measured, removed and handed to the EKF; clean data adds
+nothing."""
 
 from __future__ import annotations
 
@@ -8,8 +9,8 @@ import pytest
 from scipy import stats
 
 import streamest
-from streamest.diagnose import diagnose
-from streamest.diagnose.loop import _rss
+from streamest.diagnosis import diagnose
+from streamest.diagnosis.loop import _rss
 from streamest.interval_method import global_fit
 from streamest.interval_method.calibrate import calibrate
 from streamest.interval_method.run import database
@@ -40,11 +41,28 @@ def test_f_test_is_calibrated_on_noise_regressors(bus_voltage_pass):
 
 
 @pytest.mark.slow
-def test_undeclared_bus_voltage_effect_is_found_named_and_removed(bus_voltage_pass):
-    r = diagnose([bus_voltage_pass])
+def test_undeclared_bus_voltage_effect_is_found_named_and_removed(bus_voltage_pass, tmp_path):
+    r = streamest.diagnose(bus_voltage_pass, tmp_path / "dg")
     first = r["found"][0]
     assert first["effect"] == "accel_bias_bus_voltage" and first["sensors"] == ["Z2"], first
     c = first["coefficient"]["Z2"]
     assert abs(c["value"] - 2e-4) < 3 * c["sigma"], c  # the truth, within 3 sigma
     assert r["after"]["residual_rms_m_s2"]["Z2"] < 0.4 * r["before"]["residual_rms_m_s2"]["Z2"]
     assert "replicated on even and odd intervals" in first["evidence"]
+    # The model file declares the effect for the EKF, which then fits the truth better.
+    model = (tmp_path / "dg" / "model.toml").read_text()
+    assert '"accel_bias_bus_voltage"]' in model
+    ekf = r["ekf"]
+    assert ekf["after"]["truth_check_max_abs_z"]["accel_bias_m_s2"] < 0.5 * ekf["before"]["truth_check_max_abs_z"]["accel_bias_m_s2"]
+    md = (tmp_path / "dg" / "report.md").read_text()
+    assert f"{c['value']:.4e}" in md and (tmp_path / "dg" / "fig_bus_voltage.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_clean_pass_adds_nothing(tmp_path):
+    # The same pass without the effect: no candidate survives (a_p^2 is significant for every
+    # sensor on clean data, but with implausible magnitudes; see diagnosis/loop.py).
+    path = tmp_path / "pass.mcap"
+    streamest.simulate("pass", path)
+    r = diagnose([path])
+    assert r["found"] == [], r["found"]

@@ -74,7 +74,9 @@ def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int) -> np.ndarray:
     """
     T, Tb, hpt, V, dip = rows[:, :m], rows[:, m], rows[:, m + 1], rows[:, m + 2], rows[:, m + 3]
     eq20 = error_model.regressors(T, Tb[:, None], hpt[:, None], np.zeros_like(T))
-    ctx = fx.EffectContext(accel_nominal_m_s2=np.zeros_like(T), accel_temperature_degC=T,
+    # Only what the EKF has before the update: an effect whose regressor needs the predicted
+    # reading or the specific force (a_p^2, misalignment) is refused here, not given zeros.
+    ctx = fx.EffectContext(accel_temperature_degC=T,
                            box_temperature_degC=Tb, hpt_bar=hpt, bus_voltage_V=V,
                            bus_voltage_nominal_V=NOMINAL_BUS_V)
     cols = []

@@ -96,7 +96,7 @@ register(Effect(
     "accel_bias_bus_voltage", "accel", "m/s^2/V", 2.0e-5,
     "accelerometer bias proportional to the bus voltage's departure from its nominal value",
     lambda c: np.broadcast_to((c.bus_voltage_V - c.bus_voltage_nominal_V)[:, None],
-                              c.accel_nominal_m_s2.shape),
+                              c.accel_temperature_degC.shape),
     regressor_name="bus_voltage_V - nominal"))
 
 register(Effect(

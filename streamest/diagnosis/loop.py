@@ -8,7 +8,10 @@ probability alpha at most. The best significant candidate must then replicate ou
 separately on the even and on the odd intervals, its strongest sensors' coefficients keep their
 sign and stay beyond 2 standard errors in both halves. It is added, and the next round starts from
 the augmented model, until nothing passes. The sensors named are those whose coefficient is
-beyond the Bonferroni-corrected t over candidates and sensors.
+beyond the Bonferroni-corrected t over candidates and sensors and, for a registry effect, within
+PLAUSIBLE times its realistic magnitude (a larger one is a discrepancy the regressor only
+resembles: on clean simulated data a_p^2 is significant for every sensor with K2 of -0.5 to -56
+per m/s^2, against the registry's 5e-4).
 """
 
 from __future__ import annotations
@@ -22,11 +25,13 @@ from ..config.body import Body
 from ..interval_method import global_fit
 from ..interval_method.calibrate import calibrate
 from ..interval_method.database import IntervalData
+from ..model.effects import REGISTRY
 from . import candidates as cands
 
 ALPHA = 0.01
 MAX_ROUNDS = 4
 HALF_T = 2.0
+PLAUSIBLE = 100.0  # a registry effect's coefficient beyond this many times its realistic magnitude is not it
 
 
 @dataclass
@@ -54,6 +59,8 @@ class LoopResult:
     before: global_fit.GlobalFit | None = None
     after: global_fit.GlobalFit | None = None
     intervals: int = 0
+    pool: dict = field(default_factory=dict)  # candidate name -> Candidate (regressors over the intervals)
+    interval_times_s: list = field(default_factory=list)
 
 
 def _rss(f: global_fit.GlobalFit) -> tuple[float, int, int]:
@@ -84,8 +91,8 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
     ivs = [c[0] for c in chosen]
     sols = [c[1] for c in chosen]
     current = global_fit.fit(ivs, body)
-    res = LoopResult([], [], current, current, len(ivs))
     pool = cands.build(ivs, sols, body, current)
+    res = LoopResult([], [], current, current, len(ivs), pool, [0.5 * (iv.t0_s + iv.t1_s) for iv in ivs])
     extra: dict[str, np.ndarray] = {}
     names = body.accel_names
     M = body.n_accel
@@ -96,7 +103,7 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
         thr = alpha / len(pool)
         rss0, n, r0 = _rss(current)
         tried = {}
-        best = None
+        best = {}
         for k, c in left.items():
             try:
                 f = global_fit.fit(ivs, body, extra={**extra, k: c.values})
@@ -108,27 +115,39 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
             p = float(stats.f.sf(F, q, max(n - r1, 1))) if F > 0 else 1.0
             tried[k] = {"F": float(F), "p": p, "dof": [q, n - r1]}
             # F < 0: the augmented fit ended above the current one (it did not converge there).
-            if F > 0 and p < thr and (best is None or F > best[1]):
-                best = (k, F, p, f, rss1)
+            if F > 0 and p < thr:
+                best[k] = (F, p, f, rss1)
         res.tried.append(tried)
-        if best is None:
+        chosen_one = None
+        for k, (F, p, f, rss1) in sorted(best.items(), key=lambda kv: -kv[1][0]):
+            j = list(f.keys).index(k)
+            coef, se = f.coefficients[:, j], f.stderr[:, j]
+            t = coef / np.where(se > 0, se, np.inf)
+            t_crit = stats.t.isf(alpha / (2 * len(pool) * M), max(n - f.rank, 1))
+            named = [m for m in range(M) if abs(t[m]) > t_crit]
+            # A registry effect has a realistic magnitude: a coefficient 100 times beyond it is a
+            # discrepancy that this regressor only resembles, not this effect.
+            limit = PLAUSIBLE * abs(REGISTRY[pool[k].effect].default) if pool[k].effect in REGISTRY else np.inf
+            implausible = [names[m] for m in named if abs(coef[m]) > limit]
+            named = [m for m in named if abs(coef[m]) <= limit]
+            if implausible:
+                tried[k]["implausible_sensors"] = implausible
+            if not named:
+                continue
+            halves = _halves(ivs, body, {**extra, k: pool[k].values}, k)
+            strongest = max(named, key=lambda m: abs(t[m]))
+            ok = bool(halves) and all(
+                np.sign(halves[h][0][strongest]) == np.sign(coef[strongest])
+                and abs(halves[h][0][strongest]) > HALF_T * halves[h][1][strongest] for h in halves)
+            tried[k]["replicated"] = ok
+            if ok:
+                chosen_one = (k, F, p, f, rss1, coef, se, t, named, halves, strongest)
+                break
+        if chosen_one is None:
             break
-        k, F, p, f, rss1 = best
-        j = list(f.keys).index(k)
-        coef, se = f.coefficients[:, j], f.stderr[:, j]
-        t = coef / np.where(se > 0, se, np.inf)
-        t_crit = stats.t.isf(alpha / (2 * len(pool) * M), max(n - f.rank, 1))
-        named = [names[m] for m in range(M) if abs(t[m]) > t_crit]
-        halves = _halves(ivs, body, {**extra, k: pool[k].values}, k)
-        strongest = int(np.argmax(np.abs(t)))
-        ok = bool(halves) and all(
-            np.sign(halves[h][0][strongest]) == np.sign(coef[strongest])
-            and abs(halves[h][0][strongest]) > HALF_T * halves[h][1][strongest] for h in halves)
-        tried[k]["replicated"] = ok
-        if not ok or not named:
-            break
+        k, F, p, f, rss1, coef, se, t, named, halves, strongest = chosen_one
         extra[k] = pool[k].values
-        res.found.append(Finding(k, pool[k].effect, pool[k].regressor, named,
+        res.found.append(Finding(k, pool[k].effect, pool[k].regressor, [names[m] for m in named],
                                  {names[m]: {"value": float(coef[m]), "sigma": float(se[m]), "t": float(t[m])}
                                   for m in range(M)},
                                  float(F), p, thr,
