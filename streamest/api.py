@@ -21,6 +21,7 @@ from .telemetry.mcap_io import Recording, open_recording
 
 DEMO_SCENARIO = "pass"
 DEMO_HOURS = 6.0
+DEMO_EFFECT = "accel_bias_bus_voltage:Z2=2e-4"  # the demo's undeclared effect (10x the registry's magnitude)
 
 
 def simulate(scenario: str | Path = "steady", output: str | Path | None = None, *, hours: float | None = None,
@@ -146,23 +147,24 @@ def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Pa
 def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, seed: int | None = None,
          progress: Callable[[float], None] | None = None, echo: Callable[[str], None] | None = print) -> dict:
     """The main job on the built-in default: simulate a pass, summarise it, batch-calibrate it, run the
-    EKF and smoother over it, and compare recursive against batch (diagnose joins when it is built).
+    EKF and smoother over it, compare recursive against batch, and diagnose the same pass with an
+    effect no estimator declares.
     """
     out = Path(output_dir) if output_dir is not None else Path(tempfile.mkdtemp(prefix="streamest-demo-"))
     out.mkdir(parents=True, exist_ok=True)
     say = echo or (lambda _s: None)
     path = out / f"{DEMO_SCENARIO}.mcap"
-    say(f"[1/5] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
+    say(f"[1/6] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
     sim = simulate(DEMO_SCENARIO, path, hours=hours, seed=seed, progress=progress)
     s = sim.summary()
     say(f"      {s['frames']} frames in {s['wall_s']:.1f} s wall ({s['realtime_factor']:.0f}x real time), "
         f"{s['firings']} thruster firings")
-    say("[2/5] summarise the recording (telemetry only, no truth)")
+    say("[2/6] summarise the recording (telemetry only, no truth)")
     inf = info(path)
     summ = summarise_recording(path)
     say(format_info(inf))
     say(format_summary(summ))
-    say(f"[3/5] batch calibration (the paper's interval method) -> {out / 'batch'}")
+    say(f"[3/6] batch calibration (the paper's interval method) -> {out / 'batch'}")
     from .report.batch_report import headline
 
     try:
@@ -171,7 +173,7 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
     except ValueError as exc:  # e.g. --hours too short for one near-steady interval
         bres = {"error": str(exc)}
         say(f"      batch: {exc}")
-    say(f"[4/5] streaming EKF and RTS smoother -> {out / 'estimates.mcap'}")
+    say(f"[4/6] streaming EKF and RTS smoother -> {out / 'estimates.mcap'}")
     try:
         eres = replay(path, out / "estimates.mcap", smooth=True)
         f = eres["final"]
@@ -190,7 +192,7 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
     except (ValueError, FloatingPointError) as exc:
         eres = {"error": str(exc)}
         say(f"      replay: {exc}")
-    say(f"[5/5] recursive against batch, interval by interval -> {out / 'compare' / 'report.md'}")
+    say(f"[5/6] recursive against batch, interval by interval -> {out / 'compare' / 'report.md'}")
     try:
         cres = compare(path, out / "compare")
         c = cres["consistency"]
@@ -200,8 +202,23 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
     except (ValueError, FloatingPointError) as exc:
         cres = {"error": str(exc)}
         say(f"      compare: {exc}")
+    fx_path = out / f"{DEMO_SCENARIO}_undeclared.mcap"
+    say(f"[6/6] diagnose: the same pass with an effect no estimator declares ({DEMO_EFFECT}) -> {out / 'diagnose'}")
+    try:
+        simulate(DEMO_SCENARIO, fx_path, hours=hours, seed=seed, effects=[DEMO_EFFECT])
+        dres = diagnose(fx_path, out / "diagnose")
+        for f in dres["found"]:
+            for sensor, c in f["coefficient"].items():
+                say(f"      found {f['effect']} on {sensor}: {c['value']:.3e} +- {c['sigma']:.1e} ({f['regressor']})")
+        if not dres["found"]:
+            say("      nothing significant")
+        b0, b1 = dres["before"]["residual_rms_m_s2"], dres["after"]["residual_rms_m_s2"]
+        say("      residual rms, 1e-6 m/s^2: " + ", ".join(f"{n} {b0[n] * 1e6:.1f} -> {b1[n] * 1e6:.1f}" for n in b0))
+    except (ValueError, FloatingPointError) as exc:
+        dres = {"error": str(exc)}
+        say(f"      diagnose: {exc}")
     return {"simulation": s, "info": inf, "summary": summ, "batch": bres, "replay": eres, "compare": cres,
-            "output_dir": str(out)}
+            "diagnose": dres, "output_dir": str(out)}
 
 
 __all__ = ["simulate", "batch", "replay", "compare", "diagnose", "info", "list_effects", "scenarios", "summarise_recording", "demo",

@@ -61,9 +61,10 @@ def test_truncated_info_warns(tmp_path, capsys, pass_recording):
 def test_demo_chain(tmp_path, capsys):
     assert main(["demo", "--hours", "0.5", "-o", str(tmp_path)]) == 0
     text = capsys.readouterr().out
-    assert "[1/5] simulate" in text and "[2/5] summarise" in text and "spin plateaus" in text
-    assert "[3/5] batch calibration" in text and "intervals" in text
-    assert "[4/5] streaming EKF" in text and "A/C" in text
-    assert "[5/5] recursive against batch" in text and "interval/parameter pairs" in text
+    assert "[1/6] simulate" in text and "[2/6] summarise" in text and "spin plateaus" in text
+    assert "[3/6] batch calibration" in text and "intervals" in text
+    assert "[4/6] streaming EKF" in text and "A/C" in text
+    assert "[5/6] recursive against batch" in text and "interval/parameter pairs" in text
     assert (tmp_path / "pass.mcap").is_file() and (tmp_path / "batch" / "report.txt").is_file()
     assert (tmp_path / "compare" / "report.md").is_file()
+    assert "[6/6] diagnose" in text
