@@ -58,11 +58,32 @@ def test_undeclared_bus_voltage_effect_is_found_named_and_removed(bus_voltage_pa
     assert f"{c['value']:.4e}" in md and (tmp_path / "dg" / "fig_bus_voltage.png").stat().st_size > 10_000
 
 
-@pytest.mark.slow
-def test_clean_pass_adds_nothing(tmp_path):
-    # The same pass without the effect: no candidate survives (a_p^2 is significant for every
-    # sensor on clean data, but with implausible magnitudes; see diagnosis/loop.py).
-    path = tmp_path / "pass.mcap"
+@pytest.fixture(scope="module")
+def clean_result(tmp_path_factory):
+    """The diagnosis of the same pass without any extra effect."""
+    path = tmp_path_factory.mktemp("dg") / "pass.mcap"
     streamest.simulate("pass", path)
+    return diagnose([path])
+
+
+@pytest.mark.slow
+def test_clean_pass_adds_nothing(clean_result):
+    # No candidate survives (a_p^2 is significant for every sensor on clean data, but with
+    # implausible magnitudes; see diagnosis/loop.py).
+    assert clean_result["found"] == [], clean_result["found"]
+
+
+@pytest.mark.slow
+def test_thermal_lag_at_its_registry_magnitude_is_found(tmp_path, clean_result):
+    # accel_thermal_lag at the registry's 2e-2 m/s^2 per degC/s on every accelerometer: found, and
+    # every sensor named has its coefficient within 3 sigma of the truth.
+    path = tmp_path / "pass_tl.mcap"
+    streamest.simulate("pass", path, effects=["accel_thermal_lag"])
     r = diagnose([path])
-    assert r["found"] == [], r["found"]
+    f = r["found"][0]
+    assert f["effect"] == "accel_thermal_lag" and len(f["sensors"]) >= 4, f
+    for s, c in f["coefficient"].items():
+        assert abs(c["z_truth"]) < 3, (s, c)
+    # After: within 10 % of what the clean model gives on the clean pass (same seed).
+    for s, v in clean_result["before"]["residual_rms_m_s2"].items():
+        assert r["after"]["residual_rms_m_s2"][s] < 1.1 * v, (s, r["after"]["residual_rms_m_s2"][s], v)

@@ -3,7 +3,7 @@ estimated state, never from what was simulated.
 
 Each candidate is a regressor per interval and accelerometer (J, M) that the batch path's joint
 Eq. 20 fit can take as one more coefficient per accelerometer (interval_method.global_fit's
-`extra`), and, where one exists, the registry effect (model.effects) that has this regressor:
+`extra`), or per interval and gyro axis (J, 3) for a gyro error (`extra_gyro`), and, where one exists, the registry effect (model.effects) that has this regressor:
 the name the EKF's model file and the simulator share. A candidate without a registry effect
 can still be found; it is then reported as an effect the registry lacks.
 
@@ -34,7 +34,8 @@ class Candidate:
     name: str
     regressor: str
     effect: str | None
-    values: np.ndarray
+    values: np.ndarray  # (J, M) for an accelerometer candidate, (J, 3) for a gyro one
+    kind: str = "accel"
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,7 @@ class _Spec:
     regressor: str
     effect: str | None
     build: Callable
+    kind: str = "accel"
 
 
 def _cross_axis(db, sols, body, fit, second: bool) -> np.ndarray:
@@ -77,6 +79,9 @@ SPECS: tuple[_Spec, ...] = (
     _Spec("time", "time since the first interval, h", None,
           lambda db, sols, body, fit: np.repeat([[(0.5 * (iv.t0_s + iv.t1_s) - db[0].t0_s) / 3600.0] for iv in db],
                                                 body.n_accel, 1)),
+    # A gyro error: the rate correction of every interval gains k * (its mean rate), per gyro axis.
+    _Spec("gyro_rate", "the interval's mean gyro rate, rad/s (gyro scale factor)", "gyro_scale",
+          lambda db, sols, body, fit: np.array([iv.fit.mean_rate() for iv in db]), "gyro"),
     _Spec("box_temperature_squared", "(T_b - mean)^2, degC^2", None,
           lambda db, sols, body, fit: np.repeat(
               [[(iv.box_temperature_degC - np.mean([v.box_temperature_degC for v in db])) ** 2] for iv in db],
@@ -89,6 +94,7 @@ def build(db: list[IntervalData], sols: list, body: Body, fit) -> dict[str, Cand
     out = {}
     for sp in SPECS:
         v = np.asarray(sp.build(db, sols, body, fit), float)
-        if v.shape == (len(db), body.n_accel) and np.all(np.isfinite(v)) and np.ptp(v, axis=0).max() > 0:
-            out[sp.name] = Candidate(sp.name, sp.regressor, sp.effect, v)
+        width = body.n_accel if sp.kind == "accel" else 3
+        if v.shape == (len(db), width) and np.all(np.isfinite(v)) and np.ptp(v, axis=0).max() > 0:
+            out[sp.name] = Candidate(sp.name, sp.regressor, sp.effect, v, sp.kind)
     return out

@@ -68,16 +68,27 @@ def _rss(f: global_fit.GlobalFit) -> tuple[float, int, int]:
     return f.residual_std_m_s2 ** 2 * max(n - f.rank, 1), n, f.rank
 
 
-def _halves(db, body, extra, name) -> dict:
+def _coefficient(f: global_fit.GlobalFit, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """A candidate's coefficients and standard errors in a fit (per accelerometer or gyro axis)."""
+    if name in f.gyro_keys:
+        j = f.gyro_keys.index(name)
+        return f.gyro_coefficients[j], f.gyro_stderr[j]
+    j = list(f.keys).index(name)
+    return f.coefficients[:, j], f.stderr[:, j]
+
+
+def _fit(ivs, body, extra: dict, extra_gyro: dict) -> global_fit.GlobalFit:
+    return global_fit.fit(ivs, body, extra=extra or None, extra_gyro=extra_gyro or None)
+
+
+def _halves(db, body, extra, extra_gyro, name) -> dict:
     out = {}
-    for key, part in (("even", db[0::2]), ("odd", db[1::2])):
-        sub = {k: v[0::2] if key == "even" else v[1::2] for k, v in extra.items()}
+    for key, sl in (("even", slice(0, None, 2)), ("odd", slice(1, None, 2))):
         try:
-            f = global_fit.fit(part, body, extra=sub)
+            f = _fit(db[sl], body, {k: v[sl] for k, v in extra.items()}, {k: v[sl] for k, v in extra_gyro.items()})
         except ValueError:
             return {}
-        j = list(f.keys).index(name)
-        out[key] = (f.coefficients[:, j], f.stderr[:, j])
+        out[key] = _coefficient(f, name)
     return out
 
 
@@ -94,10 +105,10 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
     pool = cands.build(ivs, sols, body, current)
     res = LoopResult([], [], current, current, len(ivs), pool, [0.5 * (iv.t0_s + iv.t1_s) for iv in ivs])
     extra: dict[str, np.ndarray] = {}
-    names = body.accel_names
+    extra_gyro: dict[str, np.ndarray] = {}
     M = body.n_accel
     for _round in range(max_rounds):
-        left = {k: c for k, c in pool.items() if k not in extra}
+        left = {k: c for k, c in pool.items() if k not in extra and k not in extra_gyro}
         if not left:
             break
         thr = alpha / len(pool)
@@ -106,7 +117,8 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
         best = {}
         for k, c in left.items():
             try:
-                f = global_fit.fit(ivs, body, extra={**extra, k: c.values})
+                f = (_fit(ivs, body, {**extra, k: c.values}, extra_gyro) if c.kind == "accel"
+                     else _fit(ivs, body, extra, {**extra_gyro, k: c.values}))
             except ValueError:
                 continue
             rss1, _, r1 = _rss(f)
@@ -120,11 +132,11 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
         res.tried.append(tried)
         chosen_one = None
         for k, (F, p, f, rss1) in sorted(best.items(), key=lambda kv: -kv[1][0]):
-            j = list(f.keys).index(k)
-            coef, se = f.coefficients[:, j], f.stderr[:, j]
+            names = body.accel_names if pool[k].kind == "accel" else tuple(body.gyro.names)
+            coef, se = _coefficient(f, k)
             t = coef / np.where(se > 0, se, np.inf)
             t_crit = stats.t.isf(alpha / (2 * len(pool) * M), max(n - f.rank, 1))
-            named = [m for m in range(M) if abs(t[m]) > t_crit]
+            named = [m for m in range(len(names)) if abs(t[m]) > t_crit]
             # A registry effect has a realistic magnitude: a coefficient 100 times beyond it is a
             # discrepancy that this regressor only resembles, not this effect.
             limit = PLAUSIBLE * abs(REGISTRY[pool[k].effect].default) if pool[k].effect in REGISTRY else np.inf
@@ -134,22 +146,24 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
                 tried[k]["implausible_sensors"] = implausible
             if not named:
                 continue
-            halves = _halves(ivs, body, {**extra, k: pool[k].values}, k)
+            ex, eg = ({**extra, k: pool[k].values}, extra_gyro) if pool[k].kind == "accel" else \
+                (extra, {**extra_gyro, k: pool[k].values})
+            halves = _halves(ivs, body, ex, eg, k)
             strongest = max(named, key=lambda m: abs(t[m]))
             ok = bool(halves) and all(
                 np.sign(halves[h][0][strongest]) == np.sign(coef[strongest])
                 and abs(halves[h][0][strongest]) > HALF_T * halves[h][1][strongest] for h in halves)
             tried[k]["replicated"] = ok
             if ok:
-                chosen_one = (k, F, p, f, rss1, coef, se, t, named, halves, strongest)
+                chosen_one = (k, F, p, f, rss1, coef, se, t, named, halves, strongest, names)
                 break
         if chosen_one is None:
             break
-        k, F, p, f, rss1, coef, se, t, named, halves, strongest = chosen_one
-        extra[k] = pool[k].values
+        k, F, p, f, rss1, coef, se, t, named, halves, strongest, names = chosen_one
+        (extra if pool[k].kind == "accel" else extra_gyro)[k] = pool[k].values
         res.found.append(Finding(k, pool[k].effect, pool[k].regressor, [names[m] for m in named],
                                  {names[m]: {"value": float(coef[m]), "sigma": float(se[m]), "t": float(t[m])}
-                                  for m in range(M)},
+                                  for m in range(len(names))},
                                  float(F), p, thr,
                                  {h: float(halves[h][0][strongest] / halves[h][1][strongest]) for h in halves},
                                  float(1 - rss1 / rss0)))

@@ -90,7 +90,7 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
             t = truth[f.effect]
             d["truth"] = {"sensor": t.get("sensor"), "value": t["value"]}
             for s in f.sensors:
-                if t.get("sensor") in (None, s):
+                if t.get("sensor") in (None, "all", s):
                     c = d["coefficient"][s]
                     c["z_truth"] = (c["value"] - t["value"]) / c["sigma"]
         out["found"].append(d)
@@ -128,11 +128,19 @@ def _figures(r: loop.LoopResult, names, od: Path) -> list[str]:
         x = r.pool[f.candidate].values
         fig, axes = plt.subplots(1, len(f.sensors), figsize=(4.2 * len(f.sensors), 3.2), squeeze=False)
         for ax, s in zip(axes[0], f.sensors):
-            m = list(names).index(s)
-            ax.plot(x[:, m], r.before.residuals_m_s2[:, m] * 1e6, "o", ms=3, label="before")
-            ax.plot(x[:, m], r.after.residuals_m_s2[:, m] * 1e6, "o", ms=3, label="after")
+            if s in names:
+                m = list(names).index(s)
+                xb, yb, ya = x[:, m], r.before.residuals_m_s2[:, m], r.after.residuals_m_s2[:, m]
+                label = f"{s} interval residual (1e-6 m/s^2)"
+            else:  # a gyro error shows in every accelerometer: their rms per interval
+                xb = x[:, "xyz".index(s[-1].lower())] if s[-1].lower() in "xyz" else x[:, 0]
+                yb = np.sqrt((r.before.residuals_m_s2 ** 2).mean(axis=1))
+                ya = np.sqrt((r.after.residuals_m_s2 ** 2).mean(axis=1))
+                label = "accelerometers' rms interval residual (1e-6 m/s^2)"
+            ax.plot(xb, yb * 1e6, "o", ms=3, label="before")
+            ax.plot(xb, ya * 1e6, "o", ms=3, label="after")
             ax.set_xlabel(f.regressor, fontsize=7)
-            ax.set_ylabel(f"{s} interval residual (1e-6 m/s^2)", fontsize=7)
+            ax.set_ylabel(label, fontsize=7)
             ax.set_title(f"{f.candidate} on {s}", fontsize=8)
             ax.legend(fontsize=6)
         fig.tight_layout()

@@ -22,7 +22,7 @@ HPT coefficients (as the paper notes), which are therefore apparent coefficients
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -54,8 +54,11 @@ class GlobalFit:
     parameters: int
     singular_values: np.ndarray
     intervals: int
-    covariance: np.ndarray  # (9 + M K)^2 over [gyro bias, d0, D, coefficients (M, K) row-major]
+    covariance: np.ndarray  # (9 + M K + 3 G)^2: [gyro bias, d0, D, coefficients (M, K) row-major, gyro extras]
     residuals_m_s2: np.ndarray  # (J, M) per interval and accelerometer, after the fit
+    gyro_keys: tuple[str, ...] = ()
+    gyro_coefficients: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # (G, 3) per gyro axis
+    gyro_stderr: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     def cm_at(self, spin_rad_s: float) -> np.ndarray:
         """The fitted c.m. curve at a rate magnitude, m, tank axes."""
@@ -70,8 +73,9 @@ class GlobalFit:
 
 
 def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None = None,
-        keys: tuple[str, ...] = TERM_KEYS) -> GlobalFit:
-    """Joint least squares over the intervals; `extra` adds candidate regressors (J, M) by name."""
+        keys: tuple[str, ...] = TERM_KEYS, extra_gyro: dict[str, np.ndarray] | None = None) -> GlobalFit:
+    """Joint least squares over the intervals; `extra` adds candidate regressors (J, M) by name,
+    `extra_gyro` gyro error regressors (J, 3): the rate correction becomes -b - sum_c k_c * x_c."""
     if len(db) < 3:
         raise ValueError(f"the global Eq. 20 fit needs at least 3 iterated intervals, got {len(db)}")
     S, R = body.stack("direction"), body.stack("position_m")
@@ -79,7 +83,10 @@ def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None 
     use = [TERM_KEYS.index(k) for k in keys]
     names = tuple(keys) + tuple(extra or {})
     K = len(names)
-    NG = 9 + M * K
+    gx = np.stack(list(extra_gyro.values()), axis=0) if extra_gyro else np.zeros((0, len(db), 3))  # (G, J, 3)
+    NGY = 3 * gx.shape[0]
+    NA = 9 + M * K
+    NG = NA + NGY
     g = np.zeros(NG)
     g[3:6] = body.cm_predicted_m
     pre = [(iv.fit.rates(iv.t_s), iv.fit.rate_dots(iv.t_s), float(np.sum(iv.fit.mean_rate() ** 2))) for iv in db]
@@ -90,13 +97,15 @@ def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None 
     it = 0
     for it in range(1, MAX_ITERATIONS + 1):
         bg, d0, D = g[0:3], g[3:6], g[6:9]
-        Delta = g[9:].reshape(M, K)
+        Delta = g[9:NA].reshape(M, K)
+        kg = g[NA:].reshape(-1, 3)
         rows, ys = [], []
         for j in range(len(db)):
             rates, rd, w2 = pre[j]
             d = d0 + D * w2
-            q = cm_rate.mean_readings(S, R, d, rates, rd, -bg)
-            H = cm_rate.jacobian(S, R, d, rates, rd, -bg)
+            corr = -bg - (np.einsum("gk,gk->k", kg, gx[:, j]) if NGY else 0.0)
+            q = cm_rate.mean_readings(S, R, d, rates, rd, corr)
+            H = cm_rate.jacobian(S, R, d, rates, rd, corr)
             X = np.concatenate([regression.eq20_design(T[j:j + 1], Tb[j:j + 1], hpt[j:j + 1], q[None, :])[0][:, use],
                                 ext[j]], axis=1)
             y = db[j].accel_mean_m_s2 - np.einsum("mk,mk->m", X, Delta) - q
@@ -104,8 +113,11 @@ def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None 
             G[:, 0:3] = -H[:, :3]
             G[:, 3:6] = H[:, 3:]
             G[:, 6:9] = w2 * H[:, 3:]
+            for c in range(gx.shape[0]):
+                G[:, NA + 3 * c:NA + 3 * c + 3] = -H[:, :3] * gx[c, j][None, :]
             if "scale" in keys:  # the scale term D_sigma a_p moves with a_p
                 G[:, :9] *= (1.0 + Delta[:, keys.index("scale")])[:, None]
+                G[:, NA:] *= (1.0 + Delta[:, keys.index("scale")])[:, None]
             for m in range(M):
                 G[m, 9 + m * K:9 + (m + 1) * K] = X[m]
             rows.append(G)
@@ -130,6 +142,7 @@ def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None 
     cov = (Vt[keep].T / s[keep] ** 2) @ Vt[keep] * s2 / np.outer(sc, sc)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     r_accel = r.reshape(len(db), M)
-    return GlobalFit(g[0:3].copy(), se[0:3], g[3:6].copy(), g[6:9].copy(), se[3:6], g[9:].reshape(M, K).copy(),
-                     se[9:].reshape(M, K), names, float(np.sqrt(s2)), np.sqrt((r_accel ** 2).mean(axis=0)), it,
-                     int(keep.sum()), NG, s, len(db), cov, r_accel)
+    return GlobalFit(g[0:3].copy(), se[0:3], g[3:6].copy(), g[6:9].copy(), se[3:6], g[9:NA].reshape(M, K).copy(),
+                     se[9:NA].reshape(M, K), names, float(np.sqrt(s2)), np.sqrt((r_accel ** 2).mean(axis=0)), it,
+                     int(keep.sum()), NG, s, len(db), cov, r_accel, tuple(extra_gyro or {}),
+                     g[NA:].reshape(-1, 3).copy(), se[NA:].reshape(-1, 3))
