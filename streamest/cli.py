@@ -97,7 +97,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 def cmd_batch(args: argparse.Namespace) -> int:
     """streamest batch."""
-    say = None if args.json or args.quiet else (lambda m: print(m, file=sys.stderr))
+    say = _say(args)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RecoveryWarning)
         res = api.batch(args.files, args.output, body=args.body, progress=say)
@@ -147,10 +147,22 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _estimator_options(p: argparse.ArgumentParser, model_help: str) -> None:
+    """--model, --body, --json, --quiet: the options of the commands that run the estimators."""
+    p.add_argument("--model", help=model_help)
+    p.add_argument("--body", help="body TOML (default: the body each recording carries)")
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress messages")
+
+
+def _say(args: argparse.Namespace):
+    """Progress messages on stderr unless --json or --quiet."""
+    return None if args.json or args.quiet else (lambda m: print(m, file=sys.stderr))
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     """streamest compare."""
-    say = None if args.json or args.quiet else (lambda m: print(m, file=sys.stderr))
-    res = api.compare(args.files, args.output, body=args.body, model=args.model, progress=say)
+    res = api.compare(args.files, args.output, body=args.body, model=args.model, progress=_say(args))
     if args.json:
         _print_json(res)
         return 0
@@ -168,8 +180,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_diagnose(args: argparse.Namespace) -> int:
     """streamest diagnose."""
-    say = None if args.json or args.quiet else (lambda m: print(m, file=sys.stderr))
-    res = api.diagnose(args.files, args.output, body=args.body, model=args.model, progress=say)
+    res = api.diagnose(args.files, args.output, body=args.body, model=args.model, progress=_say(args))
     if args.json:
         _print_json(res)
         return 0
@@ -259,20 +270,14 @@ def build_parser() -> argparse.ArgumentParser:
     cp = sub.add_parser("compare", help="EKF, smoother and batch on the same recordings: one comparison report")
     cp.add_argument("files", nargs="+", help="recordings, FILE.mcap")
     cp.add_argument("-o", "--output", required=True, help="report folder (report.md, compare.json, figures)")
-    cp.add_argument("--model", help="EKF model file (default: the built-in config/filter.toml)")
-    cp.add_argument("--body", help="body TOML (default: the body each recording carries)")
-    cp.add_argument("--json", action="store_true", help="print the results as JSON")
-    cp.add_argument("--quiet", action="store_true", help="no progress messages")
+    _estimator_options(cp, "EKF model file (default: the built-in config/filter.toml)")
     cp.set_defaults(func=cmd_compare)
 
     dg = sub.add_parser("diagnose", help="trace residuals to effects the model lacks, add them, before and after "
                                          "(batch path; in progress)")
     dg.add_argument("files", nargs="+", help="recordings, FILE.mcap")
     dg.add_argument("-o", "--output", help="report folder (report.md, diagnose.json, model.toml, figures)")
-    dg.add_argument("--model", help="EKF model file to start from (default: the built-in config/filter.toml)")
-    dg.add_argument("--body", help="body TOML (default: the body each recording carries)")
-    dg.add_argument("--json", action="store_true", help="print the results as JSON")
-    dg.add_argument("--quiet", action="store_true", help="no progress messages")
+    _estimator_options(dg, "EKF model file to start from (default: the built-in config/filter.toml)")
     dg.set_defaults(func=cmd_diagnose)
 
     rg = sub.add_parser("regress", help="replay the recorded passes in replay/ and compare with their expected results")

@@ -14,22 +14,11 @@ import numpy as np
 
 from ..config.body import Body
 from ..config.builtin import builtin_path
+from ..ekf.replay import can_estimate
 from ..interval_method.run import database
 from ..report.batch_report import json_safe
 from ..telemetry.mcap_io import Recording
 from . import loop
-
-
-def ekf_can_estimate(effect: str, body: Body) -> bool:
-    """Whether the EKF can compute this effect's regressor from telemetry (its model file may declare it)."""
-    from ..ekf.replay import _regressors
-
-    m = body.n_accel
-    try:
-        _regressors((effect,), np.zeros((1, m + 4)), m)
-    except (ValueError, KeyError):
-        return False
-    return True
 
 
 def write_model(base: str | Path | None, effects: list[str], out: Path) -> Path:
@@ -96,7 +85,7 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
         out["found"].append(d)
     if truth is not None:
         out["truth_effects"] = truth
-    added = [f.effect for f in r.found if f.effect and ekf_can_estimate(f.effect, body)]
+    added = [f.effect for f in r.found if f.effect and can_estimate(f.effect, body)]
     out["ekf_model_effects"] = added
     out["batch_only"] = [d["effect"] for d in out["found"] if d["effect"] not in added]
     if output_dir is not None:

@@ -96,6 +96,16 @@ def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int) -> np.ndarray:
 NOMINAL_BUS_V = 28.0  # the bus-voltage effect's reference, V (its regressor is V - nominal)
 
 
+def can_estimate(term: str, body: Body) -> bool:
+    """Whether a model file may declare this linear error term: the EKF computes its regressor from telemetry."""
+    m = body.n_accel
+    try:
+        _regressors((term,), np.zeros((1, m + 4)), m)
+    except (ValueError, KeyError):
+        return False
+    return True
+
+
 RESTART_BLOCKS = ("rate_rad_s", "torque_N_m")  # what a new pass starts afresh
 
 

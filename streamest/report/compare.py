@@ -21,6 +21,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..config.body import Body
 from ..ekf.output import OBSERVED_FRACTION
 from ..model.inertia import principal_axes
 from ..telemetry.mcap_io import Recording
@@ -52,7 +53,7 @@ def parameters(accel_names: tuple[str, ...]) -> list[Param]:
     return out
 
 
-def _batch_values(b: dict, row: dict, body) -> dict[str, tuple[float, float]]:
+def _batch_values(b: dict, row: dict) -> dict[str, tuple[float, float]]:
     """The batch estimate (value, standard error) of every parameter at one interval."""
     out: dict[str, tuple[float, float]] = {}
     if "rate_rad_s" in row:
@@ -137,7 +138,7 @@ def _note(p: Param, e: dict, row: dict, ekf_prior: float) -> str:
     return "; ".join(why) if why else "not explained"
 
 
-def compare(paths: list[str | Path], body=None, model: str | Path | None = None,
+def compare(paths: list[str | Path], body: Body | None = None, model: str | Path | None = None,
             progress: Callable[[str], None] | None = None) -> dict:
     """EKF, smoother and batch on the same recordings, interval by interval: the results dictionary."""
     from ..ekf.replay import replay
@@ -161,7 +162,7 @@ def compare(paths: list[str | Path], body=None, model: str | Path | None = None,
         t = np.concatenate(run.trace_t)
         X, S = np.concatenate(run.trace_x), np.concatenate(run.trace_sig)
         sm = run.smoothed
-        bv = _batch_values(b, row, run.body)
+        bv = _batch_values(b, row)
         truth = _truth(rec, run.body, row["start_s"], row["end_s"]) if rec.has_truth else {}
         entry = {"index": row["index"], "source": row["source"], "start_s": row["start_s"], "end_s": row["end_s"],
                  "spin_rad_s": row["rate_magnitude_rad_s"], "params": {}}
