@@ -96,9 +96,10 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
     """The loop over the iterated intervals of a batch calibration."""
     cal = calibrate(db, body)
     chosen = [(iv, s) for iv, s in zip(db, cal.solutions) if s.iterated and np.all(np.isfinite(iv.temperature_degC))]
-    if len(chosen) < 6 or cal.fit is None:
-        raise ValueError(f"diagnosis needs Eq. 20 determined over at least 6 iterated intervals (at several spin "
-                         f"rates); got {len(chosen)} and {'a' if cal.fit is not None else 'no'} Eq. 20 fit")
+    # The batch calibration's own acceptance of Eq. 20 is not needed: a strong undeclared effect is
+    # exactly what can make it refuse its corrections; the joint fit below is the loop's model.
+    if len(chosen) < 6:
+        raise ValueError(f"diagnosis needs at least 6 intervals where Eq. 18 converged; got {len(chosen)}")
     ivs = [c[0] for c in chosen]
     sols = [c[1] for c in chosen]
     current = global_fit.fit(ivs, body)
