@@ -109,29 +109,37 @@ def can_estimate(term: str, body: Body) -> bool:
 RESTART_BLOCKS = ("rate_rad_s", "torque_N_m")  # what a new pass starts afresh
 
 
-def restart(run: EkfRun, gyro_mean_rad_s: np.ndarray) -> None:
+def set_afresh(run: EkfRun, name: str, value: np.ndarray, sigma: np.ndarray, mask: np.ndarray) -> None:
+    """A state block starts again: its value, its sigma, no correlation with the rest (marked in mask)."""
+    sl = run.model.layout.slices[name]
+    run.x[sl] = value
+    run.P[sl, :] = 0.0
+    run.P[:, sl] = 0.0
+    run.P[sl, sl] = np.diag(np.asarray(sigma, float) ** 2)
+    mask[sl] = True
+
+
+def restart(run: EkfRun, gyro_mean_rad_s: np.ndarray) -> np.ndarray:
     """A new pass after a long gap: the motion starts afresh, the calibration carries over.
 
     The rate is taken from the gyros (less the estimated bias) with its prior uncertainty and no
     correlation with the rest; the torque likewise; the c.m. is loosened as after a manoeuvre.
-    The filter does not predict through the gap.
+    The filter does not predict through the gap. Returns the rows set afresh (for the smoother).
     """
     L, model = run.model.layout, run.model
     G = np.linalg.pinv(run.body.gyro.axes)
     bias = run.x[L.slices["gyro_bias_rad_s"]] if L.has("gyro_bias_rad_s") else np.zeros(3)
+    mask = np.zeros(L.n, bool)
     for name in RESTART_BLOCKS:
-        if not L.has(name):
-            continue
-        sl = L.slices[name]
-        run.P[sl, :] = 0.0
-        run.P[:, sl] = 0.0
-        run.P[sl, sl] = np.diag(L.initial_sigma[sl] ** 2)
-        run.x[sl] = (gyro_mean_rad_s - bias) @ G.T if name == "rate_rad_s" else 0.0
+        if L.has(name):
+            value = (gyro_mean_rad_s - bias) @ G.T if name == "rate_rad_s" else 0.0
+            set_afresh(run, name, value, L.initial_sigma[L.slices[name]], mask)
     if L.has("cm_m"):
         sl = L.slices["cm_m"]
         run.P[sl, sl] += np.eye(3) * model.manoeuvre_cm_density ** 2 * model.settle_s
     run.t_last = np.nan
     run.restarts += 1
+    return mask
 
 
 def run_span(run: EkfRun, tel: Telemetry) -> None:
@@ -186,8 +194,9 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     if np.isnan(run.t_last) or (len(t) and t[0] - run.t_last > RESTART_GAP_S):
         ons.append(float(t[0]))
     restarted = not np.isnan(run.t_last) and t[0] - run.t_last > RESTART_GAP_S
+    reset = None
     if restarted:
-        restart(run, f.gyro_rad_s[: int(body.sample_rate_hz)].astype(float).mean(axis=0))
+        reset = restart(run, f.gyro_rad_s[: int(body.sample_rate_hz)].astype(float).mean(axis=0))
     for t_on in ons:
         run.switch_on_s = max(t_on, run.switch_on_s) if not np.isnan(run.switch_on_s) else t_on
     switching_on = np.zeros(len(t), bool)
@@ -254,7 +263,6 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
         run.stats = np.zeros((5, m + 3))
     i_lin = L.index(f"accel_term.{terms[0]}") if terms else -1
     a, X = np.ascontiguousarray(a), np.ascontiguousarray(X)
-    reset = _restart_rows(L) if restarted else None
     if restarted:
         run.acquisition.t_s.clear()
         run.acquisition.rate_rad_s.clear()
@@ -301,17 +309,6 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     run.frames += len(f)
 
 
-def _restart_rows(L) -> np.ndarray:
-    """The states a restart sets afresh (the smoother's transition has zero rows there)."""
-    mask = np.zeros(L.n, bool)
-    for name in RESTART_BLOCKS:
-        if L.has(name):
-            mask[L.slices[name]] = True
-    return mask
-
-
-
-
 def _acquire(run: EkfRun, Q0: np.ndarray) -> np.ndarray | None:
     """Restart the inertia (and torque) from Eqs. 9-15 on the acquisition stretch; the rows reset."""
     L, model, acq = run.model.layout, run.model, run.acquisition
@@ -334,12 +331,7 @@ def _acquire(run: EkfRun, Q0: np.ndarray) -> np.ndarray | None:
         sigmas["torque_N_m"] = L.initial_sigma[L.slices["torque_N_m"]]
     mask = np.zeros(L.n, bool)
     for name, v in values.items():
-        sl = L.slices[name]
-        run.x[sl] = v
-        run.P[sl, :] = 0.0
-        run.P[:, sl] = 0.0
-        run.P[sl, sl] = np.diag(sigmas[name] ** 2)
-        mask[sl] = True
+        set_afresh(run, name, v, sigmas[name], mask)
     acq.result = {"t_s": t_end, "used": True, "inertia_ratios": values["inertia_ratios"].tolist(),
                   "inertia_axes_rad": values.get("inertia_axes_rad", np.zeros(3)).tolist(),
                   "torque_N_m": values.get("torque_N_m", np.zeros(3)).tolist()}
