@@ -21,7 +21,9 @@ from .telemetry.mcap_io import Recording, open_recording
 
 DEMO_SCENARIO = "pass"
 DEMO_HOURS = 6.0
-DEMO_EFFECT = "accel_bias_bus_voltage:Z2=2e-4"  # the demo's undeclared effect (10x the registry's magnitude)
+# The demo's undeclared effects, at realistic magnitudes: a thermal lag (the batch intervals find
+# it) and a 2 mrad tilt of Y1's axis (only the EKF path can tell it from a scale factor).
+DEMO_EFFECTS = ("accel_thermal_lag", "accel_misalignment:Y1=2e-3")
 
 
 def simulate(scenario: str | Path = "steady", output: str | Path | None = None, *, hours: float | None = None,
@@ -66,9 +68,12 @@ def summarise_recording(path: str | Path) -> dict:
 
 
 def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
-          body: str | Path | None = None, progress: Callable[[str], None] | None = None) -> dict:
+          body: str | Path | None = None, model: str | Path | None = None,
+          progress: Callable[[str], None] | None = None) -> dict:
     """The paper's batch calibration over one or more recordings; writes the report when output_dir is given.
 
+    model: a model file (the EKF's format, e.g. what diagnose writes): its registry effects join
+    the joint Eq. 20 fit, reported under model_effects.
     Returns the results dictionary (keys documented in docs/method.md): intervals, accelerometers
     (std before/after, Eq. 20 coefficients with standard errors), inertia groups, leak, gyro_check.
     """
@@ -78,7 +83,7 @@ def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path 
     paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
     if not paths:
         raise ValueError("batch needs at least one recording")
-    result = json_safe(_batch(paths, load_body(body) if body is not None else None, progress=progress))
+    result = json_safe(_batch(paths, load_body(body) if body is not None else None, progress=progress, model=model))
     if output_dir is not None:
         result["outputs"] = write(result, output_dir)
     return result
@@ -128,20 +133,24 @@ def compare(recordings: str | Path | Iterable[str | Path], output_dir: str | Pat
 
 
 def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
-             body: str | Path | None = None, model: str | Path | None = None,
+             body: str | Path | None = None, model: str | Path | None = None, ekf: bool = True,
              progress: Callable[[str], None] | None = None) -> dict:
-    """Trace residuals to effects the model lacks, add them, report before and after (batch path; in progress).
+    """Trace residuals to effects the model lacks, add them, report before and after.
 
-    Returns found[] (effect, sensor, regressor, coefficient {value, sigma}, evidence), before and
-    after (residual_rms_m_s2.<sensor>), and with output_dir the model file (the EKF's model with
-    the found effects it can estimate), the EKF's NIS before and after, report.md and figures.
+    Two paths: the batch intervals' joint Eq. 20 fit (F-tests) and the EKF with each candidate
+    effect in its state (chi-squared tests); ekf=False runs the batch path alone. Returns found[]
+    (path, effect, sensor, regressor, coefficient {value, sigma}, evidence), before and after
+    (residual_rms_m_s2.<sensor> of the batch intervals; nis and innovation_rms_m_s2 of the EKF),
+    ekf_path.detection_limit (per effect and sensor, the magnitude this pass reveals 9 times in
+    10), and with output_dir the model file (accepted by replay and batch), report.md and figures.
     """
     from .diagnosis import diagnose as _diagnose
 
     paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
     if not paths:
         raise ValueError("diagnose needs at least one recording")
-    return _diagnose(paths, output_dir, load_body(body) if body is not None else None, model, progress=progress)
+    return _diagnose(paths, output_dir, load_body(body) if body is not None else None, model, progress=progress,
+                     ekf=ekf)
 
 
 def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, seed: int | None = None,
@@ -203,17 +212,24 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
         cres = {"error": str(exc)}
         say(f"      compare: {exc}")
     fx_path = out / f"{DEMO_SCENARIO}_undeclared.mcap"
-    say(f"[6/6] diagnose: the same pass with an effect no estimator declares ({DEMO_EFFECT}) -> {out / 'diagnose'}")
+    say(f"[6/6] diagnose: the same pass with effects no estimator declares ({', '.join(DEMO_EFFECTS)}) "
+        f"-> {out / 'diagnose'}")
     try:
-        simulate(DEMO_SCENARIO, fx_path, hours=hours, seed=seed, effects=[DEMO_EFFECT])
+        simulate(DEMO_SCENARIO, fx_path, hours=hours, seed=seed, effects=list(DEMO_EFFECTS))
         dres = diagnose(fx_path, out / "diagnose")
         for f in dres["found"]:
             for sensor, c in f["coefficient"].items():
-                say(f"      found {f['effect']} on {sensor}: {c['value']:.3e} +- {c['sigma']:.1e} ({f['regressor']})")
+                say(f"      found ({f['path']} path) {f['effect']} on {sensor}: {c['value']:.3e} +- {c['sigma']:.1e} "
+                    f"({f['regressor']})")
         if not dres["found"]:
             say("      nothing significant")
         b0, b1 = dres["before"]["residual_rms_m_s2"], dres["after"]["residual_rms_m_s2"]
-        say("      residual rms, 1e-6 m/s^2: " + ", ".join(f"{n} {b0[n] * 1e6:.1f} -> {b1[n] * 1e6:.1f}" for n in b0))
+        say("      batch residual rms, 1e-6 m/s^2: " + ", ".join(f"{n} {b0[n] * 1e6:.1f} -> {b1[n] * 1e6:.1f}" for n in b0))
+        if "ekf" in dres:
+            z0, z1 = (dres["ekf"][k].get("truth_check_max_abs_z", {}) for k in ("before", "after"))
+            if z0:
+                say("      EKF's largest |z| against the truth, before -> after: "
+                    + ", ".join(f"{k} {z0[k]:.1f} -> {z1.get(k, float('nan')):.1f}" for k in z0))
     except (ValueError, FloatingPointError) as exc:
         dres = {"error": str(exc)}
         say(f"      diagnose: {exc}")

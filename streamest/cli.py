@@ -100,7 +100,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
     say = _say(args)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RecoveryWarning)
-        res = api.batch(args.files, args.output, body=args.body, progress=say)
+        res = api.batch(args.files, args.output, body=args.body, model=args.model, progress=say)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     if args.json:
@@ -180,18 +180,25 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_diagnose(args: argparse.Namespace) -> int:
     """streamest diagnose."""
-    res = api.diagnose(args.files, args.output, body=args.body, model=args.model, progress=_say(args))
+    res = api.diagnose(args.files, args.output, body=args.body, model=args.model, ekf=not args.batch_only,
+                       progress=_say(args))
     if args.json:
         _print_json(res)
         return 0
     print(f"{res['intervals']} intervals; found {len(res['found'])} effect(s)")
     for f in res["found"]:
         for s, c in f["coefficient"].items():
-            print(f"  {f['effect']} on {s}: {c['value']:.4e} +- {c['sigma']:.2e} ({f['regressor']})")
+            print(f"  [{f['path']}] {f['effect']} on {s}: {c['value']:.4e} +- {c['sigma']:.2e} ({f['regressor']})")
         print(f"    {f['evidence']}")
     for k in ("before", "after"):
-        print(f"  residual rms {k:<6} " + " ".join(f"{n} {v * 1e6:.2f}" for n, v in res[k]["residual_rms_m_s2"].items())
-              + "  (1e-6 m/s^2)")
+        print(f"  batch residual rms {k:<6} " + " ".join(
+            f"{n} {v * 1e6:.2f}" for n, v in res[k]["residual_rms_m_s2"].items()) + "  (1e-6 m/s^2)")
+    for k in ("before", "after"):
+        if "nis" in res[k]:
+            print(f"  EKF NIS {k:<6} " + " ".join(f"{n} {v:.3f}" for n, v in res[k]["nis"].items()))
+    for e, lim in res.get("ekf_path", {}).get("detection_limit", {}).items():
+        print(f"  detection limit of {e} (realistic {res['ekf_path']['realistic_magnitude'][e]:.1e}): "
+              + " ".join(f"{n} {v:.1e}" for n, v in lim.items()))
     if args.output:
         print(f"report.md, diagnose.json, model.toml and figures in {args.output}")
     return 0
@@ -253,6 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
     bt.add_argument("files", nargs="+", help="recordings, FILE.mcap (several passes are calibrated together)")
     bt.add_argument("-o", "--output", help="folder for report.txt, the figures and batch.json")
     bt.add_argument("--body", help="body TOML (default: the body each recording carries)")
+    bt.add_argument("--model", help="model file whose registry effects join the Eq. 20 fit (e.g. diagnose's model.toml)")
     bt.add_argument("--json", action="store_true", help="print the results as JSON")
     bt.add_argument("--quiet", action="store_true", help="no progress messages")
     bt.set_defaults(func=cmd_batch)
@@ -274,8 +282,9 @@ def build_parser() -> argparse.ArgumentParser:
     cp.set_defaults(func=cmd_compare)
 
     dg = sub.add_parser("diagnose", help="trace residuals to effects the model lacks, add them, before and after "
-                                         "(batch path; in progress)")
+                                         "(batch intervals and the EKF)")
     dg.add_argument("files", nargs="+", help="recordings, FILE.mcap")
+    dg.add_argument("--batch-only", action="store_true", help="only the batch path (no EKF runs; quicker)")
     dg.add_argument("-o", "--output", help="report folder (report.md, diagnose.json, model.toml, figures)")
     _estimator_options(dg, "EKF model file to start from (default: the built-in config/filter.toml)")
     dg.set_defaults(func=cmd_diagnose)

@@ -89,3 +89,91 @@ def test_accel_measurement_jacobian(body):
             xm[j] -= step
             num[j] = (predict(xp, k)[0] - predict(xm, k)[0]) / (2 * step)
         np.testing.assert_allclose(h, num, rtol=1e-5, atol=1e-11)
+
+
+def _effects_layout(body, tmp_path):
+    from streamest.config.builtin import builtin_path
+
+    text = builtin_path("filter.toml").read_text().replace(
+        'accel_terms = ["temperature", "box_temperature", "hpt", "bus_voltage_dip"]',
+        'accel_terms = ["temperature", "accel_scale_quadratic", "accel_misalignment"]\ngyro_terms = ["gyro_scale"]')
+    p = tmp_path / "effects.toml"
+    p.write_text(text)
+    return load_layout(body, p)
+
+
+def test_state_dependent_effects_jacobian(body, tmp_path):
+    # K2 and the axis tilt change the reading through the state (a_p, f): their rows, and the
+    # rate / c.m. columns they change, against finite differences at non-zero coefficients.
+    from streamest.model.effects import tilt_directions
+
+    L = _effects_layout(body, tmp_path)
+    assert L.state_terms == ("accel_scale_quadratic", "accel_misalignment", "gyro_scale")
+    assert L.accel_terms == ("temperature",)
+    _, x0, _, Q0, C, pr = setup(body)
+    x = np.zeros(L.n)
+    base = load_layout(body)
+    for name in ("rate_rad_s", "torque_N_m", "cm_m", "accel_bias_m_s2", "accel_scale", "inertia_ratios",
+                 "nutation_damping_per_s", "inertia_axes_rad"):
+        x[L.slices[name]] = x0[base.slices[name]]
+    rng = np.random.default_rng(5)
+    x[L.slices["accel_term.accel_scale_quadratic"]] = rng.normal(0, 0.05, body.n_accel)  # large: a visible 2 K2 a
+    x[L.slices["accel_term.accel_misalignment"]] = rng.normal(0, 0.02, body.n_accel)
+    idx = tuple(L.index(b) for b in ("rate_rad_s", "torque_N_m", "nutation_damping_per_s", "inertia_ratios",
+                                     "inertia_axes_rad"))
+    S, R, P = body.stack("direction"), body.stack("position_m"), tilt_directions(body.stack("direction"))
+    ii = (L.index("rate_rad_s"), L.index("cm_m"), L.index("accel_bias_m_s2"), L.index("accel_scale"),
+          L.term_index("reading_squared"), L.term_index("cross_axis_force"))
+    assert min(ii) >= 0
+
+    def predict(xx, k):
+        wd = np.empty(3)
+        models.rate_dot(xx, *idx, Q0, C, pr, wd)
+        A = np.empty((3, L.n))
+        models.rate_dot_jacobian(xx, *idx, Q0, C, pr, A)
+        h = np.empty(L.n)
+        z = models.accel_measurement_terms(xx, k, S, R, P, body.cm_predicted_m, *ii, wd, A, h)
+        return z, h
+
+    for k in range(body.n_accel):
+        _, h = predict(x, k)
+        num = np.empty(L.n)
+        for j in range(L.n):
+            step = 1e-7 * max(1.0, abs(x[j]))
+            xp, xm = x.copy(), x.copy()
+            xp[j] += step
+            xm[j] -= step
+            num[j] = (predict(xp, k)[0] - predict(xm, k)[0]) / (2 * step)
+        np.testing.assert_allclose(h, num, rtol=1e-5, atol=1e-11)
+
+
+def test_state_regressors_equal_the_registry(body):
+    # One definition per effect: the EKF's compiled regressors equal the registry's (which the
+    # simulator applies) on the same state.
+    from streamest.model import effects as fx, kinematics
+    from streamest.model.effects import tilt_directions
+
+    S, R = body.stack("direction"), body.stack("position_m")
+    w, wd, d = np.array([0.01, 0.3, -0.02]), np.array([1e-4, -2e-5, 3e-4]), body.cm_predicted_m + 1e-3
+    zero = np.zeros(3)
+    a_n = kinematics.readings(S, R, d[None], w[None], wd[None], zero[None], zero[None], zero[None])
+    ctx = fx.EffectContext(accel_nominal_m_s2=a_n, directions=S, rate_rad_s=w[None],
+                           specific_force_m_s2=kinematics.specific_force(R, d[None], w[None], wd[None]))
+    n = 6 + 2 * body.n_accel
+    x = np.zeros(n)
+    x[0:3], x[3:6] = w, d
+    A = np.zeros((3, n))
+    for k in range(body.n_accel):
+        h = np.empty(n)
+        # K2 = 1 (others absent): z - a = a^2; a tilt of 1 rad: z - a = p^T f
+        zq = models.accel_measurement_terms(x, k, S, R, tilt_directions(S), d, 0, 3, -1, -1, 6, -1, wd, A, h)
+        x[6 + k] = 1.0
+        zq = models.accel_measurement_terms(x, k, S, R, tilt_directions(S), d, 0, 3, -1, -1, 6, -1, wd, A, h) - zq
+        x[6 + k] = 0.0
+        x[6 + body.n_accel + k] = 1.0
+        zt = models.accel_measurement_terms(x, k, S, R, tilt_directions(S), d, 0, 3, -1, -1, -1, 6 + body.n_accel,
+                                            wd, A, h)
+        x[6 + body.n_accel + k] = 0.0
+        np.testing.assert_allclose(zq, fx.get("accel_scale_quadratic").regressor(ctx)[0, k], rtol=1e-12)
+        np.testing.assert_allclose(zt - a_n[0, k], fx.get("accel_misalignment").regressor(ctx)[0, k], rtol=1e-9,
+                                   atol=1e-15)

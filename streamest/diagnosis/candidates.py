@@ -20,11 +20,8 @@ from typing import Callable
 import numpy as np
 
 from ..config.body import Body
-from ..interval_method import cm_rate
 from ..interval_method.database import IntervalData
-from ..model.effects import tilt_directions
-
-NOMINAL_BUS_V = 28.0
+from ..interval_method.effect_regressors import BUILDERS, cross_axis
 
 
 @dataclass(frozen=True)
@@ -47,32 +44,16 @@ class _Spec:
     kind: str = "accel"
 
 
-def _cross_axis(db, sols, body, fit, second: bool) -> np.ndarray:
-    """Mean specific force along a direction across each sensitive axis (misalignment), m/s^2."""
-    S, R = body.stack("direction"), body.stack("position_m")
-    P = tilt_directions(S)
-    if second:
-        P = np.cross(S, P)
-    out = []
-    for iv in db:
-        w = iv.fit.mean_rate()
-        d = fit.cm_at(float(np.linalg.norm(w)))
-        rates, rd = iv.fit.rates(iv.t_s), iv.fit.rate_dots(iv.t_s)
-        out.append(cm_rate.mean_readings(P, R, d, rates, rd, -fit.gyro_bias_rad_s))
-    return np.array(out)
-
-
 SPECS: tuple[_Spec, ...] = (
-    _Spec("bus_voltage", "bus_voltage_V - 28 V", "accel_bias_bus_voltage",
-          lambda db, sols, body, fit: np.repeat([[iv.bus_voltage_V - NOMINAL_BUS_V] for iv in db], body.n_accel, 1)),
+    _Spec("bus_voltage", "bus_voltage_V - 28 V", "accel_bias_bus_voltage", BUILDERS["accel_bias_bus_voltage"][1]),
     _Spec("temperature_rate", "dT/dt of each accelerometer, degC/s", "accel_thermal_lag",
-          lambda db, sols, body, fit: np.array([iv.temperature_rate_degC_s for iv in db])),
+          BUILDERS["accel_thermal_lag"][1]),
     _Spec("predicted_reading_squared", "a_p^2, (m/s^2)^2", "accel_scale_quadratic",
-          lambda db, sols, body, fit: np.array([s.predicted_m_s2 ** 2 for s in sols])),
+          BUILDERS["accel_scale_quadratic"][1]),
     _Spec("cross_axis_force", "specific force along the registry's tilt direction, m/s^2", "accel_misalignment",
-          lambda db, sols, body, fit: _cross_axis(db, sols, body, fit, False)),
+          BUILDERS["accel_misalignment"][1]),
     _Spec("cross_axis_force_2", "specific force across the axis, the other perpendicular, m/s^2", None,
-          lambda db, sols, body, fit: _cross_axis(db, sols, body, fit, True)),
+          lambda db, sols, body, fit: cross_axis(db, sols, body, fit, True)),
     _Spec("spin_squared", "|Omega|^2, (rad/s)^2", None,
           lambda db, sols, body, fit: np.repeat([[float(np.sum(iv.fit.mean_rate() ** 2))] for iv in db],
                                                 body.n_accel, 1)),
@@ -81,12 +62,28 @@ SPECS: tuple[_Spec, ...] = (
                                                 body.n_accel, 1)),
     # A gyro error: the rate correction of every interval gains k * (its mean rate), per gyro axis.
     _Spec("gyro_rate", "the interval's mean gyro rate, rad/s (gyro scale factor)", "gyro_scale",
-          lambda db, sols, body, fit: np.array([iv.fit.mean_rate() for iv in db]), "gyro"),
+          BUILDERS["gyro_scale"][1], "gyro"),
+    _Spec("spin_rate", "|Omega|, rad/s", None,
+          lambda db, sols, body, fit: _common(db, body, lambda iv: float(np.linalg.norm(iv.fit.mean_rate())))),
+    _Spec("box_temperature_rate", "dT_b/dt, degC/s", None,
+          lambda db, sols, body, fit: _common(db, body, lambda iv: iv.box_temperature_rate_degC_s)),
+    _Spec("hpt_rate", "dHPT/dt, bar/s", None, lambda db, sols, body, fit: _common(db, body, lambda iv: iv.hpt_rate_bar_s)),
+    _Spec("bus_voltage_rate", "dV/dt, V/s", None,
+          lambda db, sols, body, fit: _common(db, body, lambda iv: iv.bus_voltage_rate_V_s)),
+    # The slosh and the liquid's c.m. settle after a firing: a residual decaying with the time since.
+    _Spec("after_firing", "exp(-(time since the latest firing) / 600 s)", None,
+          lambda db, sols, body, fit: _common(db, body, lambda iv: float(np.exp(-iv.since_firing_s / 600.0))
+                                              if np.isfinite(iv.since_firing_s) else 0.0)),
     _Spec("box_temperature_squared", "(T_b - mean)^2, degC^2", None,
           lambda db, sols, body, fit: np.repeat(
               [[(iv.box_temperature_degC - np.mean([v.box_temperature_degC for v in db])) ** 2] for iv in db],
               body.n_accel, 1)),
 )
+
+
+def _common(db: list[IntervalData], body: Body, value: Callable) -> np.ndarray:
+    """One value per interval, the same for every accelerometer (J, M)."""
+    return np.repeat([[value(iv)] for iv in db], body.n_accel, 1)
 
 
 def build(db: list[IntervalData], sols: list, body: Body, fit) -> dict[str, Candidate]:

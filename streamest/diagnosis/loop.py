@@ -61,6 +61,20 @@ class LoopResult:
     intervals: int = 0
     pool: dict = field(default_factory=dict)  # candidate name -> Candidate (regressors over the intervals)
     interval_times_s: list = field(default_factory=list)
+    intervals_used: list = field(default_factory=list)  # (IntervalData, Eq. 18 solution) of the fits
+
+    def refit(self, body: Body, effects: list[str]) -> global_fit.GlobalFit:
+        """The final joint fit with registry effects found elsewhere (the EKF path) added to what this loop found."""
+        from ..interval_method.effect_regressors import regressors
+
+        ivs = [c[0] for c in self.intervals_used]
+        sols = [c[1] for c in self.intervals_used]
+        extra = {f.candidate: self.pool[f.candidate].values for f in self.found if self.pool[f.candidate].kind == "accel"}
+        extra_gyro = {f.candidate: self.pool[f.candidate].values for f in self.found
+                      if self.pool[f.candidate].kind == "gyro"}
+        more, more_gyro = regressors([e for e in effects if e not in {f.effect for f in self.found}], ivs, sols, body,
+                                     self.after)
+        return _fit(ivs, body, {**extra, **more}, {**extra_gyro, **more_gyro})
 
 
 def _rss(f: global_fit.GlobalFit) -> tuple[float, int, int]:
@@ -104,7 +118,8 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
     sols = [c[1] for c in chosen]
     current = global_fit.fit(ivs, body)
     pool = cands.build(ivs, sols, body, current)
-    res = LoopResult([], [], current, current, len(ivs), pool, [0.5 * (iv.t0_s + iv.t1_s) for iv in ivs])
+    res = LoopResult([], [], current, current, len(ivs), pool, [0.5 * (iv.t0_s + iv.t1_s) for iv in ivs],
+                     list(zip(ivs, sols)))
     extra: dict[str, np.ndarray] = {}
     extra_gyro: dict[str, np.ndarray] = {}
     M = body.n_accel

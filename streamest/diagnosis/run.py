@@ -4,8 +4,7 @@ with that file, scored against the truth where the recording carries it, and the
 from __future__ import annotations
 
 import json
-import re
-import tomllib
+import tempfile
 from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
@@ -13,26 +12,13 @@ from typing import Callable
 import numpy as np
 
 from ..config.body import Body
-from ..config.builtin import builtin_path
 from ..ekf.replay import can_estimate
 from ..interval_method.run import database
 from ..report.batch_report import json_safe
 from ..telemetry.mcap_io import Recording
-from . import loop
-
-
-def write_model(base: str | Path | None, effects: list[str], out: Path) -> Path:
-    """The EKF model file `base` (None: the built-in) with `effects` added to its accel_terms."""
-    src = Path(base) if base is not None else builtin_path("filter.toml")
-    text = src.read_text()
-    terms = list(tomllib.loads(text)["state"].get("accel_terms", []))
-    terms += [e for e in effects if e not in terms]
-    new = "accel_terms = [" + ", ".join(f'"{t}"' for t in terms) + "]"
-    text, n = re.subn(r"(?m)^accel_terms\s*=\s*\[[^\]]*\]", new, text, count=1)
-    if n == 0:
-        text = text.replace("[state]\n", f"[state]\n{new}\n", 1)
-    out.write_text(f"# Written by streamest diagnose from {src.name}: added {', '.join(effects) or 'nothing'}.\n" + text)
-    return out
+from ..model import effects as fx
+from . import ekf_path, loop
+from .model_file import write_model
 
 
 def _ekf_summary(path, model) -> dict:
@@ -41,7 +27,7 @@ def _ekf_summary(path, model) -> dict:
 
     run = replay(path, model)
     s = summary(run, Recording(path))
-    out = {"nis": s["nis"], "model": str(model) if model else "built-in"}
+    out = {"nis": s["nis"], "innovation_rms": s["innovation_rms"], "model": str(model) if model else "built-in"}
     if "truth_check" in s:
         out["truth_check_max_abs_z"] = {k: max(abs(z) for z in v["z"]) for k, v in s["truth_check"].items()}
     return out
@@ -50,7 +36,8 @@ def _ekf_summary(path, model) -> dict:
 def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body: Body | None = None,
              model: str | Path | None = None, progress: Callable[[str], None] | None = None,
              alpha: float = loop.ALPHA, ekf: bool = True) -> dict:
-    """Find, name and add the effects the model lacks; before/after; truth scoring; report when output_dir."""
+    """Find, name and add the effects the model lacks (batch path, then the EKF path); before/after;
+    truth scoring; report when output_dir. ekf=False: the batch path only."""
     say = progress or (lambda _s: None)
     paths = [str(p) for p in paths]
     _passes, db, body = database(paths, body, say)
@@ -68,41 +55,110 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
     truth = (rec.metadata("streamest.simulation") or {}).get("effects", {}) if rec.has_truth else None
     for f in r.found:
         d = asdict(f)
+        d["path"] = "batch"
         d["all_sensors"] = d["coefficient"]
         d["coefficient"] = {s: d["all_sensors"][s] for s in f.sensors}
         d["sensor"] = ",".join(f.sensors)
         d["effect"] = f.effect or f"unregistered:{f.candidate}"
-        d["evidence"] = (f"F = {f.F:.1f}, p = {f.p_value:.1e} < {f.threshold_p:.1e} (alpha / candidates); residual "
-                         f"sum of squares down {f.rss_drop_fraction * 100:.1f} %; replicated on even and odd intervals "
-                         f"(t {', '.join(f'{k} {v:+.1f}' for k, v in f.halves_t.items())})")
-        if truth is not None and f.effect in truth:
-            t = truth[f.effect]
-            d["truth"] = {"sensor": t.get("sensor"), "value": t["value"]}
-            for s in f.sensors:
-                if t.get("sensor") in (None, "all", s):
-                    c = d["coefficient"][s]
-                    c["z_truth"] = (c["value"] - t["value"]) / c["sigma"]
+        d["evidence"] = (f"batch intervals: F = {f.F:.1f}, p = {f.p_value:.1e} < {f.threshold_p:.1e} (alpha / "
+                         f"candidates); residual sum of squares down {f.rss_drop_fraction * 100:.1f} %; replicated on "
+                         f"even and odd intervals (t {', '.join(f'{k} {v:+.1f}' for k, v in f.halves_t.items())})")
         out["found"].append(d)
+    batch_added = [f.effect for f in r.found if f.effect and can_estimate(f.effect, body)]
+    out["batch_only"] = [d["effect"] for d in out["found"] if d["effect"] not in batch_added]
+    od = Path(output_dir) if output_dir is not None else None
+    if od is not None:
+        od.mkdir(parents=True, exist_ok=True)
+    ekf_found: list = []
+    if ekf:
+        with tempfile.TemporaryDirectory() as tmp:
+            start = write_model(model, batch_added, Path(tmp) / "start.toml")
+            say("the loop on the EKF: each candidate effect in its state")
+            er = ekf_path.run(paths[0], body, start, alpha, say, Path(tmp) / "ekf")
+        ekf_found = er.found
+        out["ekf_path"] = {"tried": er.tried, "detection_limit": er.detection_limit,
+                           "realistic_magnitude": {e: abs(fx.get(e).default) for e in er.detection_limit}}
+        for f in er.found:
+            d = asdict(f)
+            d["path"] = "ekf"
+            d["all_sensors"] = d["coefficient"]
+            d["coefficient"] = {s: d["all_sensors"][s] for s in f.sensors}
+            d["sensor"] = ",".join(f.sensors)
+            d["evidence"] = (f"EKF with the effect in its state: chi2 = {f.chi2:.1f} on {f.dof} dof, p = {f.p_value:.1e} "
+                             f"< {f.threshold_p:.1e} (alpha / candidates); replicated on each half of the pass alone "
+                             f"(z {', '.join(f'{k} {v:+.1f}' for k, v in f.halves_z.items())})")
+            out["found"].append(d)
     if truth is not None:
         out["truth_effects"] = truth
-    added = [f.effect for f in r.found if f.effect and can_estimate(f.effect, body)]
+        for d in out["found"]:
+            t = truth.get(d["effect"])
+            if t is None:
+                continue
+            d["truth"] = {"sensor": t.get("sensor"), "value": t["value"]}
+            for s, c in d["coefficient"].items():
+                if t.get("sensor") in (None, "all", s):
+                    c["z_truth"] = (c["value"] - t["value"]) / c["sigma"]
+    added = batch_added + [f.effect for f in ekf_found]
+    priors = er.priors if ekf else {}
     out["ekf_model_effects"] = added
-    out["batch_only"] = [d["effect"] for d in out["found"] if d["effect"] not in added]
-    if output_dir is not None:
-        od = Path(output_dir)
-        od.mkdir(parents=True, exist_ok=True)
-        model_out = write_model(model, added, od / "model.toml")
-        out["model_file"] = str(model_out)
+    if ekf_found:  # the batch path re-run with what the EKF path found
+        try:
+            final = r.refit(body, [f.effect for f in ekf_found])
+            out["after"]["residual_rms_m_s2"] = dict(zip(names, final.residual_std_per_accel_m_s2.tolist()))
+            out["after"]["residual_std_m_s2"] = final.residual_std_m_s2
+        except ValueError as exc:
+            out["after"]["batch_refit_failed"] = str(exc)
+    with tempfile.TemporaryDirectory() as tmp:
+        model_out = write_model(model, added, (od if od is not None else Path(tmp)) / "model.toml", priors)
+        if od is not None:
+            out["model_file"] = str(model_out)
         if ekf:
             say("EKF before and after, with the model file")
             out["ekf"] = {"before": _ekf_summary(paths[0], model), "after": _ekf_summary(paths[0], model_out)}
-        figs = _figures(r, names, od)
+            for k in ("before", "after"):  # the EKF's side of before/after: NIS and innovation rms per sensor
+                out[k]["nis"] = out["ekf"][k]["nis"]
+                out[k]["innovation_rms_m_s2"] = {n: out["ekf"][k]["innovation_rms"][n] for n in names}
+            if od is None:
+                out["ekf"]["after"]["model"] = "the base model with: " + (", ".join(added) or "nothing")
+    if od is not None:
+        figs = _figures(r, names, od) + _ekf_figures(out, od)
         out = json_safe(out)
         out["outputs"] = {"json": str(od / "diagnose.json"), "report": str(od / "report.md"), "figures": figs}
         (od / "diagnose.json").write_text(json.dumps(out, indent=1, allow_nan=False))
         (od / "report.md").write_text(markdown(out))
         return out
     return json_safe(out)
+
+
+def _ekf_figures(out: dict, od: Path) -> list[str]:
+    """Per EKF finding, its coefficient on every sensor with 1 sigma and the pass's detection limit."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for f in (d for d in out["found"] if d["path"] == "ekf"):
+        sens = list(f["all_sensors"])
+        v = np.array([f["all_sensors"][s]["value"] for s in sens])
+        sg = np.array([f["all_sensors"][s]["sigma"] for s in sens])
+        lim = np.array([out["ekf_path"]["detection_limit"].get(f["effect"], {}).get(s, np.nan) for s in sens])
+        fig, ax = plt.subplots(figsize=(5.5, 3.2))
+        x = np.arange(len(sens))
+        ax.errorbar(x, v, yerr=sg, fmt="o", label="estimate, 1 sigma (EKF with the effect)")
+        ax.plot(x, lim, "k_", ms=14, label="detection limit (90 %)")
+        ax.plot(x, -lim, "k_", ms=14)
+        ax.axhline(0.0, color="grey", lw=0.6)
+        ax.set_xticks(x, sens)
+        ax.set_ylabel(f"{f['effect']} ({fx.get(f['effect']).unit})", fontsize=7)
+        ax.set_title(f"{f['effect']}: found on {f['sensor']}", fontsize=8)
+        ax.legend(fontsize=6)
+        fig.tight_layout()
+        p = od / f"fig_ekf_{f['effect']}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(str(p))
+    return paths
 
 
 def _figures(r: loop.LoopResult, names, od: Path) -> list[str]:
@@ -143,16 +199,29 @@ def _figures(r: loop.LoopResult, names, od: Path) -> list[str]:
 def markdown(r: dict) -> str:
     """The report page."""
     L = [f"# Residual diagnosis: {', '.join(Path(s).name for s in r['sources'])}", "",
-         f"{r['intervals']} batch intervals. Candidates F-tested in the joint Eq. 20 fit, Bonferroni over the "
-         "candidates, replicated on even and odd intervals.", "", "## Found", ""]
+         f"{r['intervals']} batch intervals. Batch path: candidates F-tested in the joint Eq. 20 fit, Bonferroni "
+         "over the candidates, replicated on even and odd intervals. EKF path: each registry effect the EKF can "
+         "carry put in its state, its estimate chi-squared-tested, Bonferroni over the candidates, replicated on "
+         "each half of the pass.", "", "## Found", ""]
     if r["found"]:
-        L += ["| effect | sensor | regressor | coefficient | sigma | evidence |", "|---|---|---|---:|---:|---|"]
+        L += ["| path | effect | sensor | regressor | coefficient | sigma | evidence |", "|---|---|---|---|---:|---:|---|"]
         for f in r["found"]:
             for s, c in f["coefficient"].items():
-                L.append(f"| {f['effect']} | {s} | {f['regressor']} | {c['value']:.4e} | {c['sigma']:.2e} | "
-                         f"{f['evidence']} |")
+                L.append(f"| {f['path']} | {f['effect']} | {s} | {f['regressor']} | {c['value']:.4e} | "
+                         f"{c['sigma']:.2e} | {f['evidence']} |")
     else:
         L.append("Nothing significant.")
+    if r.get("ekf_path", {}).get("detection_limit"):
+        lim = r["ekf_path"]["detection_limit"]
+        L += ["", "## What this pass can reveal (EKF path, first round)", "",
+              "The magnitude of each effect that the test finds nine times in ten, per sensor, against the "
+              "registry's realistic magnitude: an effect below its limit is not findable in this pass, by this "
+              "or any test of the same data.", "",
+              "| effect | realistic | " + " | ".join(next(iter(lim.values()))) + " |",
+              "|---|---:|" + "---:|" * len(next(iter(lim.values())))]
+        for e, d in lim.items():
+            L.append(f"| {e} | {r['ekf_path']['realistic_magnitude'][e]:.1e} | "
+                     + " | ".join(f"{v:.1e}" for v in d.values()) + " |")
     L += ["", "## Residual rms per accelerometer (batch intervals, 1e-6 m/s^2)", "",
           "| | " + " | ".join(r["before"]["residual_rms_m_s2"]) + " |",
           "|---|" + "---:|" * len(r["before"]["residual_rms_m_s2"])]
@@ -163,7 +232,10 @@ def markdown(r: dict) -> str:
               f"{', '.join(r['ekf_model_effects']) or 'nothing'}; batch only: {', '.join(r['batch_only']) or 'none'}).", "",
               "| | " + " | ".join(r["ekf"]["before"]["nis"]) + " |", "|---|" + "---:|" * len(r["ekf"]["before"]["nis"])]
         for k in ("before", "after"):
-            L.append(f"| NIS {k} | " + " | ".join(f"{v:.2f}" for v in r["ekf"][k]["nis"].values()) + " |")
+            L.append(f"| NIS {k} | " + " | ".join(f"{v:.3f}" for v in r["ekf"][k]["nis"].values()) + " |")
+        for k in ("before", "after"):
+            L.append(f"| innovation rms {k} (1e-6 m/s^2, rad/s) | " + " | ".join(
+                f"{v * 1e6:.3f}" for v in r["ekf"][k]["innovation_rms"].values()) + " |")
         if "truth_check_max_abs_z" in r["ekf"]["before"]:
             L += ["", "| largest abs z against the truth | before | after |", "|---|---:|---:|"]
             for k, v in r["ekf"]["before"]["truth_check_max_abs_z"].items():

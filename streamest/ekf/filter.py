@@ -87,11 +87,12 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None):
 
 
 @njit(cache=True)
-def _count(stats, k, ok, nis):
-    """Book one update of sensor k: accepted (with its NIS) or rejected, and the rejection run."""
+def _count(stats, k, ok, nis, y2):
+    """Book one update of sensor k: accepted (with its NIS and squared innovation) or rejected, and the rejection run."""
     if ok:
         stats[0, k] += 1
         stats[2, k] += nis
+        stats[5, k] += y2
         stats[3, k] = 0
     else:
         stats[1, k] += 1
@@ -103,7 +104,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
              freeze,
              S, R, G, cm_prior, i_rate, i_tau, i_damp, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
              Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, decim, out_t, out_x, out_sig, out_stats, stats,
-             st_xp, st_Pp, st_xf, st_Pf, st_D):
+             st_xp, st_Pp, st_xf, st_Pf, st_D, P_tilt, i_quad, i_tilt, i_gscale):
     """Filter the frames of a span; returns (frames done, samples written, t of the last frame).
 
     For the smoother, when st_xf has rows: per frame the predicted state and covariance (st_xp,
@@ -116,7 +117,10 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
     boost_gain is 1. stats (5, M + 3): accepted, rejected by the gate, the sum of NIS of accepted
     updates, the current run of consecutive rejections (after MAX_REJECTED in a row the gate
     lets the next one through, so that a filter that has lost track re-acquires instead of
-    coasting away), and withheld (not offered to the filter).
+    coasting away), withheld (not offered to the filter), and the sum of squared innovations of
+    accepted updates. The registry's state-dependent
+    effects, where in the state: K2 at i_quad and the tilt toward P_tilt (M, 3) at i_tilt
+    (models.accel_measurement_terms), the gyro scale at i_gscale (reading G Omega + k_a Omega_a).
     Returns frames done = -1 - f when the state stops being finite at frame f.
     """
     n = x.shape[0]
@@ -156,6 +160,10 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             for c in range(3):
                 h[i_rate + c] = G[a, c]
                 zp += G[a, c] * x[i_rate + c]
+            if i_gscale >= 0:  # the registry's gyro_scale: delta = k_a Omega_a (tank-axis rate)
+                h[i_rate + a] += x[i_gscale + a]
+                h[i_gscale + a] = x[i_rate + a]
+                zp += x[i_gscale + a] * x[i_rate + a]
             if i_gbias >= 0:
                 h[i_gbias + a] = 1.0
                 zp += x[i_gbias + a]
@@ -164,14 +172,15 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             # liquid's transient must not teach the filter its inertia or the gyro bias.
             ok, nis = update_scalar(x, P, h, zp, gyro[f, a], r_gyro, gate if stats[3, k] < MAX_REJECTED else 1e300,
                                     boost_gain if (boost[f] > 0 or freeze[f] > 0) else None)
-            _count(stats, k, ok, nis)
+            _count(stats, k, ok, nis, (gyro[f, a] - zp) ** 2)
         models.rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, wd)
         models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A)
         for k in range(M):
             if not accel_ok[f, k]:
                 stats[4, k] += 1  # withheld: saturated, missing, switch-on, manoeuvre
                 continue
-            zp = models.accel_measurement(x, k, S, R, cm_prior, i_rate, i_cm, i_bias, i_scale, wd, A, h)
+            zp = models.accel_measurement_terms(x, k, S, R, P_tilt, cm_prior, i_rate, i_cm, i_bias, i_scale, i_quad,
+                                                i_tilt, wd, A, h)
             if i_lin >= 0:
                 for term in range(K):
                     j = i_lin + term * M + k
@@ -179,7 +188,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
                     zp += x[j] * X_lin[f, k, term]
             ok, nis = update_scalar(x, P, h, zp, accel[f, k], r_accel[k],
                                     gate if stats[3, k] < MAX_REJECTED else 1e300)
-            _count(stats, k, ok, nis)
+            _count(stats, k, ok, nis, (accel[f, k] - zp) ** 2)
         finite = True
         for i in range(n):
             if not np.isfinite(x[i]):

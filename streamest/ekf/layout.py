@@ -62,10 +62,22 @@ class StateLayout:
         """Whether the block is in the state."""
         return name in self.slices
 
+    state_terms: tuple[str, ...] = ()  # registry effects whose regressor the measurement model computes
+
     @property
     def accel_terms(self) -> tuple[str, ...]:
-        """The linear error terms in the state, in order (their blocks are contiguous)."""
-        return tuple(b.name.split(".", 1)[1] for b in self.blocks if b.name.startswith("accel_term."))
+        """The linear telemetry error terms in the state, in order (their blocks are contiguous)."""
+        return tuple(b.name.split(".", 1)[1] for b in self.blocks
+                     if b.name.startswith("accel_term.") and b.name.split(".", 1)[1] not in self.state_terms)
+
+    def term_index(self, state_regressor: str) -> int:
+        """Start of the block of the effect with this state regressor (ekf/models.py), -1 if none."""
+        from ..model import effects as fx
+
+        for name in self.state_terms:
+            if fx.get(name).state_regressor == state_regressor:
+                return self.index(f"{fx.get(name).target}_term.{name}")
+        return -1
 
     def index(self, name: str) -> int:
         """Start index of a block, -1 when it is not in the state (for compiled kernels)."""
@@ -162,17 +174,34 @@ def _layout(t: Table, body: Body) -> StateLayout:
     known_terms = {tt.key: tt.unit for tt in TERMS if tt.key not in ("bias", "scale")}
     known_terms.update({e.name: e.unit for e in fx.REGISTRY.values() if e.target == "accel"})
     known_terms[DIP_TERM] = "m/s^2/V"
+    gyro_terms = st.strings("gyro_terms", [])
+    known_gyro = {e.name: e.unit for e in fx.REGISTRY.values() if e.target == "gyro" and e.state_regressor}
+    for name, known, key in ((terms, known_terms, "accel_terms"), (gyro_terms, known_gyro, "gyro_terms")):
+        for term in name:
+            if term not in known:
+                raise st.error(key, f"unknown term {term!r}; known: {', '.join(sorted(known))}")
     term_sigma = sig.float("accel_terms", 1e-5, positive=True)
-    for term in terms:
-        if term not in known_terms:
-            raise st.error("accel_terms", f"unknown term {term!r}; known: {', '.join(sorted(known_terms))}")
-        b = Block(f"accel_term.{term}", "M", known_terms[term], "sensor axis", f"coefficient of {term} (Eq. 20 / effect)")
+
+    def prior(term: str) -> float:
+        # Eq. 20's terms share accel_terms; a registry effect has its own key, or 10x its default.
+        if term in fx.REGISTRY:
+            return sig.float(term, 10.0 * abs(fx.get(term).default), positive=True)
+        return term_sigma
+
+    # Telemetry terms first (contiguous, one regressor array), then the state-dependent effects.
+    stateful = [tm for tm in terms if tm in fx.REGISTRY and fx.get(tm).state_regressor] + list(gyro_terms)
+    ordered = [(tm, "accel") for tm in terms if tm not in stateful] + [(tm, fx.get(tm).target) for tm in stateful]
+    for term, target in ordered:
+        k = body.n_accel if target == "accel" else 3
+        unit = known_terms.get(term) or known_gyro[term]
+        b = Block(f"{target}_term.{term}", "M" if target == "accel" else 3, unit,
+                  "sensor axis" if target == "accel" else "gyro axes", f"coefficient of {term} (Eq. 20 / effect)")
         blocks.append(b)
-        slices[b.name] = slice(i, i + body.n_accel)
-        names += [f"{b.name}.{n}" for n in body.accel_names]
-        s0 += [term_sigma] * body.n_accel
-        qd += [0.0] * body.n_accel
-        i += body.n_accel
+        slices[b.name] = slice(i, i + k)
+        names += [f"{b.name}.{n}" for n in (body.accel_names if target == "accel" else fx.GYRO_AXES)]
+        s0 += [prior(term)] * k
+        qd += [0.0] * k
+        i += k
     for tb in (sig, q, st):
         tb.finish()
-    return StateLayout(tuple(blocks), slices, tuple(names), np.array(s0), np.array(qd))
+    return StateLayout(tuple(blocks), slices, tuple(names), np.array(s0), np.array(qd), tuple(stateful))

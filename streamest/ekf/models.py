@@ -253,44 +253,92 @@ def propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios
 
 
 @njit(cache=True)
-def accel_measurement(x, k, S, R, cm_prior, i_rate, i_cm, i_bias, i_scale, wdot, A, h_row):
-    """Predicted output of accelerometer k, and its Jacobian row h_row (n,) given A = d Omega'/d x."""
-    n = x.shape[0]
-    w = x[i_rate:i_rate + 3]
-    d = x[i_cm:i_cm + 3] if i_cm >= 0 else cm_prior
+def reading_gradient(s, R, d, w, wdot, g_w, g_wd, g_d):
+    """Eq. 16's reading along s at R (c.m. d) and its gradients in Omega, Omega' and d (in place)."""
     zero = np.zeros(3)
-    a = reading(S[k], R[k], d, w, wdot, zero, zero, zero)
-    scale = 1.0 + (x[i_scale + k] if i_scale >= 0 else 0.0)
-    s = S[k]
-    r = R[k] - d
+    a = reading(s, R, d, w, wdot, zero, zero, zero)
+    r = R - d
     wr = w[0] * r[0] + w[1] * r[1] + w[2] * r[2]
     sw = s[0] * w[0] + s[1] * w[1] + s[2] * w[2]
     sr = s[0] * r[0] + s[1] * r[1] + s[2] * r[2]
-    g_w = np.empty(3)  # d a / d Omega (direct)
-    g_wd = np.empty(3)  # d a / d Omega' = r x s
     for i in range(3):
         g_w[i] = wr * s[i] + sw * r[i] - 2.0 * sr * w[i]
-    g_wd[0] = r[1] * s[2] - r[2] * s[1]
+    g_wd[0] = r[1] * s[2] - r[2] * s[1]  # r x s
     g_wd[1] = r[2] * s[0] - r[0] * s[2]
     g_wd[2] = r[0] * s[1] - r[1] * s[0]
-    for j in range(n):
-        h_row[j] = scale * (g_wd[0] * A[0, j] + g_wd[1] * A[1, j] + g_wd[2] * A[2, j])
+    # a = s^T M r, M = [Omega' x] + Omega Omega^T - |Omega|^2 I, r = R - d: d a / d d = -s^T M
+    ww = w[0] ** 2 + w[1] ** 2 + w[2] ** 2
+    sxwd0 = s[1] * wdot[2] - s[2] * wdot[1]
+    sxwd1 = s[2] * wdot[0] - s[0] * wdot[2]
+    sxwd2 = s[0] * wdot[1] - s[1] * wdot[0]
+    for j in range(3):
+        col = 0.0
+        for i in range(3):
+            col += s[i] * (w[i] * w[j] - (ww if i == j else 0.0))
+        col += sxwd0 if j == 0 else (sxwd1 if j == 1 else sxwd2)
+        g_d[j] = -col
+    return a
+
+
+@njit(cache=True)
+def accel_measurement(x, k, S, R, cm_prior, i_rate, i_cm, i_bias, i_scale, wdot, A, h_row):
+    """Predicted output of accelerometer k, and its Jacobian row h_row (n,) given A = d Omega'/d x."""
+    return accel_measurement_terms(x, k, S, R, S, cm_prior, i_rate, i_cm, i_bias, i_scale, -1, -1, wdot, A, h_row)
+
+
+@njit(cache=True)
+def accel_measurement_terms(x, k, S, R, P_tilt, cm_prior, i_rate, i_cm, i_bias, i_scale, i_quad, i_tilt, wdot, A,
+                            h_row):
+    """accel_measurement with the state-dependent effects of the registry (model/effects.py):
+
+        z = (1 + scale) a + bias + K2 a^2 + theta p^T f,
+
+    a = Eq. 16 along the sensitive axis, f the specific force of Eq. 16 (its component along the
+    tilt direction p = P_tilt[k]); K2 (accel_scale_quadratic) at i_quad, theta
+    (accel_misalignment) at i_tilt, -1 when not in the state. The linear telemetry terms are
+    added by the caller.
+    """
+    n = x.shape[0]
+    w = x[i_rate:i_rate + 3]
+    d = x[i_cm:i_cm + 3] if i_cm >= 0 else cm_prior
+    g_w = np.empty(3)
+    g_wd = np.empty(3)
+    g_d = np.empty(3)
+    a = reading_gradient(S[k], R[k], d, w, wdot, g_w, g_wd, g_d)
+    scale = 1.0 + (x[i_scale + k] if i_scale >= 0 else 0.0)
+    gain = scale + (2.0 * x[i_quad + k] * a if i_quad >= 0 else 0.0)  # d z / d a
     for i in range(3):
-        h_row[i_rate + i] += scale * g_w[i]
+        g_w[i] *= gain
+        g_wd[i] *= gain
+        g_d[i] *= gain
+    z = scale * a + (x[i_bias + k] if i_bias >= 0 else 0.0)
+    if i_quad >= 0:
+        z += x[i_quad + k] * a * a
+    c = 0.0
+    if i_tilt >= 0:
+        p_w = np.empty(3)
+        p_wd = np.empty(3)
+        p_d = np.empty(3)
+        c = reading_gradient(P_tilt[k], R[k], d, w, wdot, p_w, p_wd, p_d)
+        th = x[i_tilt + k]
+        z += th * c
+        for i in range(3):
+            g_w[i] += th * p_w[i]
+            g_wd[i] += th * p_wd[i]
+            g_d[i] += th * p_d[i]
+    for j in range(n):
+        h_row[j] = g_wd[0] * A[0, j] + g_wd[1] * A[1, j] + g_wd[2] * A[2, j]
+    for i in range(3):
+        h_row[i_rate + i] += g_w[i]
     if i_cm >= 0:
-        # a = s^T M r, M = [Omega' x] + Omega Omega^T - |Omega|^2 I, r = R - d: d a / d d = -s^T M
-        ww = w[0] ** 2 + w[1] ** 2 + w[2] ** 2
         for j in range(3):
-            col = 0.0
-            for i in range(3):
-                m = w[i] * w[j] - (ww if i == j else 0.0)
-                col += s[i] * m
-            # the [Omega' x] part: s^T (Omega' x e_j) = (e_j x s) . Omega' ... = (s x Omega')_j
-            sxwd = (s[1] * wdot[2] - s[2] * wdot[1], s[2] * wdot[0] - s[0] * wdot[2], s[0] * wdot[1] - s[1] * wdot[0])
-            col += sxwd[j]
-            h_row[i_cm + j] += -scale * col
+            h_row[i_cm + j] += g_d[j]
     if i_bias >= 0:
         h_row[i_bias + k] += 1.0
     if i_scale >= 0:
         h_row[i_scale + k] += a
-    return scale * a + (x[i_bias + k] if i_bias >= 0 else 0.0)
+    if i_quad >= 0:
+        h_row[i_quad + k] += a * a
+    if i_tilt >= 0:
+        h_row[i_tilt + k] += c
+    return z

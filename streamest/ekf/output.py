@@ -61,6 +61,9 @@ def summary(run, recording: Recording | None = None) -> dict:
         if name in ("accel_bias_m_s2", "accel_scale") or name.startswith("accel_term."):
             final[name] = {n: {"value": float(x[sl][j]), "sigma": float(sig[sl][j])}
                            for j, n in enumerate(run.body.accel_names)}
+        elif name.startswith("gyro_term."):
+            final[name] = {n: {"value": float(x[sl][j]), "sigma": float(sig[sl][j])}
+                           for j, n in enumerate(run.body.gyro.names)}
         elif name == "inertia_ratios":
             final[name] = {"A_over_C": {"value": float(x[sl][0]), "sigma": float(sig[sl][0])},
                            "B_over_C": {"value": float(x[sl][1]), "sigma": float(sig[sl][1])}}
@@ -76,6 +79,7 @@ def summary(run, recording: Recording | None = None) -> dict:
            "withheld": dict(zip(sensors, st[4].astype(int).tolist())),
            "accepted": dict(zip(sensors, st[0].astype(int).tolist())),
            "nis": dict(zip(sensors, (st[2] / np.maximum(st[0], 1)).tolist())),
+           "innovation_rms": dict(zip(sensors, np.sqrt(st[5] / np.maximum(st[0], 1)).tolist())),
            "final": final, "not_yet_observed": not_observed, "model": run.model.source,
            "acquisition": run.acquisition.result}
     sm = getattr(run, "smoothed", None)

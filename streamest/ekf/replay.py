@@ -18,7 +18,7 @@ from ..model import effects as fx
 from ..model import error_model
 from ..model.inertia import principal_axes
 from ..model.sensor_output import lowpass_group_delay_s, lowpass_noise_gain
-from ..preprocess import convert, dips
+from ..preprocess import convert, dips, rates
 from ..telemetry.frames import Telemetry
 from ..telemetry.mcap_io import Recording
 from ..preprocess.pipeline import RESTART_GAP_S, SWITCH_ON_S
@@ -40,8 +40,9 @@ class EkfRun:
     trace_t: list = field(default_factory=list)
     trace_x: list = field(default_factory=list)
     trace_sig: list = field(default_factory=list)
-    hk_last: np.ndarray | None = None  # [T (M), T_b, HPT, V, dip] of the latest housekeeping sample
+    hk_last: np.ndarray | None = None  # [T (M), T_b, HPT, V, dip, dT/dt (M)] of the latest housekeeping sample
     dip_history: tuple | None = None  # the bus-voltage tail that the causal dip baseline needs
+    temperature_history: tuple | None = None  # the temperature tail that the causal dT/dt needs
     frames: int = 0
     switch_on_s: float = np.nan  # the latest MSS switch-on (accelerometers withheld for SWITCH_ON_S)
     firings: list = field(default_factory=list)  # (t_s, duration_s) of firings whose settling is not over
@@ -67,7 +68,7 @@ def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) 
 
 
 def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int) -> np.ndarray:
-    """(N, M, K) regressors of the linear terms from housekeeping rows [T (M), T_b, HPT, V, dip] (N, M + 4).
+    """(N, M, K) regressors of the linear terms from housekeeping rows [T (M), T_b, HPT, V, dip, dT/dt (M)] (N, 2M + 4).
 
     Eq. 20's terms come from model.error_model, effects from their registry entry, the dip shift
     from preprocess.dips (its causal deficit): one definition each.
@@ -76,7 +77,7 @@ def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int) -> np.ndarray:
     eq20 = error_model.regressors(T, Tb[:, None], hpt[:, None], np.zeros_like(T))
     # Only what the EKF has before the update: an effect whose regressor needs the predicted
     # reading or the specific force (a_p^2, misalignment) is refused here, not given zeros.
-    ctx = fx.EffectContext(accel_temperature_degC=T,
+    ctx = fx.EffectContext(accel_temperature_degC=T, accel_temperature_rate_degC_s=rows[:, m + 4:2 * m + 4],
                            box_temperature_degC=Tb, hpt_bar=hpt, bus_voltage_V=V,
                            bus_voltage_nominal_V=NOMINAL_BUS_V)
     cols = []
@@ -97,10 +98,13 @@ NOMINAL_BUS_V = 28.0  # the bus-voltage effect's reference, V (its regressor is 
 
 
 def can_estimate(term: str, body: Body) -> bool:
-    """Whether a model file may declare this linear error term: the EKF computes its regressor from telemetry."""
+    """Whether a model file may declare this error term: the EKF computes its regressor from
+    telemetry, or its measurement model computes it from the state (the effect's state_regressor)."""
     m = body.n_accel
+    if term in fx.REGISTRY and fx.get(term).state_regressor:
+        return True
     try:
-        _regressors((term,), np.zeros((1, m + 4)), m)
+        _regressors((term,), np.zeros((1, 2 * m + 4)), m)
     except (ValueError, KeyError):
         return False
     return True
@@ -173,15 +177,19 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     # Housekeeping held from its latest sample at or before each frame (causal).
     if len(hk):
         deficit, run.dip_history = dips.causal_deficit(hk.t_s, hk.bus_voltage_V, run.dip_history)
+        # dT/dt from past samples only (the trailing slope, the dips' imprint on the readouts
+        # fitted alongside), for the thermal-lag effect
+        slope, run.temperature_history = rates.causal_slope(hk.t_s, hk.accel_temperature_degC, deficit,
+                                                            run.temperature_history)
         hk_rows = np.column_stack([hk.accel_temperature_degC, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V,
-                                   deficit]).astype(float)
+                                   deficit, slope]).astype(float)
     else:
-        hk_rows = np.zeros((0, m + 4))
+        hk_rows = np.zeros((0, 2 * m + 4))
     idx = np.searchsorted(hk.t_ns, f.t_ns, side="right") - 1 if len(hk) else np.full(len(t), -1)
     if run.hk_last is None and len(hk_rows):
         run.hk_last = hk_rows[0]
     default = run.hk_last if run.hk_last is not None else np.concatenate(
-        [body.stack("t_ref_degC"), [20.0, 0.0, NOMINAL_BUS_V, 0.0]])
+        [body.stack("t_ref_degC"), [20.0, 0.0, NOMINAL_BUS_V, 0.0], np.zeros(m)])
     rows = np.where((idx >= 0)[:, None], hk_rows[np.maximum(idx, 0)] if len(hk_rows) else default, default)
     if len(hk_rows) and idx[-1] >= 0:
         run.hk_last = hk_rows[idx[-1]]
@@ -260,7 +268,7 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     prior_ratios = p.moments_kg_m2[:2] / body.preflight_major_moment_kg_m2
     decim = max(1, int(round(body.sample_rate_hz / nb)))  # about one output per second
     if run.stats.shape[1] == 0:
-        run.stats = np.zeros((5, m + 3))
+        run.stats = np.zeros((6, m + 3))
     i_lin = L.index(f"accel_term.{terms[0]}") if terms else -1
     a, X = np.ascontiguousarray(a), np.ascontiguousarray(X)
     if restarted:
@@ -293,7 +301,9 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
             L.index("cm_m"), L.index("accel_bias_m_s2"),
             L.index("accel_scale"), L.index("inertia_ratios"), L.index("inertia_axes_rad"), L.index("gyro_bias_rad_s"),
             p.axes, body.preflight_major_moment_kg_m2, prior_ratios, r_accel, body.gyro.noise_rad_s ** 2 / nb,
-            model.gate_chi2, run.t_last, decim, out_t, out_x, out_sig, out_stats, run.stats, *st)
+            model.gate_chi2, run.t_last, decim, out_t, out_x, out_sig, out_stats, run.stats, *st,
+            fx.tilt_directions(body.stack("direction")), L.term_index("reading_squared"),
+            L.term_index("cross_axis_force"), L.term_index("rate"))
         if done < 0:
             raise FloatingPointError(f"the EKF state diverged at t = {t[i0 - 1 - done]:.2f} s (frame block {-1 - done} "
                                      f"of the span starting at {t[0]:.1f} s); the model file's tuning does not fit this pass")
@@ -339,8 +349,12 @@ def _acquire(run: EkfRun, Q0: np.ndarray) -> np.ndarray | None:
 
 
 def replay(path: str | Path, model_path: str | Path | None = None, body: Body | None = None,
-           progress: Callable[[float], None] | None = None, smooth: bool = False) -> EkfRun:
-    """Run the EKF over a recording (truth topics are never read); smooth=True adds the RTS pass (run.smoothed)."""
+           progress: Callable[[float], None] | None = None, smooth: bool = False,
+           window_s: tuple[float, float] | None = None) -> EkfRun:
+    """Run the EKF over a recording (truth topics are never read); smooth=True adds the RTS pass (run.smoothed).
+
+    window_s = (start, end), s of recording time: filter only the telemetry in [start, end).
+    """
     from . import smoother
 
     rec = Recording(path)
@@ -353,6 +367,10 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
     segments: list = []  # (checkpoint, chunk indices) for the smoother
     seg_start = -np.inf
     for i, span in rec.chunk_spans():
+        if window_s is not None:
+            if smooth:
+                raise ValueError("replay: window_s and smooth cannot be combined")
+            span = span.between(int(window_s[0] * 1e9), int(window_s[1] * 1e9))
         if not len(span.frames):
             continue
         if progress:
@@ -367,7 +385,7 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
             segments[-1][1].append(i)
         run_span(run, span)
     if run is None:
-        raise ValueError(f"{path}: no MSS frames to filter")
+        raise ValueError(f"{path}: no MSS frames to filter" + (f" in {window_s} s" if window_s else ""))
     if smooth:
         run.smoothed = smoother.smooth(run, rec, segments,
                                        (lambda u: progress(0.5 + 0.5 * u)) if progress else None)

@@ -41,6 +41,12 @@ class IntervalData:
     bus_voltage_V: float
     gyro_mean_rad_s: np.ndarray  # (3,) tank axes
     bad_samples: int
+    # Rates of the other housekeeping channels over the interval, and the time since the latest
+    # thruster firing before it (the diagnosis' candidates; nan where unknown)
+    box_temperature_rate_degC_s: float = np.nan
+    hpt_rate_bar_s: float = np.nan
+    bus_voltage_rate_V_s: float = np.nan
+    since_firing_s: float = np.nan
 
     @property
     def nutation_magnitude_rad_s(self) -> float:
@@ -96,6 +102,16 @@ def _hk_means(hk, t0_ns: int, t1_ns: int, m: int) -> tuple[np.ndarray, np.ndarra
             float(h.bus_voltage_V.mean()))
 
 
+def _hk_rates(hk, t0_ns: int, t1_ns: int) -> tuple[float, float, float]:
+    """Least-squares slopes of T_b, HPT and the bus voltage over the interval (per s)."""
+    h = hk.between(t0_ns, t1_ns)
+    if len(h) < 2:
+        return np.nan, np.nan, np.nan
+    t = h.t_s - h.t_s[0]
+    Y = np.column_stack([h.box_temperature_degC, h.hpt_bar, h.bus_voltage_V]).astype(float)
+    return tuple(float(v) for v in np.polyfit(t, Y, 1)[0])
+
+
 def build(tel: Telemetry, body: Body, source: str, first_index: int = 0) -> list[PassData]:
     """Preprocess each pass of a recording and extract its intervals."""
     prior = principal_axes(body.preflight_inertia_kg_m2)
@@ -120,9 +136,12 @@ def build(tel: Telemetry, body: Body, source: str, first_index: int = 0) -> list
             i0 = np.searchsorted(p.t_s, c.t0_s + delay)
             i1 = i0 + (c.i1 - c.i0)
             i1 = min(i1, len(p.t_s))
+            firings = [e.t_s + e.duration_s for e in part.events if e.kind == "thruster" and e.t_s < c.t0_s]
             pd.intervals.append(IntervalData(
                 k, source, c.t0_s, c.t1_s, c.cycles, fit, t[::10].copy(), p.smoothed_m_s2[i0:i1].mean(axis=0),
-                T, Tr, Tb, hpt, V, rate[c.i0:c.i1].mean(axis=0), int(p.bad[c.i0:c.i1].sum())))
+                T, Tr, Tb, hpt, V, rate[c.i0:c.i1].mean(axis=0), int(p.bad[c.i0:c.i1].sum()),
+                *_hk_rates(part.housekeeping, t0_ns, t1_ns),
+                0.5 * (c.t0_s + c.t1_s) - max(firings) if firings else np.nan))
             k += 1
         out.append(pd)
     return out

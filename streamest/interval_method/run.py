@@ -12,7 +12,7 @@ import numpy as np
 from ..config.body import Body
 from ..model.error_model import TERM_KEYS
 from ..telemetry.mcap_io import Recording
-from . import gyro_check, inertia, leak
+from . import global_fit, gyro_check, inertia, leak
 from .calibrate import calibrate
 from .database import IntervalData, PassData, build
 
@@ -80,12 +80,51 @@ def database(paths: list[str | Path], body: Body | None, say: Callable[[str], No
     return passes, db, body
 
 
-def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[[str], None] | None = None) -> dict:
-    """The paper's batch calibration over one or more recordings; returns the results dictionary."""
+def model_effects(cal, db: list[IntervalData], body: Body, effects: list[str]) -> dict:
+    """The declared registry effects in the joint Eq. 20 fit over the calibration's iterated
+    intervals: their coefficients per sensor with standard errors, the residual spread with them."""
+    from . import effect_regressors as er
+
+    chosen = [(iv, s) for iv, s in zip(db, cal.solutions) if s.iterated and np.all(np.isfinite(iv.temperature_degC))]
+    usable = [e for e in effects if e in er.BUILDERS]
+    out: dict = {"declared": effects, "without_interval_regressor": [e for e in effects if e not in er.BUILDERS]}
+    if not usable or len(chosen) < 3:
+        return out
+    ivs, sols = [c[0] for c in chosen], [c[1] for c in chosen]
+    f0 = global_fit.fit(ivs, body)
+    f = er.fit_with(usable, ivs, sols, body)
+    out["residual_std_m_s2"] = {"without": f0.residual_std_m_s2, "with": f.residual_std_m_s2}
+    out["residual_std_per_accel_m_s2"] = {"without": dict(zip(body.accel_names, f0.residual_std_per_accel_m_s2.tolist())),
+                                          "with": dict(zip(body.accel_names, f.residual_std_per_accel_m_s2.tolist()))}
+    for e in usable:
+        if e in f.gyro_keys:
+            j, names = f.gyro_keys.index(e), list(body.gyro.names)
+            c, se = f.gyro_coefficients[j], f.gyro_stderr[j]
+        else:
+            j, names = list(f.keys).index(e), list(body.accel_names)
+            c, se = f.coefficients[:, j], f.stderr[:, j]
+        out[e] = {n: {"value": float(v), "stderr": float(s)} for n, v, s in zip(names, c, se)}
+    return out
+
+
+def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[[str], None] | None = None,
+          model: str | Path | None = None) -> dict:
+    """The paper's batch calibration over one or more recordings; returns the results dictionary.
+
+    model: an EKF model file (e.g. the one diagnose writes); its registry effects join the joint
+    Eq. 20 fit and are reported under model_effects.
+    """
     say = progress or (lambda _s: None)
     passes, db, body = database(paths, body, say)
     say(f"{len(db)} intervals; calibrating (Eq. 18, Eq. 20)")
     cal = calibrate(db, body)
+    declared_effects = []
+    if model is not None:
+        from ..ekf.layout import load_layout
+        from ..model.effects import REGISTRY
+
+        lay = load_layout(body, model)  # the same validation as the EKF's: one reader of model files
+        declared_effects = [t for t in (*lay.accel_terms, *lay.state_terms) if t in REGISTRY]
     names = body.accel_names
     iterated = np.array([s.iterated for s in cal.solutions])
 
@@ -188,7 +227,9 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
             r["cm_curve_sigma_m"] = cal.fit.cm_sigma_at(spin).tolist()
         rows.append(r)
     f = cal.fit
+    extra_out = {"model_effects": model_effects(cal, db, body, declared_effects)} if model is not None else {}
     return {
+        **extra_out,
         "sources": [str(p) for p in paths],
         "body": body.name, "geometry_assumed": body.geometry_assumed,
         "preprocessing": [{"source": pd.source, "start_s": pd.start_s, "end_s": pd.end_s, **pd.preprocess.to_dict(),

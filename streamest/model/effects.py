@@ -54,6 +54,10 @@ class Effect:
     per_sensor: bool = True  # may be applied to one sensor (NAME:SENSOR)
     default_sensor: str | None = None  # None: all sensors of the target
     regressor_name: str = ""
+    # The same regressor as the EKF's measurement model computes it from the predicted state
+    # (ekf/models.py): "reading_squared", "cross_axis_force" or "rate"; None when the regressor
+    # comes from telemetry alone. tests/test_ekf_models.py checks that the two agree.
+    state_regressor: str | None = None
 
 
 REGISTRY: dict[str, Effect] = {}
@@ -103,7 +107,7 @@ register(Effect(
     "accel_scale_quadratic", "accel", "1/(m/s^2)", 5.0e-4,
     "second-order scale factor K2: reading changes by K2 * a^2",
     lambda c: c.accel_nominal_m_s2 ** 2,
-    regressor_name="a_p^2"))
+    regressor_name="a_p^2", state_regressor="reading_squared"))
 
 register(Effect(
     "accel_thermal_lag", "accel", "m/s^2/(degC/s)", 2.0e-2,
@@ -116,13 +120,13 @@ register(Effect(
     "the sensitive axis tilted by a small angle toward the spin-plane axis (see tilt_directions)",
     lambda c: np.einsum("nmk,mk->nm", c.specific_force_m_s2, tilt_directions(c.directions)),
     default_sensor="X3",
-    regressor_name="specific force across the sensitive axis"))
+    regressor_name="specific force across the sensitive axis", state_regressor="cross_axis_force"))
 
 register(Effect(
     "gyro_scale", "gyro", "1", 1.0e-3,
     "gyro scale-factor error: each affected gyro reads (1 + k) times its rate",
     lambda c: c.rate_rad_s,
-    regressor_name="rate"))
+    regressor_name="rate", state_regressor="rate"))
 
 register(Effect(
     "leak_torque_time_varying", "torque", "N m/h", 2.0e-5,

@@ -29,6 +29,17 @@ def tables(r: dict) -> str:
             L.append(f"    warning: {w}")
     for note in r.get("notes", []):
         L += ["", f"NOTE: {note}"]
+    me = r.get("model_effects")
+    if me is not None:
+        L += ["", f"Model file effects in the joint Eq. 20 fit: {', '.join(me['declared']) or 'none declared'}"]
+        if "residual_std_m_s2" in me:
+            rs = me["residual_std_m_s2"]
+            L.append(f"  residual std without {rs['without'] * 1e6:.3f}, with {rs['with'] * 1e6:.3f} (1e-6 m/s^2)")
+        for e in me["declared"]:
+            if e in me:
+                L.append(f"  {e}: " + ", ".join(f"{n} {c['value']:+.3e} +- {c['stderr']:.1e}" for n, c in me[e].items()))
+        if me["without_interval_regressor"]:
+            L.append(f"  no interval regressor (EKF only): {', '.join(me['without_interval_regressor'])}")
     c = r["counts"]
     L += ["", f"Intervals: {c['intervals']} selected, {c['iterated']} iterated (Eq. 18 converged), "
               f"{c['corrections']} Eq. 20 correction round(s)", "",

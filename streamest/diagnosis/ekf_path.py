@@ -1,0 +1,219 @@
+"""The closed loop on the EKF: each candidate effect in the filter's state, tested on its estimate.
+
+The batch path sees interval means only; effects whose signature lives inside an interval (a
+tilted axis seen through the nutation, a bias that follows the voltage's dips) or that need the
+state (a_p^2, the specific force across an axis, the rate) are tested here. For each registry
+effect the EKF can carry (ekf.replay.can_estimate) and the model lacks, the pass is replayed with
+the effect's coefficients in the state (one per sensor, prior 10x the realistic magnitude):
+because the innovations of a consistent filter are white, its final estimate c with covariance C
+is the generalised least-squares fit of the effect to the innovations (with the prior), and
+
+    chi2 = c^T C^-1 c  (k sensors, k dof)
+
+tests "no such effect" as an F-test does on the batch residuals (conservatively: the prior's
+pull makes E[chi2] <= k under no effect). Each sensor's coefficient is reported as the data's
+own estimate, the prior's information taken out (without_prior), and its z = c_d / sigma_d is
+exactly normal under no effect. The threshold is
+Bonferroni-corrected over the candidates of the round (alpha / K); the sensors named are those
+beyond the corrected z over candidates and sensors, within loop.PLAUSIBLE times the realistic
+magnitude. A finding must replicate: replayed on the first and on the second half of the pass
+alone, its strongest sensor keeps its sign beyond HALF_Z in both, and the halves agree within 3
+sigma. Then it joins the model and the next round starts, until nothing passes.
+
+Each candidate's posterior sigma on the first round is also the pass's detection limit for it:
+(z threshold + 1.28) sigma is the magnitude found nine times in ten.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from scipy import stats
+
+from ..config.body import Body
+from ..ekf.replay import can_estimate, replay
+from ..model import effects as fx
+from ..telemetry.mcap_io import Recording
+from .loop import ALPHA, PLAUSIBLE
+from .model_file import declared, write_model
+
+MAX_ROUNDS = 3
+HALF_Z = 2.0
+POWER_Z = 1.2816  # one-sided 90 % quantile: a coefficient (z_crit + POWER_Z) sigma is found 9 times in 10
+
+
+@dataclass
+class Test:
+    """One candidate effect in the EKF's state: its estimate per sensor and the joint test."""
+
+    effect: str
+    sensors: list[str]
+    value: np.ndarray
+    sigma: np.ndarray
+    chi2: float
+    dof: int
+    p_value: float
+    nis: dict
+
+    def z(self) -> np.ndarray:
+        """Estimate over sigma, per sensor."""
+        return self.value / self.sigma
+
+
+@dataclass
+class EkfFinding:
+    """An effect found on the EKF path."""
+
+    effect: str
+    regressor: str
+    sensors: list[str]
+    coefficient: dict  # sensor -> {value, sigma, z}
+    chi2: float
+    dof: int
+    p_value: float
+    threshold_p: float
+    halves_z: dict  # "first"/"second" -> z of the strongest sensor
+
+
+@dataclass
+class EkfLoopResult:
+    """What the EKF path found, what it tried, and its detection limits on this pass."""
+
+    found: list[EkfFinding] = field(default_factory=list)
+    tried: list[list[dict]] = field(default_factory=list)
+    detection_limit: dict = field(default_factory=dict)  # effect -> sensor -> magnitude found 9 times in 10
+    model_file: str | None = None
+    priors: dict = field(default_factory=dict)  # effect -> prior sigma the model file gives it
+
+
+def candidates(model: str | Path | None, body: Body) -> list[str]:
+    """Registry effects the EKF can carry and the model file does not declare yet."""
+    have = set(declared(model))
+    return [e.name for e in sorted(fx.REGISTRY.values(), key=lambda e: e.name)
+            if e.target in ("accel", "gyro") and e.name not in have and can_estimate(e.name, body)]
+
+
+def test_effect(path: str | Path, model: str | Path | None, effect: str, body: Body, workdir: Path,
+                window_s: tuple[float, float] | None = None) -> Test:
+    """Replay with the effect's coefficients in the state; the joint chi-squared of their estimate."""
+    m = write_model(model, [effect], workdir / f"with_{effect}.toml")
+    run = replay(path, m, body, window_s=window_s)
+    e = fx.get(effect)
+    L = run.model.layout
+    sl = L.slices[f"{e.target}_term.{effect}"]
+    c, C = run.x[sl].copy(), run.P[sl, sl].copy()
+    value, sigma = without_prior(c, np.diag(C), L.initial_sigma[sl] ** 2)
+    chi2 = float(c @ np.linalg.solve(C, c))
+    names = list(body.accel_names) if e.target == "accel" else list(fx.GYRO_AXES)
+    st = run.stats
+    nis = dict(zip(list(body.accel_names) + list(body.gyro.names), (st[2] / np.maximum(st[0], 1)).tolist()))
+    return Test(effect, names, value, sigma, chi2, len(c), float(stats.chi2.sf(chi2, len(c))), nis)
+
+
+def without_prior(c: np.ndarray, var: np.ndarray, prior_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each coefficient's estimate from the data alone, from its posterior (c, var) and its zero-mean prior.
+
+    Information adds: 1/var = 1/prior + 1/var_d, the data's information about this coefficient
+    with every other state held by its prior (the other sensors' coefficients included), and
+    c / var = c_d / var_d. So c_d = c var_d / var, free of the prior's pull toward zero (which
+    halves an effect whose data sigma is near its prior sigma). A coefficient the data leave
+    undetermined (var within 1e-6 of the prior) gets sigma inf.
+    """
+    info = 1.0 / var - 1.0 / prior_var
+    ok = info > 1e-6 / prior_var
+    var_d = np.where(ok, 1.0 / np.where(ok, info, 1.0), np.inf)
+    value = np.where(ok, c * np.where(ok, var_d, 0.0) / var, 0.0)
+    return value, np.sqrt(var_d)
+
+
+def _time_span_s(path) -> tuple[float, float]:
+    rec = Recording(path)
+    return min(c.start_ns for c in rec.chunks) / 1e9, max(c.end_ns for c in rec.chunks) / 1e9 + 1e-3
+
+
+def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: float = ALPHA,
+        say: Callable[[str], None] = lambda _s: None, workdir: str | Path | None = None) -> EkfLoopResult:
+    """Rounds of candidate tests on the EKF until nothing significant remains; the augmented model file."""
+    tmp = tempfile.TemporaryDirectory() if workdir is None else None
+    wd = Path(workdir) if workdir is not None else Path(tmp.name)
+    wd.mkdir(parents=True, exist_ok=True)
+    out = EkfLoopResult()
+    current = model
+    added: list[str] = []
+    t0, t1 = _time_span_s(path)
+    try:
+        for rnd in range(MAX_ROUNDS):
+            pool = candidates(current, body)
+            if not pool:
+                break
+            tests = {}
+            for name in pool:
+                say(f"EKF path, round {rnd + 1}: {name} in the state")
+                tests[name] = test_effect(path, current, name, body, wd)
+            K = len(pool)
+            p_thr = alpha / K
+            k_max = max(t.dof for t in tests.values())
+            z_thr = float(stats.norm.isf(alpha / (2 * K * k_max)))
+            if rnd == 0:
+                out.detection_limit = {n: dict(zip(t.sensors, ((z_thr + POWER_Z) * t.sigma).tolist()))
+                                       for n, t in tests.items()}
+            out.tried.append([{"effect": n, "chi2": t.chi2, "dof": t.dof, "p": t.p_value,
+                               "max_abs_z": float(np.max(np.abs(t.z())))} for n, t in tests.items()])
+            best = None
+            for n, t in sorted(tests.items(), key=lambda kv: kv[1].p_value):
+                if t.p_value >= p_thr:
+                    break
+                realistic = abs(fx.get(n).default)
+                named = [j for j in range(t.dof) if abs(t.z()[j]) > z_thr and abs(t.value[j]) <= PLAUSIBLE * realistic]
+                if not named:
+                    continue
+                halves = _replicate(path, current, n, body, wd, named, t, (t0, t1))
+                if halves is None:
+                    say(f"EKF path: {n} significant (chi2 {t.chi2:.1f}) but not replicated in both halves")
+                    continue
+                best = (n, t, named, halves, p_thr)
+                break
+            if best is None:
+                break
+            n, t, named, halves, p_thr = best
+            e = fx.get(n)
+            out.found.append(EkfFinding(
+                n, e.regressor_name, [t.sensors[j] for j in named],
+                {t.sensors[j]: {"value": float(t.value[j]), "sigma": float(t.sigma[j]), "z": float(t.z()[j])}
+                 for j in range(t.dof)}, t.chi2, t.dof, t.p_value, p_thr, halves))
+            say(f"EKF path: found {n} on {', '.join(out.found[-1].sensors)} (chi2 {t.chi2:.1f} on {t.dof} dof)")
+            added.append(n)
+            # The prior of a found effect: wide against what was found, so that it does not pull it.
+            out.priors[n] = max(10.0 * abs(fx.get(n).default), 10.0 * float(np.max(np.abs(t.value[named]))))
+            current = write_model(model, added, wd / f"model_round{rnd + 1}.toml", out.priors)
+        out.model_file = str(current) if added else None
+        if tmp is not None and added:
+            keep = Path(tempfile.mkdtemp(prefix="streamest_diag_")) / "model.toml"
+            keep.write_text(Path(current).read_text())
+            out.model_file = str(keep)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    return out
+
+
+def _replicate(path, model, effect, body, wd, named, full: Test, span) -> dict | None:
+    """The strongest named sensor's z on each half of the pass alone; None unless both agree with the whole."""
+    j = max(named, key=lambda i: abs(full.z()[i]))
+    mid = 0.5 * (span[0] + span[1])
+    zs, vals = {}, []
+    for label, w in (("first", (span[0], mid)), ("second", (mid, span[1]))):
+        h = test_effect(path, model, effect, body, wd, window_s=w)
+        zs[label] = float(h.z()[j])
+        vals.append((h.value[j], h.sigma[j]))
+    sign = np.sign(full.value[j])
+    if not all(np.sign(zs[k]) == sign and abs(zs[k]) >= HALF_Z for k in zs):
+        return None
+    (a, sa), (b, sb) = vals
+    if abs(a - b) > 3.0 * np.hypot(sa, sb):
+        return None
+    return zs

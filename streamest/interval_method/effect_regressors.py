@@ -1,0 +1,65 @@
+"""Registry effects (model/effects.py) as regressors of the joint Eq. 20 fit, one value per interval.
+
+The batch path's counterpart of the effects' regressors: interval means of the quantity each
+effect is proportional to, per accelerometer (J, M) or per gyro axis (J, 3). A model file that
+declares an effect makes the batch fit estimate it (run.batch(model=...)); the diagnosis tests
+the same builders as candidates.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from ..config.body import Body
+from ..model.effects import tilt_directions
+from . import cm_rate, global_fit
+from .database import IntervalData
+
+NOMINAL_BUS_V = 28.0
+
+
+def cross_axis(db, sols, body: Body, fit, second: bool = False) -> np.ndarray:
+    """Mean specific force along each sensor's tilt direction (misalignment), m/s^2; second: the other perpendicular."""
+    S, R = body.stack("direction"), body.stack("position_m")
+    P = tilt_directions(S)
+    if second:
+        P = np.cross(S, P)
+    out = []
+    for iv in db:
+        d = fit.cm_at(float(np.linalg.norm(iv.fit.mean_rate())))
+        rates, rd = iv.fit.rates(iv.t_s), iv.fit.rate_dots(iv.t_s)
+        out.append(cm_rate.mean_readings(P, R, d, rates, rd, -fit.gyro_bias_rad_s))
+    return np.array(out)
+
+
+# effect name -> (kind, builder(db, sols, body, fit) -> (J, M) or (J, 3))
+BUILDERS: dict[str, tuple[str, Callable]] = {
+    "accel_bias_bus_voltage": ("accel", lambda db, sols, body, fit: np.repeat(
+        [[iv.bus_voltage_V - NOMINAL_BUS_V] for iv in db], body.n_accel, 1)),
+    "accel_thermal_lag": ("accel", lambda db, sols, body, fit: np.array([iv.temperature_rate_degC_s for iv in db])),
+    "accel_scale_quadratic": ("accel", lambda db, sols, body, fit: np.array([s.predicted_m_s2 ** 2 for s in sols])),
+    "accel_misalignment": ("accel", lambda db, sols, body, fit: cross_axis(db, sols, body, fit)),
+    "gyro_scale": ("gyro", lambda db, sols, body, fit: np.array([iv.fit.mean_rate() for iv in db])),
+}
+
+
+def regressors(effects: list[str], db: list[IntervalData], sols: list, body: Body,
+               fit: global_fit.GlobalFit) -> tuple[dict, dict]:
+    """(extra, extra_gyro) for global_fit.fit: the declared effects that have an interval regressor."""
+    extra, extra_gyro = {}, {}
+    for name in effects:
+        if name in BUILDERS:
+            kind, build = BUILDERS[name]
+            (extra if kind == "accel" else extra_gyro)[name] = np.asarray(build(db, sols, body, fit), float)
+    return extra, extra_gyro
+
+
+def fit_with(effects: list[str], db: list[IntervalData], sols: list, body: Body) -> global_fit.GlobalFit:
+    """The joint Eq. 20 fit with the declared effects' regressors added (state from the fit without them)."""
+    base = global_fit.fit(db, body)
+    extra, extra_gyro = regressors(effects, db, sols, body, base)
+    if not extra and not extra_gyro:
+        return base
+    return global_fit.fit(db, body, extra=extra or None, extra_gyro=extra_gyro or None)

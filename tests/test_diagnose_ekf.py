@@ -1,0 +1,101 @@
+"""The residual diagnosis on the EKF path (issue 7): an effect the batch intervals cannot see is
+found, named, measured and added; the model file it writes is accepted by the EKF and the batch
+path; and a CI-sized grid of seeds x effects scores detection and false alarms."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import streamest
+from streamest.diagnosis import ekf_path, grid
+from streamest.diagnosis.model_file import declared, write_model
+
+
+def test_model_file_adds_accel_and_gyro_effects(tmp_path, body):
+    # Accel effects join accel_terms, gyro effects gyro_terms; the EKF's layout reads both.
+    from streamest.ekf.layout import load_layout
+
+    p = write_model(None, ["accel_misalignment", "gyro_scale"], tmp_path / "m.toml")
+    assert declared(p)[-2:] == ["accel_misalignment", "gyro_scale"]
+    L = load_layout(body, p)
+    assert L.state_terms == ("accel_misalignment", "gyro_scale")
+    assert L.has("accel_term.accel_misalignment") and L.has("gyro_term.gyro_scale")
+    # prior: 10x the registry's realistic magnitude
+    assert np.allclose(L.initial_sigma[L.slices["gyro_term.gyro_scale"]], 1e-2)
+    assert "accel_misalignment" not in ekf_path.candidates(p, body)
+
+
+def test_unknown_term_in_model_file_is_named(tmp_path, body):
+    from streamest.config.builtin import builtin_path
+    from streamest.ekf.layout import load_layout
+
+    p = tmp_path / "bad.toml"
+    p.write_text(builtin_path("filter.toml").read_text().replace("[state]\n", '[state]\ngyro_terms = ["gyro_tilt"]\n', 1))
+    with pytest.raises(ValueError, match="gyro_terms.*gyro_tilt"):
+        load_layout(body, p)
+
+
+@pytest.mark.slow
+def test_tilted_axis_found_on_the_ekf_path(tmp_path):
+    # A 3 mrad tilt of Y1's axis on a 3 h pass: the batch interval means cannot tell it from a
+    # scale factor (both grow as spin^2); the EKF sees it through the nutation. Found on Y1 alone,
+    # its coefficient within 3 sigma of the truth, and with it declared the EKF's scale factors
+    # are consistent with the truth again.
+    path = tmp_path / "tilt.mcap"
+    streamest.simulate("pass", path, hours=3.0, effects=["accel_misalignment:Y1=3e-3"])
+    r = streamest.diagnose(path, tmp_path / "dg")
+    ekf = [f for f in r["found"] if f["path"] == "ekf"]
+    assert [(f["effect"], f["sensors"]) for f in ekf] == [("accel_misalignment", ["Y1"])], r["found"]
+    c = ekf[0]["coefficient"]["Y1"]
+    assert abs(c["z_truth"]) < 3, c
+    assert "replicated on each half" in ekf[0]["evidence"]
+    before, after = (r["ekf"][k]["truth_check_max_abs_z"] for k in ("before", "after"))
+    assert before["accel_scale"] > 4 and after["accel_scale"] < 3, (before, after)
+    # The model file is the EKF's and the batch path's.
+    model = r["model_file"]
+    assert "accel_misalignment" in declared(model)
+    b = streamest.batch(path, model=model)
+    me = b["model_effects"]
+    assert me["declared"][-1] == "accel_misalignment" and set(me["accel_misalignment"]) == set(r["before"]["nis"]) - {"GX", "GY", "GZ"}
+    assert (tmp_path / "dg" / "fig_ekf_accel_misalignment.png").stat().st_size > 10_000
+    md = (tmp_path / "dg" / "report.md").read_text()
+    assert "What this pass can reveal" in md and f"{c['value']:.4e}" in md
+
+
+@pytest.mark.slow
+def test_ci_grid_detects_and_keeps_false_alarms_low():
+    # The CI-sized grid: two seeds of the clean pass and of a realistic 2 mrad tilt of Y1 (above
+    # this pass's detection limit of ~1.2 mrad). benchmarks/bench_diagnose.py runs the full grid.
+    tasks = [grid.Task(c, grid.CASES[c], s) for s in (1, 2) for c in ("clean", "tilt_Y1")]
+    results = grid.run_grid(tasks, workers=2)
+    rates = grid.rates(results)
+    assert rates["clean"]["anything_added"] == 0, [r["found"] for r in results if r["case"] == "clean"]
+    assert rates["tilt_Y1"]["found.accel_misalignment"] == 1.0, [r["found"] for r in results]
+    assert rates["tilt_Y1"]["within_3_sigma.accel_misalignment"] == 1.0
+    assert rates["tilt_Y1"]["false_additions"] == 0
+    assert rates["tilt_Y1"]["worst_rms_after_over_clean"] < 1.1
+    for r in results:  # the detection limits the report gives are finite and per sensor
+        lim = r["detection_limit"]["accel_misalignment"]
+        assert len(lim) == 6 and all(np.isfinite(v) and v > 0 for v in lim.values())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("spec, block_sensor", [("gyro_scale:GY=1e-2", "GY"), ("accel_scale_quadratic:X3=6e-2", "X3")])
+def test_state_dependent_effects_are_estimated(tmp_path, spec, block_sensor):
+    # Above the pass's detection limits (GY 5.5e-3, X3 1.7e-2; the realistic 1e-3 and 5e-4 are far
+    # below them): the EKF with the effect in its state recovers it within 3 sigma, clearly nonzero.
+    # The other gyro axes stay at zero; K2 on X3, 12 prior sigmas out, also pulls its pair X5
+    # (X3 and X5 read the same a_p^2), so only the gyro case checks the others.
+    from streamest.model.effects import parse_spec
+    from streamest.telemetry.mcap_io import Recording
+
+    path = tmp_path / "fx.mcap"
+    streamest.simulate("pass", path, effects=[spec])
+    e = parse_spec(spec)
+    t = ekf_path.test_effect(path, None, e.name, Recording(path).body(), tmp_path)
+    j = t.sensors.index(block_sensor)
+    assert abs(t.value[j] - e.value) < 3 * t.sigma[j] and abs(t.z()[j]) > 5, (t.value[j], t.sigma[j])
+    if e.name == "gyro_scale":
+        others = [k for k in range(t.dof) if k != j]
+        assert np.all(np.abs(t.z()[others]) < 4), t.z()
