@@ -85,10 +85,17 @@ def test_two_undeclared_effects_are_both_found(tmp_path, clean_result):
     r = diagnose([path])
     found = {f["effect"]: f for f in r["found"]}
     assert set(found) == {"accel_thermal_lag", "accel_bias_bus_voltage"}, list(found)
+    # Found on both paths: the batch's sensors and coefficients. (The EKF names spin-plane sensors
+    # too, at the realistic magnitude: the bus-voltage-like signal it sees on them in clean passes
+    # as well, docs/method.md.)
+    assert found["accel_bias_bus_voltage"]["path"] == "batch+ekf"
     assert found["accel_bias_bus_voltage"]["sensors"] == ["Z2"]
+    assert "Z2" in found["accel_bias_bus_voltage"]["ekf_sensors"]
     assert len(found["accel_thermal_lag"]["sensors"]) >= 4
     for f in found.values():
         for s, c in f["coefficient"].items():
-            assert abs(c["z_truth"]) < 3, (f["effect"], s, c)
+            assert "z_truth" not in c or abs(c["z_truth"]) < 3, (f["effect"], s, c)
+    assert "z_truth" in found["accel_bias_bus_voltage"]["coefficient"]["Z2"]
+    assert not r["indications"] and not r["unconfirmed"], (r["indications"], r["unconfirmed"])
     for s, v in clean_result["before"]["residual_rms_m_s2"].items():
         assert r["after"]["residual_rms_m_s2"][s] < (1.15 if s == "Z2" else 1.1) * v, (s, r["after"]["residual_rms_m_s2"][s], v)

@@ -65,6 +65,20 @@ def test_rate_dot_is_eulers_equations(body):
     np.testing.assert_allclose(out, euler(J, w, tau), rtol=1e-12)
 
 
+def _check_rows(predict, x, n_accel):
+    """Each accelerometer's Jacobian row against central differences of its prediction."""
+    for k in range(n_accel):
+        _, h = predict(x, k)
+        num = np.empty(len(x))
+        for j in range(len(x)):
+            step = 1e-7 * max(1.0, abs(x[j]))
+            xp, xm = x.copy(), x.copy()
+            xp[j] += step
+            xm[j] -= step
+            num[j] = (predict(xp, k)[0] - predict(xm, k)[0]) / (2 * step)
+        np.testing.assert_allclose(h, num, rtol=1e-5, atol=1e-11)
+
+
 def test_accel_measurement_jacobian(body):
     L, x, idx, Q0, C, pr = setup(body)
     S, R = body.stack("direction"), body.stack("position_m")
@@ -79,16 +93,7 @@ def test_accel_measurement_jacobian(body):
         z = models.accel_measurement(xx, k, S, R, body.cm_predicted_m, i_rate, i_cm, i_b, i_s, wd, A, h)
         return z, h
 
-    for k in range(body.n_accel):
-        _, h = predict(x, k)
-        num = np.empty(L.n)
-        for j in range(L.n):
-            step = 1e-7 * max(1.0, abs(x[j]))
-            xp, xm = x.copy(), x.copy()
-            xp[j] += step
-            xm[j] -= step
-            num[j] = (predict(xp, k)[0] - predict(xm, k)[0]) / (2 * step)
-        np.testing.assert_allclose(h, num, rtol=1e-5, atol=1e-11)
+    _check_rows(predict, x, body.n_accel)
 
 
 def _effects_layout(body, tmp_path):
@@ -135,16 +140,7 @@ def test_state_dependent_effects_jacobian(body, tmp_path):
         z = models.accel_measurement_terms(xx, k, S, R, P, body.cm_predicted_m, *ii, wd, A, h)
         return z, h
 
-    for k in range(body.n_accel):
-        _, h = predict(x, k)
-        num = np.empty(L.n)
-        for j in range(L.n):
-            step = 1e-7 * max(1.0, abs(x[j]))
-            xp, xm = x.copy(), x.copy()
-            xp[j] += step
-            xm[j] -= step
-            num[j] = (predict(xp, k)[0] - predict(xm, k)[0]) / (2 * step)
-        np.testing.assert_allclose(h, num, rtol=1e-5, atol=1e-11)
+    _check_rows(predict, x, body.n_accel)
 
 
 def test_state_regressors_equal_the_registry(body):

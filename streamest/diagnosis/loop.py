@@ -64,17 +64,14 @@ class LoopResult:
     intervals_used: list = field(default_factory=list)  # (IntervalData, Eq. 18 solution) of the fits
 
     def refit(self, body: Body, effects: list[str]) -> global_fit.GlobalFit:
-        """The final joint fit with registry effects found elsewhere (the EKF path) added to what this loop found."""
+        """The joint fit over this loop's intervals with these registry effects' regressors (and no others)."""
         from ..interval_method.effect_regressors import regressors
 
         ivs = [c[0] for c in self.intervals_used]
         sols = [c[1] for c in self.intervals_used]
-        extra = {f.candidate: self.pool[f.candidate].values for f in self.found if self.pool[f.candidate].kind == "accel"}
-        extra_gyro = {f.candidate: self.pool[f.candidate].values for f in self.found
-                      if self.pool[f.candidate].kind == "gyro"}
-        more, more_gyro = regressors([e for e in effects if e not in {f.effect for f in self.found}], ivs, sols, body,
-                                     self.after)
-        return _fit(ivs, body, {**extra, **more}, {**extra_gyro, **more_gyro})
+        base = self.before
+        extra, extra_gyro = regressors(effects, ivs, sols, body, base)
+        return _fit(ivs, body, extra, extra_gyro)
 
 
 def _rss(f: global_fit.GlobalFit) -> tuple[float, int, int]:

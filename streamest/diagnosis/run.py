@@ -53,6 +53,7 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
     }
     rec = Recording(paths[0])
     truth = (rec.metadata("streamest.simulation") or {}).get("effects", {}) if rec.has_truth else None
+    batch = {}
     for f in r.found:
         d = asdict(f)
         d["path"] = "batch"
@@ -63,19 +64,22 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
         d["evidence"] = (f"batch intervals: F = {f.F:.1f}, p = {f.p_value:.1e} < {f.threshold_p:.1e} (alpha / "
                          f"candidates); residual sum of squares down {f.rss_drop_fraction * 100:.1f} %; replicated on "
                          f"even and odd intervals (t {', '.join(f'{k} {v:+.1f}' for k, v in f.halves_t.items())})")
-        out["found"].append(d)
-    batch_added = [f.effect for f in r.found if f.effect and can_estimate(f.effect, body)]
-    out["batch_only"] = [d["effect"] for d in out["found"] if d["effect"] not in batch_added]
+        batch[d["effect"]] = d
     od = Path(output_dir) if output_dir is not None else None
     if od is not None:
         od.mkdir(parents=True, exist_ok=True)
-    ekf_found: list = []
-    if ekf:
+    out["batch_path"] = {"found": list(batch.values())}
+    priors: dict = {}
+    if not ekf:  # the batch path alone: its registry findings are the result
+        out["found"] = [d for d in batch.values() if not d["effect"].startswith("unregistered:")]
+    else:
+        # The EKF path tests every candidate the EKF can carry, the batch path's findings among
+        # them: a batch finding counts only where the EKF, a different estimator on the same
+        # data, confirms it (the batch model's own misfit replicates on even and odd intervals).
         with tempfile.TemporaryDirectory() as tmp:
-            start = write_model(model, batch_added, Path(tmp) / "start.toml")
             say("the loop on the EKF: each candidate effect in its state")
-            er = ekf_path.run(paths[0], body, start, alpha, say, Path(tmp) / "ekf")
-        ekf_found = er.found
+            er = ekf_path.run(paths[0], body, model, alpha, say, Path(tmp) / "ekf")
+        priors = er.priors
         out["ekf_path"] = {"tried": er.tried, "detection_limit": er.detection_limit,
                            "realistic_magnitude": {e: abs(fx.get(e).default) for e in er.detection_limit}}
         for f in er.found:
@@ -87,7 +91,25 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
             d["evidence"] = (f"EKF with the effect in its state: chi2 = {f.chi2:.1f} on {f.dof} dof, p = {f.p_value:.1e} "
                              f"< {f.threshold_p:.1e} (alpha / candidates); replicated on each half of the pass alone "
                              f"(z {', '.join(f'{k} {v:+.1f}' for k, v in f.halves_z.items())})")
+            if f.effect in batch:
+                # Found on both: the batch's coefficients and sensors (the careful analysis: on
+                # simulated passes the closer to the truth), the EKF's alongside.
+                b = dict(batch[f.effect])
+                b["path"] = "batch+ekf"
+                b["evidence"] = b["evidence"] + "; confirmed by the " + d["evidence"]
+                b["ekf_coefficient"] = d["all_sensors"]
+                b["ekf_sensors"] = d["sensors"]
+                d = b
             out["found"].append(d)
+        confirmed = {f.effect for f in er.found}
+        out["unconfirmed"] = [{"effect": e, "sensor": d["sensor"], "evidence": d["evidence"],
+                               "why": "a registry effect the EKF carries, not significant there"}
+                              for e, d in batch.items() if not e.startswith("unregistered:") and e not in confirmed]
+        out["indications"] = [{"effect": e, "sensor": d["sensor"], "regressor": d["regressor"],
+                               "coefficient": d["coefficient"], "evidence": d["evidence"],
+                               "why": "no registry effect has this regressor: nothing the estimators can add; "
+                                      "a lead for a new effect, or the batch model's own misfit"}
+                              for e, d in batch.items() if e.startswith("unregistered:")]
     if truth is not None:
         out["truth_effects"] = truth
         for d in out["found"]:
@@ -98,16 +120,15 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
             for s, c in d["coefficient"].items():
                 if t.get("sensor") in (None, "all", s):
                     c["z_truth"] = (c["value"] - t["value"]) / c["sigma"]
-    added = batch_added + [f.effect for f in ekf_found]
-    priors = er.priors if ekf else {}
+    added = [d["effect"] for d in out["found"] if can_estimate(d["effect"], body)]
     out["ekf_model_effects"] = added
-    if ekf_found:  # the batch path re-run with what the EKF path found
-        try:
-            final = r.refit(body, [f.effect for f in ekf_found])
-            out["after"]["residual_rms_m_s2"] = dict(zip(names, final.residual_std_per_accel_m_s2.tolist()))
-            out["after"]["residual_std_m_s2"] = final.residual_std_m_s2
-        except ValueError as exc:
-            out["after"]["batch_refit_failed"] = str(exc)
+    # The batch path re-run with the effects added (and nothing else): its residuals after.
+    try:
+        final = r.refit(body, added)
+        out["after"]["residual_rms_m_s2"] = dict(zip(names, final.residual_std_per_accel_m_s2.tolist()))
+        out["after"]["residual_std_m_s2"] = final.residual_std_m_s2
+    except ValueError as exc:
+        out["after"]["batch_refit_failed"] = str(exc)
     with tempfile.TemporaryDirectory() as tmp:
         model_out = write_model(model, added, (od if od is not None else Path(tmp)) / "model.toml", priors)
         if od is not None:
@@ -153,12 +174,18 @@ def _ekf_figures(out: dict, od: Path) -> list[str]:
         ax.set_ylabel(f"{f['effect']} ({fx.get(f['effect']).unit})", fontsize=7)
         ax.set_title(f"{f['effect']}: found on {f['sensor']}", fontsize=8)
         ax.legend(fontsize=6)
-        fig.tight_layout()
-        p = od / f"fig_ekf_{f['effect']}.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(str(p))
+        paths.append(_save(fig, od / f"fig_ekf_{f['effect']}.png"))
     return paths
+
+
+def _save(fig, path: Path) -> str:
+    """Write a figure and close it; its path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
 
 
 def _figures(r: loop.LoopResult, names, od: Path) -> list[str]:
@@ -188,11 +215,7 @@ def _figures(r: loop.LoopResult, names, od: Path) -> list[str]:
             ax.set_ylabel(label, fontsize=7)
             ax.set_title(f"{f.candidate} on {s}", fontsize=8)
             ax.legend(fontsize=6)
-        fig.tight_layout()
-        p = od / f"fig_{f.candidate}.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(str(p))
+        paths.append(_save(fig, od / f"fig_{f.candidate}.png"))
     return paths
 
 
@@ -202,7 +225,7 @@ def markdown(r: dict) -> str:
          f"{r['intervals']} batch intervals. Batch path: candidates F-tested in the joint Eq. 20 fit, Bonferroni "
          "over the candidates, replicated on even and odd intervals. EKF path: each registry effect the EKF can "
          "carry put in its state, its estimate chi-squared-tested, Bonferroni over the candidates, replicated on "
-         "each half of the pass.", "", "## Found", ""]
+         "each half of the pass. A batch finding counts where the EKF confirms it.", "", "## Found", ""]
     if r["found"]:
         L += ["| path | effect | sensor | regressor | coefficient | sigma | evidence |", "|---|---|---|---|---:|---:|---|"]
         for f in r["found"]:
@@ -211,6 +234,11 @@ def markdown(r: dict) -> str:
                          f"{c['sigma']:.2e} | {f['evidence']} |")
     else:
         L.append("Nothing significant.")
+    for key, title in (("unconfirmed", "Batch findings the EKF did not confirm (not added)"),
+                       ("indications", "Batch indications without a registry effect (not added)")):
+        if r.get(key):
+            L += ["", f"## {title}", "", "| effect | sensor | evidence | why |", "|---|---|---|---|"]
+            L += [f"| {u['effect']} | {u['sensor']} | {u['evidence']} | {u['why']} |" for u in r[key]]
     if r.get("ekf_path", {}).get("detection_limit"):
         lim = r["ekf_path"]["detection_limit"]
         L += ["", "## What this pass can reveal (EKF path, first round)", "",
@@ -229,7 +257,7 @@ def markdown(r: dict) -> str:
         L.append(f"| {k} | " + " | ".join(f"{v * 1e6:.2f}" for v in r[k]["residual_rms_m_s2"].values()) + " |")
     if "ekf" in r:
         L += ["", "## EKF with the model file", "", f"Model file: `{Path(r['model_file']).name}` (added: "
-              f"{', '.join(r['ekf_model_effects']) or 'nothing'}; batch only: {', '.join(r['batch_only']) or 'none'}).", "",
+              f"{', '.join(r['ekf_model_effects']) or 'nothing'}).", "",
               "| | " + " | ".join(r["ekf"]["before"]["nis"]) + " |", "|---|" + "---:|" * len(r["ekf"]["before"]["nis"])]
         for k in ("before", "after"):
             L.append(f"| NIS {k} | " + " | ".join(f"{v:.3f}" for v in r["ekf"][k]["nis"].values()) + " |")
