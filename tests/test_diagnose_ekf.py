@@ -66,7 +66,7 @@ def test_tilted_axis_found_on_the_ekf_path(tmp_path):
 @pytest.mark.slow
 def test_ci_grid_detects_and_keeps_false_alarms_low():
     # The CI-sized grid: two seeds of the clean pass and of a realistic 2 mrad tilt of Y1 (above
-    # this pass's detection limit of ~1.2 mrad). benchmarks/bench_diagnose.py runs the full grid.
+    # this pass's detection limit of ~1.3 mrad). benchmarks/bench_diagnose.py runs the full grid.
     tasks = [grid.Task(c, grid.CASES[c], s) for s in (1, 2) for c in ("clean", "tilt_Y1")]
     results = grid.run_grid(tasks, workers=2)
     rates = grid.rates(results)

@@ -91,7 +91,7 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
             d["evidence"] = (f"EKF with the effect in its state: chi2 = {f.chi2:.1f} on {f.dof} dof, p = {f.p_value:.1e} "
                              f"< {f.threshold_p:.1e} (alpha / candidates); replicated on each half of the pass alone "
                              f"(z {', '.join(f'{k} {v:+.1f}' for k, v in f.halves_z.items())})")
-            if f.effect in batch:
+            if f.effect in batch and set(batch[f.effect]["sensors"]) & set(f.sensors):
                 # Found on both: the batch's coefficients and sensors (the careful analysis: on
                 # simulated passes the closer to the truth), the EKF's alongside.
                 b = dict(batch[f.effect])
@@ -101,9 +101,9 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
                 b["ekf_sensors"] = d["sensors"]
                 d = b
             out["found"].append(d)
-        confirmed = {f.effect for f in er.found}
+        confirmed = {d["effect"] for d in out["found"] if d["path"] == "batch+ekf"}
         out["unconfirmed"] = [{"effect": e, "sensor": d["sensor"], "evidence": d["evidence"],
-                               "why": "a registry effect the EKF carries, not significant there"}
+                               "why": "a registry effect the EKF carries, not significant there on these sensors"}
                               for e, d in batch.items() if not e.startswith("unregistered:") and e not in confirmed]
         out["indications"] = [{"effect": e, "sensor": d["sensor"], "regressor": d["regressor"],
                                "coefficient": d["coefficient"], "evidence": d["evidence"],
