@@ -86,7 +86,6 @@ class EkfLoopResult:
     found: list[EkfFinding] = field(default_factory=list)
     tried: list[list[dict]] = field(default_factory=list)
     detection_limit: dict = field(default_factory=dict)  # effect -> sensor -> magnitude found 9 times in 10
-    model_file: str | None = None
     priors: dict = field(default_factory=dict)  # effect -> prior sigma the model file gives it
 
 
@@ -137,7 +136,7 @@ def _time_span_s(path) -> tuple[float, float]:
 
 def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: float = ALPHA,
         say: Callable[[str], None] = lambda _s: None, workdir: str | Path | None = None) -> EkfLoopResult:
-    """Rounds of candidate tests on the EKF until nothing significant remains; the augmented model file."""
+    """Rounds of candidate tests on the EKF until nothing significant remains (the model files in workdir)."""
     tmp = tempfile.TemporaryDirectory() if workdir is None else None
     wd = Path(workdir) if workdir is not None else Path(tmp.name)
     wd.mkdir(parents=True, exist_ok=True)
@@ -190,11 +189,6 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
             # The prior of a found effect: wide against what was found, so that it does not pull it.
             out.priors[n] = max(10.0 * abs(fx.get(n).default), 10.0 * float(np.max(np.abs(t.value[named]))))
             current = write_model(model, added, wd / f"model_round{rnd + 1}.toml", out.priors)
-        out.model_file = str(current) if added else None
-        if tmp is not None and added:
-            keep = Path(tempfile.mkdtemp(prefix="streamest_diag_")) / "model.toml"
-            keep.write_text(Path(current).read_text())
-            out.model_file = str(keep)
     finally:
         if tmp is not None:
             tmp.cleanup()

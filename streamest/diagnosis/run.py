@@ -33,6 +33,16 @@ def _ekf_summary(path, model) -> dict:
     return out
 
 
+def _finding(f, path: str) -> dict:
+    """A finding as JSON: its coefficients on the named sensors, every sensor's under all_sensors."""
+    d = asdict(f)
+    d["path"] = path
+    d["all_sensors"] = d["coefficient"]
+    d["coefficient"] = {s: d["all_sensors"][s] for s in f.sensors}
+    d["sensor"] = ",".join(f.sensors)
+    return d
+
+
 def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body: Body | None = None,
              model: str | Path | None = None, progress: Callable[[str], None] | None = None,
              alpha: float = loop.ALPHA, ekf: bool = True) -> dict:
@@ -55,11 +65,7 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
     truth = (rec.metadata("streamest.simulation") or {}).get("effects", {}) if rec.has_truth else None
     batch = {}
     for f in r.found:
-        d = asdict(f)
-        d["path"] = "batch"
-        d["all_sensors"] = d["coefficient"]
-        d["coefficient"] = {s: d["all_sensors"][s] for s in f.sensors}
-        d["sensor"] = ",".join(f.sensors)
+        d = _finding(f, "batch")
         d["effect"] = f.effect or f"unregistered:{f.candidate}"
         d["evidence"] = (f"batch intervals: F = {f.F:.1f}, p = {f.p_value:.1e} < {f.threshold_p:.1e} (alpha / "
                          f"candidates); residual sum of squares down {f.rss_drop_fraction * 100:.1f} %; replicated on "
@@ -83,11 +89,7 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
         out["ekf_path"] = {"tried": er.tried, "detection_limit": er.detection_limit,
                            "realistic_magnitude": {e: abs(fx.get(e).default) for e in er.detection_limit}}
         for f in er.found:
-            d = asdict(f)
-            d["path"] = "ekf"
-            d["all_sensors"] = d["coefficient"]
-            d["coefficient"] = {s: d["all_sensors"][s] for s in f.sensors}
-            d["sensor"] = ",".join(f.sensors)
+            d = _finding(f, "ekf")
             d["evidence"] = (f"EKF with the effect in its state: chi2 = {f.chi2:.1f} on {f.dof} dof, p = {f.p_value:.1e} "
                              f"< {f.threshold_p:.1e} (alpha / candidates); replicated on each half of the pass alone "
                              f"(z {', '.join(f'{k} {v:+.1f}' for k, v in f.halves_z.items())})")
