@@ -1,4 +1,4 @@
-"""The wheel carries the built-in configuration, and an installed package finds it."""
+"""The wheel carries every subpackage and the built-in configuration, and an installed package finds it."""
 
 from __future__ import annotations
 
@@ -21,6 +21,10 @@ def test_wheel_carries_and_finds_the_builtin_config(tmp_path):
     for scenario in (ROOT / "config" / "scenarios").glob("*.toml"):
         assert f"streamest/builtin_config/scenarios/{scenario.name}" in names
     assert "streamest/builtin_config/sloshsat.toml" in names
+    # Every module of the source tree ships (pyproject lists the packages one by one).
+    modules = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "streamest").rglob("*.py") if "__pycache__" not in p.parts)
+    missing = [m for m in modules if m not in names]
+    assert not missing, f"not in the wheel (add the package to pyproject.toml): {missing}"
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
     code = "from streamest.config.builtin import config_dir; print(config_dir())"
