@@ -98,3 +98,29 @@ def test_small_monte_carlo_nees(tmp_path):
         assert np.all((nis > 0.75) & (nis < 1.2)), nis
     lo, hi = chi2.ppf([0.005, 0.995], dof)
     assert lo < total < hi, (total, dof, lo, hi)
+
+
+def test_result_does_not_depend_on_how_the_telemetry_is_cut(pass_recording):
+    # The same frames, housekeeping and events fed in ~3000 random spans (down to one frame; a
+    # live link delivers packets, a file delivers chunks) give the replay's state bit for bit:
+    # averaging blocks, the accelerometers' lag, a firing's lead and the causal housekeeping
+    # regressors carry over between spans. The pass has a firing and an 8 s gap.
+    from streamest.ekf.layout import load_model
+    from streamest.ekf.replay import EkfRun, finish, initial_state, replay, run_span
+    from streamest.telemetry.frames import Telemetry
+
+    ref = replay(pass_recording)
+    rec = Recording(pass_recording)
+    body = rec.body()
+    model = load_model(body, None)
+    tel = Telemetry.concat([s for _, s in rec.chunk_spans()], body.accel_names)
+    t = tel.frames.t_ns
+    cuts = np.sort(np.random.default_rng(7).choice(t[1:], size=3000, replace=False))
+    g0 = tel.frames.gyro_rad_s[:30].astype(float).mean(axis=0) @ np.linalg.pinv(body.gyro.axes).T
+    run = EkfRun(model, body, *initial_state(model, body, g0))
+    for a, b in zip([None, *cuts], [*cuts, None]):
+        run_span(run, tel.between(None if a is None else int(a), None if b is None else int(b)))
+    finish(run)
+    assert run.frames == ref.frames == len(t)
+    assert np.array_equal(run.x, ref.x) and np.array_equal(run.P, ref.P)
+    assert np.array_equal(run.stats, ref.stats)

@@ -52,6 +52,8 @@ class EkfRun:
     store: list | None = None  # the smoother's second pass: per piece, what each filter step did
     smoothed: object = None  # smoother.Smoothed after replay(smooth=True)
     acquisition: acquisition.Acquisition = field(default_factory=acquisition.Acquisition)
+    pending: Telemetry | None = None  # the previous span's tail, held back until the next span (or finish)
+    before_afresh: tuple | None = None  # (x, P) just before replay(afresh_at=...) restarted a block
 
 
 def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -146,19 +148,81 @@ def restart(run: EkfRun, gyro_mean_rad_s: np.ndarray) -> np.ndarray:
     return mask
 
 
-def run_span(run: EkfRun, tel: Telemetry) -> None:
-    """Filter one span of telemetry; the state carries over (a long gap inside starts a new pass)."""
+HOLD_S = 1.0  # a firing's settling starts 1 s before its event: frames this close to a span's end wait
+
+
+def _lag_frames(body: Body) -> int:
+    """The 3 Hz low-pass's group delay in frames: each gyro frame pairs with the accelerometers this many later."""
+    a0 = body.accelerometers[0]
+    return int(round(lowpass_group_delay_s(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order) * body.sample_rate_hz))
+
+
+def _hold_from_ns(run: EkfRun, frames) -> float:
+    """Where the span's held-back tail starts (ns): the averaging block that holds the last frame
+    whose accelerometer partner (the lag) or whose firing (HOLD_S) may still be in the next span."""
+    n = len(frames)
+    if n == 0:
+        return -np.inf
+    t = frames.t_ns
+    j = min(n - _lag_frames(run.body), int(np.searchsorted(t, t[-1] - HOLD_S * 1e9)))
+    if j <= 0:
+        return -np.inf
+    blk = frames.counter.astype(np.int64) // run.model.average_frames
+    i0 = j
+    while i0 > 0 and blk[i0 - 1] == blk[j]:
+        i0 -= 1
+    return float(t[i0]) if i0 > 0 else -np.inf
+
+
+def _split(tel: Telemetry, cut_ns: float) -> tuple[Telemetry, Telemetry]:
+    """(before, from) the cut, by sample time (masks: a link may deliver frames out of order).
+
+    The events all go with the part filtered now, if it has frames: a firing's settling starts
+    HOLD_S before its event, and those frames may be on either side of the cut.
+    """
+    f, hk = tel.frames, tel.housekeeping
+    fa, ha = f.t_ns < cut_ns, hk.t_ns < cut_ns
+    now = bool(fa.any())
+    return (Telemetry(f.take(fa), hk.take(ha), list(tel.events) if now else []),
+            Telemetry(f.take(~fa), hk.take(~ha), [] if now else list(tel.events)))
+
+
+def run_span(run: EkfRun, tel: Telemetry, final: bool = False) -> None:
+    """Filter one span of telemetry; the state carries over (a long gap inside starts a new pass).
+
+    The span's last second waits for the next span (run.pending; finish() filters it at the end),
+    so that averaging blocks, the accelerometers' lag and a firing's lead never straddle a span
+    boundary: the result does not depend on how the telemetry was cut into spans.
+    """
+    if run.pending is not None:
+        tel = Telemetry.concat([run.pending, tel], run.body.accel_names)
+        run.pending = None
+    if not final:
+        tel, run.pending = _split(tel, _hold_from_ns(run, tel.frames))
     t_all = tel.frames.t_ns
+    # The held-back tail's first counts complete the last frames' accelerometer pairs, unless a
+    # new pass starts there.
+    held = run.pending.frames if run.pending is not None else None
+    lookahead = None
+    if held is not None and len(held) and len(t_all) and held.t_ns[0] - t_all[-1] <= RESTART_GAP_S * 1e9:
+        lookahead = held.accel_counts[:_lag_frames(run.body)]
     cuts = np.flatnonzero(np.diff(t_all) > RESTART_GAP_S * 1e9) + 1 if len(t_all) > 1 else []
     if len(cuts):
-        edges = [int(t_all[0])] + [int(t_all[i]) for i in cuts] + [int(t_all[-1]) + 1]
-        for a, b in zip(edges[:-1], edges[1:]):
-            _run_piece(run, tel.between(a, b))
+        # Events before the first frame go with the first piece, those after the last with the last.
+        edges = [None] + [int(t_all[i]) for i in cuts] + [None]
+        for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+            _run_piece(run, tel.between(a, b), lookahead if k == len(edges) - 2 else None)
     else:
-        _run_piece(run, tel)
+        _run_piece(run, tel, lookahead)
 
 
-def _run_piece(run: EkfRun, tel: Telemetry) -> None:
+def finish(run: EkfRun) -> None:
+    """Filter the tail the last span held back (the end of the telemetry)."""
+    if run.pending is not None:
+        run_span(run, Telemetry.concat([], run.body.accel_names), final=True)
+
+
+def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None) -> None:
     body, model, L = run.body, run.model, run.model.layout
     f, hk = tel.frames, tel.housekeeping
     # Duplicated or out-of-order frames (at or before the last one filtered) are dropped and counted.
@@ -191,12 +255,21 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     default = run.hk_last if run.hk_last is not None else np.concatenate(
         [body.stack("t_ref_degC"), [20.0, 0.0, NOMINAL_BUS_V, 0.0], np.zeros(m)])
     rows = np.where((idx >= 0)[:, None], hk_rows[np.maximum(idx, 0)] if len(hk_rows) else default, default)
-    if len(hk_rows) and idx[-1] >= 0:
-        run.hk_last = hk_rows[idx[-1]]
-    T = rows[:, :m]
-    a = convert.to_m_s2(f.accel_counts, T, body)
+    if len(hk_rows):  # the latest sample, used or not: the next span's first frames come after it
+        run.hk_last = hk_rows[-1]
+    # The 3 Hz low-pass delays the accelerometers by ~0.07 s (lag frames): pair each gyro frame
+    # with the accelerometer counts that many frames later, the last ones from `lookahead` (the
+    # first counts of the tail run_span holds back); converted with the gyro frame's housekeeping.
+    lag = _lag_frames(body)
     limit = np.array([x.counts_limit for x in body.accelerometers])
-    a_ok = np.abs(f.accel_counts) < limit[None, :]
+    counts = f.accel_counts
+    have = np.ones(len(t), bool)
+    if lag:
+        ahead = np.zeros((0, m), counts.dtype) if lookahead is None else np.asarray(lookahead)[:lag]
+        counts = np.vstack([counts[lag:], ahead, np.zeros((lag, m), counts.dtype)])[:len(t)]
+        have[min(len(t), max(len(t) - lag, 0) + len(ahead)):] = False
+    a = convert.to_m_s2(counts, rows[:, :m], body)
+    a_ok = (np.abs(counts) < limit[None, :]) & have[:, None]
     # The switch-on heating transient is not in the model: no accelerometer updates during it.
     ons = [e.t_s for e in tel.events if e.kind == "mss_on"]
     if np.isnan(run.t_last) or (len(t) and t[0] - run.t_last > RESTART_GAP_S):
@@ -211,13 +284,6 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     if not np.isnan(run.switch_on_s):
         switching_on = (t >= run.switch_on_s) & (t < run.switch_on_s + SWITCH_ON_S)
         a_ok &= ~switching_on[:, None]
-    # The 3 Hz low-pass delays the accelerometers by ~0.07 s (2 frames): pair each gyro frame with
-    # the accelerometer frame that many samples later (the span's last ones wait for the next span).
-    a0 = body.accelerometers[0]
-    lag = int(round(lowpass_group_delay_s(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order) * body.sample_rate_hz))
-    if lag:
-        a = np.vstack([a[lag:], np.zeros((lag, m))])
-        a_ok = np.vstack([a_ok[lag:], np.zeros((lag, m), bool)])
     g = f.gyro_rad_s.astype(float)
     g_ok = np.isfinite(g)
     # Average blocks of `average_frames` frames: the 3 Hz low-pass leaves 30 Hz samples correlated,
@@ -262,6 +328,7 @@ def _run_piece(run: EkfRun, tel: Telemetry) -> None:
     boost_gain[L.slices["rate_rad_s"]] = 1.0
     if L.has("torque_N_m"):
         boost_gain[L.slices["torque_N_m"]] = 1.0
+    a0 = body.accelerometers[0]
     white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)
     r_accel = white ** 2 / nb
     p = principal_axes(body.preflight_inertia_kg_m2)
@@ -350,10 +417,14 @@ def _acquire(run: EkfRun, Q0: np.ndarray) -> np.ndarray | None:
 
 def replay(path: str | Path, model_path: str | Path | None = None, body: Body | None = None,
            progress: Callable[[float], None] | None = None, smooth: bool = False,
-           window_s: tuple[float, float] | None = None) -> EkfRun:
+           window_s: tuple[float, float] | None = None, afresh_at: tuple[float, str] | None = None) -> EkfRun:
     """Run the EKF over a recording (truth topics are never read); smooth=True adds the RTS pass (run.smoothed).
 
     window_s = (start, end), s of recording time: filter only the telemetry in [start, end).
+    afresh_at = (t_s, block): at t_s the zero-mean block (an error term) starts again from its
+    prior, uncorrelated, while the rest of the state carries on; run.before_afresh = (x, P) just
+    before. The block's final estimate then rests on the data after t_s alone (the diagnosis'
+    replication on the second half, without a cold start).
     """
     from . import smoother
 
@@ -366,12 +437,14 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
     share = 0.5 if smooth else 1.0  # the smoother's backward pass costs about as much as the forward one
     segments: list = []  # (checkpoint, chunk indices) for the smoother
     seg_start = -np.inf
+    if smooth and (window_s is not None or afresh_at is not None):
+        raise ValueError("replay: smooth cannot be combined with window_s or afresh_at")
+    if afresh_at is not None and not model.layout.has(afresh_at[1]):
+        raise ValueError(f"replay: afresh_at names {afresh_at[1]!r}, not a block of the model's state")
     for i, span in rec.chunk_spans():
         if window_s is not None:
-            if smooth:
-                raise ValueError("replay: window_s and smooth cannot be combined")
             span = span.between(int(window_s[0] * 1e9), int(window_s[1] * 1e9))
-        if not len(span.frames):
+        if not len(span.frames) and run is None:
             continue
         if progress:
             progress(share * min(1.0, (int(span.frames.t_ns[-1]) - start_ns) / max(end_ns - start_ns, 1)))
@@ -383,7 +456,18 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
                 segments.append((smoother.checkpoint(run), []))
                 seg_start = span.frames.t_s[0]
             segments[-1][1].append(i)
+        if afresh_at is not None and len(span.frames) and span.frames.t_s[-1] >= afresh_at[0]:
+            t_ns = int(round(afresh_at[0] * 1e9))
+            run_span(run, span.between(None, t_ns))
+            finish(run)
+            run.before_afresh = (run.x.copy(), run.P.copy())
+            name = afresh_at[1]
+            set_afresh(run, name, 0.0, run.model.layout.initial_sigma[run.model.layout.slices[name]],
+                       np.zeros(run.model.layout.n, bool))
+            span, afresh_at = span.between(t_ns, None), None
         run_span(run, span)
+    if run is not None:
+        finish(run)
     if run is None:
         raise ValueError(f"{path}: no MSS frames to filter" + (f" in {window_s} s" if window_s else ""))
     if smooth:

@@ -115,7 +115,7 @@ def _rts_step(xf, Pf, xp1, Pp1, D1, reset1, i_rate, xs1, Ps1):
 def smooth(run: "EkfRun", rec: "Recording", segments: list, progress: Callable[[float], None] | None = None
            ) -> Smoothed:
     """Smooth a finished forward run: segments are (checkpoint, chunk indices) in time order."""
-    from .replay import run_span
+    from .replay import finish, run_span
 
     L = run.model.layout
     n = L.n
@@ -131,6 +131,8 @@ def smooth(run: "EkfRun", rec: "Recording", segments: list, progress: Callable[[
         for _i, span in rec.chunk_spans(chunk_indices=chunks):
             if len(span.frames):
                 run_span(r, span)
+        if j == 0:  # the last segment: the forward pass ended with the held-back tail
+            finish(r)
         if not r.store:
             continue
         cat = {k: np.concatenate([p[k] for p in r.store]) for k in ("t", "xp", "Pp", "xf", "Pf", "D", "consider")}

@@ -132,5 +132,7 @@ def causal_deficit(t_s: np.ndarray, v_V: np.ndarray, history: tuple[np.ndarray, 
     # A trailing window [k - n_base + 1, k]: maximum_filter1d's origin shifts the window into the past.
     base = maximum_filter1d(mean, size=n_base, origin=n_base // 2, mode="nearest")
     deficit = np.maximum(base - v, 0.0)
-    keep = t > t[-1] - CAUSAL_BASELINE_S - CAUSAL_MEAN_S - 3 * dt  # the next baseline window and its first mean
+    # The windows count samples, so the tail does too (by time it would come up short after a gap):
+    # the next sample's baseline window and the trailing means in it.
+    keep = slice(max(0, len(t) - (n_base + n_mean + 2)), None)
     return deficit[len(th):], (t[keep], v[keep])

@@ -24,7 +24,6 @@ def causal_slope(t_s: np.ndarray, y: np.ndarray, nuisance: np.ndarray | None = N
         return np.zeros((0, y.shape[1])), (th, yh, uh)
     tr = t - t[-1]  # centred near the windows, for conditioning
     X = np.column_stack([np.ones_like(tr), tr, u])  # (N, 3)
-    p = X.shape[1]
 
     def window_sums(a: np.ndarray) -> np.ndarray:
         c = np.concatenate([np.zeros((1,) + a.shape[1:]), np.cumsum(a, axis=0)])
@@ -34,16 +33,22 @@ def causal_slope(t_s: np.ndarray, y: np.ndarray, nuisance: np.ndarray | None = N
     lo = np.searchsorted(t, t - window_s, side="left")
     XtX = window_sums(X[:, :, None] * X[:, None, :])  # (N, 3, 3)
     Xty = window_sums(X[:, :, None] * v[:, None, :])  # (N, 3, K)
-    if nuisance is None or np.ptp(u) == 0:
-        XtX[:, 2, :] = XtX[:, :, 2] = 0.0
-        XtX[:, 2, 2] = 1.0
-        Xty[:, 2, :] = 0.0
     n = XtX[:, 0, 0]
+    # Per window, the nuisance drops out where it does not vary (no dip in the window): decided
+    # from the window's own sums, so the slopes do not depend on how the samples came in batches.
+    su, suu = XtX[:, 0, 2], XtX[:, 2, 2]
+    flat = suu - su * su / np.maximum(n, 1) <= 1e-12 * np.maximum(suu, 1e-300)
+    XtX[flat, 2, :] = 0.0
+    XtX[flat, :, 2] = 0.0
+    XtX[flat, 2, 2] = 1.0
+    Xty[flat, 2, :] = 0.0
+    p = np.where(flat, 2, 3)
     scale = np.maximum(np.abs(np.einsum("nii->ni", XtX)), 1e-300)  # Jacobi scaling before the solve
     d = 1.0 / np.sqrt(scale)
     A = XtX * d[:, :, None] * d[:, None, :]
-    ok = (n >= p + 1) & (np.linalg.cond(A) < 1e8)
-    A[~ok] = np.eye(p)
+    # A slope needs half a window of data: from a few seconds the noise makes it, not the heating.
+    ok = (n >= p + 1) & (t - t[lo] >= 0.5 * window_s) & (np.linalg.cond(A) < 1e8)
+    A[~ok] = np.eye(3)
     beta = np.linalg.solve(A, Xty * d[:, :, None]) * d[:, :, None]
     slope = np.where(ok[:, None], beta[:, 1, :], 0.0)
     keep = t > t[-1] - window_s - 1.0

@@ -127,7 +127,8 @@ class Simulator:
         total = sum(self._pass_frames(p)[1] - self._pass_frames(p)[0] for p in self.scenario.passes)
         done = 0
         k_prev = None
-        with RecordingWriter(path, packet_s=self.body.packet_s) as self.writer:
+        # Chunks close by size only, not by wall time: one seed gives one file, byte for byte.
+        with RecordingWriter(path, packet_s=self.body.packet_s, flush_interval_s=float("inf")) as self.writer:
             self.writer.add_metadata("streamest.body", self.body.to_dict())
             self.writer.add_metadata("streamest.simulation", self.truth_metadata())
             for p in self.scenario.passes:
