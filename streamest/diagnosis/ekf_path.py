@@ -43,6 +43,7 @@ from .model_file import declared, write_model
 
 MAX_ROUNDS = 3
 HALF_Z = 2.0
+HALF_RATIO = 3.0  # each half's effect within this factor of the whole pass's
 POWER_Z = 1.2816  # one-sided 90 % quantile: a coefficient (z_crit + POWER_Z) sigma is found 9 times in 10
 
 
@@ -76,7 +77,7 @@ class EkfFinding:
     dof: int
     p_value: float
     threshold_p: float
-    halves_z: dict  # "first"/"second" -> z of the strongest sensor
+    halves_z: dict  # "first"/"second" -> matched-filter z of the named sensors, along the whole pass's pattern
 
 
 @dataclass
@@ -96,21 +97,39 @@ def candidates(model: str | Path | None, body: Body) -> list[str]:
             if e.target in ("accel", "gyro") and e.name not in have and can_estimate(e.name, body)]
 
 
-def test_effect(path: str | Path, model: str | Path | None, effect: str, body: Body, workdir: Path,
-                window_s: tuple[float, float] | None = None) -> Test:
-    """Replay with the effect's coefficients in the state; the joint chi-squared of their estimate."""
-    m = write_model(model, [effect], workdir / f"with_{effect}.toml")
-    run = replay(path, m, body, window_s=window_s)
-    e = fx.get(effect)
-    L = run.model.layout
-    sl = L.slices[f"{e.target}_term.{effect}"]
-    c, C = run.x[sl].copy(), run.P[sl, sl].copy()
+def _block(effect: str) -> str:
+    return f"{fx.get(effect).target}_term.{effect}"
+
+
+def _test(effect: str, body: Body, L, x: np.ndarray, P: np.ndarray, nis: dict) -> Test:
+    """The effect's estimate in (x, P): per sensor without the prior's pull, and the joint chi-squared."""
+    sl = L.slices[_block(effect)]
+    c, C = x[sl].copy(), P[sl, sl].copy()
     value, sigma = without_prior(c, np.diag(C), L.initial_sigma[sl] ** 2)
     chi2 = float(c @ np.linalg.solve(C, c))
-    names = list(body.accel_names) if e.target == "accel" else list(fx.GYRO_AXES)
+    names = list(body.accel_names) if fx.get(effect).target == "accel" else list(fx.GYRO_AXES)
+    return Test(effect, names, value, sigma, chi2, len(c), float(stats.chi2.sf(chi2, len(c))), nis)
+
+
+def test_effect(path: str | Path, model: str | Path | None, effect: str, body: Body, workdir: Path,
+                window_s: tuple[float, float] | None = None, afresh_at_s: float | None = None) -> Test | tuple[Test, Test]:
+    """Replay with the effect's coefficients in the state; the joint chi-squared of their estimate.
+
+    With afresh_at_s, the coefficients start again from their prior at that time (the rest of the
+    state carries on): returns the tests on the data before it and on the data after it.
+    """
+    m = write_model(model, [effect], workdir / f"with_{effect}.toml")
+    run = replay(path, m, body, window_s=window_s,
+                 afresh_at=None if afresh_at_s is None else (afresh_at_s, _block(effect)))
     st = run.stats
     nis = dict(zip(list(body.accel_names) + list(body.gyro.names), (st[2] / np.maximum(st[0], 1)).tolist()))
-    return Test(effect, names, value, sigma, chi2, len(c), float(stats.chi2.sf(chi2, len(c))), nis)
+    L = run.model.layout
+    final = _test(effect, body, L, run.x, run.P, nis)
+    if afresh_at_s is None:
+        return final
+    if run.before_afresh is None:
+        raise ValueError(f"{path}: no telemetry after {afresh_at_s:.1f} s to test {effect} on")
+    return _test(effect, body, L, *run.before_afresh, nis), final
 
 
 def without_prior(c: np.ndarray, var: np.ndarray, prior_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -196,18 +215,35 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
 
 
 def _replicate(path, model, effect, body, wd, named, full: Test, span) -> dict | None:
-    """The strongest named sensor's z on each half of the pass alone; None unless both agree with the whole."""
-    j = max(named, key=lambda i: abs(full.z()[i]))
-    mid = 0.5 * (span[0] + span[1])
-    zs, vals = {}, []
-    for label, w in (("first", (span[0], mid)), ("second", (mid, span[1]))):
-        h = test_effect(path, model, effect, body, wd, window_s=w)
-        zs[label] = float(h.z()[j])
-        vals.append((h.value[j], h.sigma[j]))
-    sign = np.sign(full.value[j])
-    if not all(np.sign(zs[k]) == sign and abs(zs[k]) >= HALF_Z for k in zs):
+    """Each half of the pass on its own, along the whole pass's pattern: None unless both halves show it.
+
+    One replay: the effect's coefficients start again from their prior at mid-pass while the rest
+    of the state carries on, so the second half is not a cold start (a filter started mid-pass,
+    at a high spin plateau, is inconsistent for its first hour and made z of 10-25 on sensors
+    with no effect at all); the coefficients at mid-pass are the first half's.
+
+    Per half, the named sensors' coefficients are fitted as a multiple s of the whole pass's
+    (inverse-variance weights): z = s / sigma_s is the matched-filter evidence, which pools the
+    sensors, so that a half where each sensor alone is weak (the heating is in the first half)
+    still counts. Both halves must have z >= HALF_Z and s within a factor HALF_RATIO of 1.
+    """
+    c = full.value[named]
+    halves = test_effect(path, model, effect, body, wd, afresh_at_s=0.5 * (span[0] + span[1]))
+    zs, fits = {}, []
+    for label, h in zip(("first", "second"), halves):
+        wgt = c * c / h.sigma[named] ** 2
+        info = float(wgt.sum())
+        if not np.isfinite(info) or info <= 0:
+            return None
+        s_hat = float(np.sum(h.value[named] * c / h.sigma[named] ** 2) / info)
+        sig = 1.0 / np.sqrt(info)
+        zs[label] = s_hat / sig
+        fits.append((s_hat, sig))
+    if not all(z >= HALF_Z for z in zs.values()):
         return None
-    (a, sa), (b, sb) = vals
-    if abs(a - b) > 3.0 * np.hypot(sa, sb):
+    # The same effect at a like magnitude in each half; not within their sigmas, which a strong
+    # effect resolves finer than the model is exact (the thermal lag: 0.7 and 1.1 of the whole
+    # pass's on the two halves, at chi2 500).
+    if not all(1.0 / HALF_RATIO <= s_hat <= HALF_RATIO for s_hat, _ in fits):
         return None
     return zs

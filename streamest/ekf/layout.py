@@ -183,10 +183,10 @@ def _layout(t: Table, body: Body) -> StateLayout:
     term_sigma = sig.float("accel_terms", 1e-5, positive=True)
 
     def prior(term: str) -> float:
-        # Eq. 20's terms share accel_terms; a registry effect has its own key, or 10x its default.
-        if term in fx.REGISTRY:
-            return sig.float(term, 10.0 * abs(fx.get(term).default), positive=True)
-        return term_sigma
+        # A term's own key, else: Eq. 20's terms and the dip share accel_terms, a registry effect
+        # gets 10x its realistic magnitude.
+        default = 10.0 * abs(fx.get(term).default) if term in fx.REGISTRY else term_sigma
+        return sig.float(term, default, positive=True)
 
     # Telemetry terms first (contiguous, one regressor array), then the state-dependent effects.
     stateful = [tm for tm in terms if tm in fx.REGISTRY and fx.get(tm).state_regressor] + list(gyro_terms)
@@ -202,6 +202,11 @@ def _layout(t: Table, body: Body) -> StateLayout:
         s0 += [prior(term)] * k
         qd += [0.0] * k
         i += k
+    # A prior for a known term the state does not carry is harmless (a model file may switch terms
+    # off and keep their tuning); an unknown key is still a typo.
+    for term in list(known_terms) + list(known_gyro):
+        if sig.has(term):
+            sig.float(term, positive=True)
     for tb in (sig, q, st):
         tb.finish()
     return StateLayout(tuple(blocks), slices, tuple(names), np.array(s0), np.array(qd), tuple(stateful))
