@@ -1,7 +1,8 @@
 """Monte Carlo consistency of the EKF: NEES of the rate and calibration states against the truth,
 and NIS of the innovations, over many seeds (issue 4: NEES inside its 95 % chi-squared bounds on
-at least 18 of 20 seeds).
-Run:  python benchmarks/bench_consistency.py [--scenario steady] [--hours 1] [--seeds 20] [--draw-truth]
+at least 18 of 20 seeds). A thin layer over the campaign spec (streamest campaign).
+Run:  python benchmarks/bench_consistency.py [--spec benchmarks/campaign_consistency_drawn.toml]
+          [--engine local|dask] [--workers 2] [-o OUT]
 """
 
 from __future__ import annotations
@@ -10,50 +11,38 @@ import argparse
 import tempfile
 from pathlib import Path
 
-import numpy as np
-from scipy.stats import chi2
-
 import streamest
-from streamest.report.consistency import CHECKED, drawn_world, nees
+
+HERE = Path(__file__).resolve().parent
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default="steady")
-    ap.add_argument("--hours", type=float, default=1.0)
-    ap.add_argument("--seeds", type=int, default=20)
-    ap.add_argument("--model", help="EKF model file (default: the built-in config/filter.toml)")
-    ap.add_argument("--draw-truth", action="store_true",
-                    help="draw each seed's calibration errors from the filter's prior (full-state NEES test)")
+    ap.add_argument("--spec", default=str(HERE / "campaign_consistency.toml"))
+    ap.add_argument("--engine", default="local")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("-o", "--output", help="campaign folder (default: a new temporary one; reuse it to resume)")
     args = ap.parse_args()
-    out = Path(tempfile.mkdtemp(prefix="streamest-mc-"))
-    values, nis_all, obs_values, extras = [], [], [], []
-    dim = 0
-    for seed in range(1, args.seeds + 1):
-        path = out / f"{args.scenario}_{seed}.mcap"
-        world = drawn_world(seed, out) if args.draw_truth else None
-        streamest.simulate(args.scenario, path, hours=args.hours, seed=seed, world=world)
-        v, dim, nis, vo, do, ex = nees(path, args.model)
-        values.append(v)
-        extras.append(ex)
-        obs_values.append((vo, do))
-        nis_all.append(nis)
-        path.unlink()
-    lo, hi = chi2.ppf([0.025, 0.975], dim)
-    inside = sum(lo <= v <= hi for v in values)
-    print(f"{args.scenario} {args.hours:g} h x {args.seeds} seeds, NEES of {dim} states "
-          f"({', '.join(CHECKED)}): 95 % bounds [{lo:.1f}, {hi:.1f}]")
-    print("  NEES per seed: " + " ".join(f"{v:.1f}" for v in values))
-    print(f"  inside the bounds: {inside} of {args.seeds} (target >= 18 of 20); mean NEES {np.mean(values):.1f} "
-          f"(expected {dim})")
-    inside_o = sum(chi2.ppf(0.025, d) <= v <= chi2.ppf(0.975, d) for v, d in obs_values)
-    print("  over the observed states only (sigma < half the prior): NEES/dof per seed "
-          + " ".join(f"{v:.1f}/{d}" for v, d in obs_values))
-    print(f"  inside their 95 % bounds: {inside_o} of {args.seeds}; mean NEES/dof "
-          f"{np.mean([v / d for v, d in obs_values]):.2f}")
-    lo3, hi3 = chi2.ppf([0.025, 0.975], 3)
-    print("  torque (not a calibration state) NEES per seed: " + " ".join(f"{v:.1f}" for v in extras)
-          + f"; inside [{lo3:.2f}, {hi3:.1f}]: {sum(lo3 <= v <= hi3 for v in extras)} of {args.seeds}")
-    print(f"  mean NIS per sensor over seeds: {np.round(np.mean(nis_all, axis=0), 2)}")
+    out = args.output or tempfile.mkdtemp(prefix="streamest-mc-")
+    r = streamest.campaign(args.spec, out, engine=args.engine, workers=args.workers)
+    for name, g in r["aggregate"]["groups"].items():
+        n = g["nees"]
+        print(f"{name} x {g['tasks']} seeds, NEES of {n['dof']} states: 95 % bounds [{n['bounds'][0]:.1f}, "
+              f"{n['bounds'][1]:.1f}]")
+        print("  NEES per seed: " + " ".join(f"{v:.1f}" for v in n["values"]))
+        print(f"  inside the bounds: {n['pass_rate'] * g['tasks']:.0f} of {g['tasks']} (target >= 18 of 20); "
+              f"mean NEES/dof {n['mean_over_dof']:.2f}")
+        if "observed_nees" in g:
+            o = g["observed_nees"]
+            print(f"  over the observed states only (sigma < half the prior): inside on {o['pass_rate'] * 100:.0f} %, "
+                  f"mean NEES/dof {o['mean_over_dof']:.2f}")
+        if "extra_nees" in g:
+            e = g["extra_nees"]
+            print(f"  torque (not a calibration state): NEES inside its bounds on {e['pass_rate'] * 100:.0f} %")
+        print("  mean NIS per sensor: " + " ".join(f"{s} {v['mean']:.2f}" for s, v in g["nis"].items()
+                                                    if v["mean"] is not None))
+    print(f"{r['tasks']['computed']} tasks computed in {r['wall_s']:.0f} s on {args.workers} {args.engine} "
+          f"worker(s); report in {out}")
 
 
 if __name__ == "__main__":

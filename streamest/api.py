@@ -153,37 +153,49 @@ def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Pa
                      ekf=ekf)
 
 
+def campaign(spec: str | Path, output_dir: str | Path, *, engine: str = "local", workers: int | None = None,
+             address: str | None = None, progress: Callable[[int, int, int], None] | None = None) -> dict:
+    """Run a campaign spec (TOML: scenarios x cases x settings x seeds, or recordings) into output_dir.
+
+    engine "local" (a process pool of `workers`, default all cores) or "dask" (a local cluster of
+    `workers`, or the running one at `address`). Resumable: a task whose result is stored under
+    its key is not run again. progress(done, failed, remaining) after each task. Returns tasks
+    {total, computed, reused, failed}, aggregate {groups, failed, timing}, wall_s, tasks_per_min
+    and outputs {report, figures}; output_dir also holds summary.json, tasks.json and results/.
+    """
+    from .campaigns import campaign as _campaign
+
+    return _campaign(spec, output_dir, engine, workers, address, progress)
+
+
 def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, seed: int | None = None,
          progress: Callable[[float], None] | None = None, echo: Callable[[str], None] | None = print) -> dict:
     """The main job on the built-in default: simulate a pass, summarise it, batch-calibrate it, run the
-    EKF and smoother over it, compare recursive against batch, and diagnose the same pass with an
-    effect no estimator declares.
+    EKF and smoother over it, compare recursive against batch, diagnose the same pass with
+    effects no estimator declares, and run a small campaign (the EKF's consistency over seeds).
     """
     out = Path(output_dir) if output_dir is not None else Path(tempfile.mkdtemp(prefix="streamest-demo-"))
     out.mkdir(parents=True, exist_ok=True)
     say = echo or (lambda _s: None)
     path = out / f"{DEMO_SCENARIO}.mcap"
-    say(f"[1/6] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
+    say(f"[1/7] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
     sim = simulate(DEMO_SCENARIO, path, hours=hours, seed=seed, progress=progress)
     s = sim.summary()
     say(f"      {s['frames']} frames in {s['wall_s']:.1f} s wall ({s['realtime_factor']:.0f}x real time), "
         f"{s['firings']} thruster firings")
-    say("[2/6] summarise the recording (telemetry only, no truth)")
+    say("[2/7] summarise the recording (telemetry only, no truth)")
     inf = info(path)
     summ = summarise_recording(path)
     say(format_info(inf))
     say(format_summary(summ))
-    say(f"[3/6] batch calibration (the paper's interval method) -> {out / 'batch'}")
     from .report.batch_report import headline
 
-    try:
+    def batch_step() -> dict:
         bres = batch(path, out / "batch")
         say(headline(bres))
-    except ValueError as exc:  # e.g. --hours too short for one near-steady interval
-        bres = {"error": str(exc)}
-        say(f"      batch: {exc}")
-    say(f"[4/6] streaming EKF and RTS smoother -> {out / 'estimates.mcap'}")
-    try:
+        return bres
+
+    def replay_step() -> dict:
         eres = replay(path, out / "estimates.mcap", smooth=True)
         f = eres["final"]
         ir = f.get("inertia_ratios", {})
@@ -198,23 +210,19 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
                 say("      rate rms error over the pass: filtered "
                     f"{max(tc['filtered']['rate_rms_error_rad_s']):.1e}, smoothed "
                     f"{max(tc['smoothed']['rate_rms_error_rad_s']):.1e} rad/s")
-    except (ValueError, FloatingPointError) as exc:
-        eres = {"error": str(exc)}
-        say(f"      replay: {exc}")
-    say(f"[5/6] recursive against batch, interval by interval -> {out / 'compare' / 'report.md'}")
-    try:
+        return eres
+
+    def compare_step() -> dict:
         cres = compare(path, out / "compare")
         c = cres["consistency"]
         say(f"      {c['pairs']} interval/parameter pairs: EKF within 3 combined sigma of the batch for "
             f"{c['fraction_within_3sigma'] * 100:.1f} %, smoother {c['smoother_fraction_within_3sigma'] * 100:.1f} %; "
             f"{len(c['larger'])} larger difference(s), each with its note in the report")
-    except (ValueError, FloatingPointError) as exc:
-        cres = {"error": str(exc)}
-        say(f"      compare: {exc}")
+        return cres
+
     fx_path = out / f"{DEMO_SCENARIO}_undeclared.mcap"
-    say(f"[6/6] diagnose: the same pass with effects no estimator declares ({', '.join(DEMO_EFFECTS)}) "
-        f"-> {out / 'diagnose'}")
-    try:
+
+    def diagnose_step() -> dict:
         simulate(DEMO_SCENARIO, fx_path, hours=hours, seed=seed, effects=list(DEMO_EFFECTS))
         dres = diagnose(fx_path, out / "diagnose")
         for f in dres["found"]:
@@ -230,12 +238,58 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
             if z0:
                 say("      EKF's largest |z| against the truth, before -> after: "
                     + ", ".join(f"{k} {z0[k]:.1f} -> {z1.get(k, float('nan')):.1f}" for k in z0))
-    except (ValueError, FloatingPointError) as exc:
-        dres = {"error": str(exc)}
-        say(f"      diagnose: {exc}")
+        return dres
+
+    spec = out / "campaign" / "spec.toml"
+
+    def campaign_step() -> dict:
+        spec.parent.mkdir(exist_ok=True)
+        spec.write_text(DEMO_CAMPAIGN.format(seeds=DEMO_CAMPAIGN_SEEDS))
+        kres = campaign(spec, spec.parent)
+        for name, g in kres["aggregate"]["groups"].items():
+            n = g["nees"]
+            say(f"      {name}: NEES of {n['dof']} states inside its 95 % bounds on {n['pass_rate'] * g['tasks']:.0f} of "
+                f"{g['tasks']} seeds (mean NEES/dof {n['mean_over_dof']:.2f}); {kres['tasks_per_min'] or 0:.0f} tasks/min on "
+                f"{kres['workers']} workers")
+        return kres
+
+    say(f"[3/7] batch calibration (the paper's interval method) -> {out / 'batch'}")
+    bres = _demo_step("batch", say, batch_step)
+    say(f"[4/7] streaming EKF and RTS smoother -> {out / 'estimates.mcap'}")
+    eres = _demo_step("replay", say, replay_step)
+    say(f"[5/7] recursive against batch, interval by interval -> {out / 'compare' / 'report.md'}")
+    cres = _demo_step("compare", say, compare_step)
+    say(f"[6/7] diagnose: the same pass with effects no estimator declares ({', '.join(DEMO_EFFECTS)}) "
+        f"-> {out / 'diagnose'}")
+    dres = _demo_step("diagnose", say, diagnose_step)
+    say(f"[7/7] campaign: the EKF's consistency over {DEMO_CAMPAIGN_SEEDS} seeds of a short steady pass "
+        f"({spec}; rerun it with streamest campaign) -> {out / 'campaign' / 'report.md'}")
+    kres = _demo_step("campaign", say, campaign_step)
     return {"simulation": s, "info": inf, "summary": summ, "batch": bres, "replay": eres, "compare": cres,
-            "diagnose": dres, "output_dir": str(out)}
+            "diagnose": dres, "campaign": kres, "output_dir": str(out)}
 
 
-__all__ = ["simulate", "batch", "replay", "compare", "diagnose", "info", "list_effects", "scenarios", "summarise_recording", "demo",
+def _demo_step(label: str, say: Callable[[str], None], step: Callable[[], dict]) -> dict:
+    """One step of the demo: its result, or {"error"} with the reason said (a short --hours can
+    leave a step without data, e.g. no near-steady interval for the batch)."""
+    try:
+        return step()
+    except (ValueError, FloatingPointError) as exc:
+        say(f"      {label}: {exc}")
+        return {"error": str(exc)}
+
+
+DEMO_CAMPAIGN_SEEDS = 4
+DEMO_CAMPAIGN = """# streamest demo's campaign: the EKF over {seeds} seeds of 15 min of the steady scenario,
+# scored against the simulation truth (NEES, NIS, normalised errors).
+[campaign]
+name = "demo-consistency"
+run = "replay"
+scenarios = ["steady"]
+hours = 0.25
+seeds = {seeds}
+"""
+
+
+__all__ = ["simulate", "batch", "replay", "compare", "diagnose", "campaign", "info", "list_effects", "scenarios", "summarise_recording", "demo",
            "open_recording", "Recording", "SimulationResult"]

@@ -204,6 +204,50 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
     return 0
 
 
+def _campaign_bar(enabled: bool) -> Callable[[int, int, int], None] | None:
+    """Tasks done, failed and remaining: a bar on a terminal, a line per task otherwise."""
+    if not enabled:
+        return None
+    t0 = time.perf_counter()
+    tty = sys.stderr.isatty()
+
+    def show(done: int, failed: int, remaining: int) -> None:
+        total = done + failed + remaining
+        n = int(30 * (done + failed) / max(total, 1))
+        line = (f"[{'#' * n}{'.' * (30 - n)}] {done} done, {failed} failed, {remaining} remaining "
+                f"({time.perf_counter() - t0:.0f} s)")
+        sys.stderr.write(("\r" + line) if tty else line + "\n")
+        if tty and remaining == 0:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+    return show
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    """streamest campaign."""
+    res = api.campaign(args.spec, args.output, engine=args.engine, workers=args.workers, address=args.address,
+                       progress=_campaign_bar(not (args.json or args.quiet)))
+    if args.json:
+        _print_json(res)
+        return 0
+    t = res["tasks"]
+    print(f"{res['campaign']}: {t['total']} tasks, {t['computed']} computed, {t['reused']} reused, {t['failed']} failed"
+          + (f"; {res['tasks_per_min']:.1f} tasks/min" if res["tasks_per_min"] else ""))
+    for f in res["aggregate"]["failed"]:
+        print(f"  failed: {f['label']}: {f['error']}")
+    for name, g in res["aggregate"]["groups"].items():
+        if "nees" in g:
+            print(f"  {name}: NEES inside its 95 % bounds on {g['nees']['pass_rate'] * 100:.0f} % of "
+                  f"{g['tasks']} tasks (mean NEES/dof {g['nees']['mean_over_dof']:.2f})")
+        elif "seeds" in g:
+            found = ", ".join(f"{k.split('.', 1)[1]} {v * 100:.0f} %" for k, v in g.items() if k.startswith("found."))
+            print(f"  {name}: anything added in {g['anything_added']}/{g['seeds']}" + (f"; found {found}" if found else ""))
+        else:
+            print(f"  {name}: {g['tasks']} tasks")
+    print(f"report.md, summary.json and results/ in {args.output}")
+    return 1 if t["failed"] else 0
+
+
 def cmd_regress(args: argparse.Namespace) -> int:
     """streamest regress."""
     from . import regression
@@ -288,6 +332,17 @@ def build_parser() -> argparse.ArgumentParser:
     dg.add_argument("-o", "--output", help="report folder (report.md, diagnose.json, model.toml, figures)")
     _estimator_options(dg, "EKF model file to start from (default: the built-in config/filter.toml)")
     dg.set_defaults(func=cmd_diagnose)
+
+    ca = sub.add_parser("campaign", help="Monte Carlo over seeds, effects and settings (or recordings), local or on Dask")
+    ca.add_argument("spec", help="campaign spec, SPEC.toml (see docs/campaigns.md)")
+    ca.add_argument("-o", "--output", required=True, help="campaign folder (results/, summary.json, report.md); "
+                                                          "rerun into the same folder to resume")
+    ca.add_argument("--engine", default="local", help="local (process pool, default) or dask")
+    ca.add_argument("--workers", type=int, help="worker processes (default: all cores)")
+    ca.add_argument("--address", help="join the running Dask scheduler at this address (tcp://host:8786)")
+    ca.add_argument("--json", action="store_true", help="print the summary as JSON")
+    ca.add_argument("--quiet", action="store_true", help="no progress bar")
+    ca.set_defaults(func=cmd_campaign)
 
     rg = sub.add_parser("regress", help="replay the recorded passes in replay/ and compare with their expected results")
     rg.add_argument("cases", nargs="*", help="case names (default: all)")

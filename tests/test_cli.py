@@ -61,10 +61,12 @@ def test_truncated_info_warns(tmp_path, capsys, pass_recording):
 def test_demo_chain(tmp_path, capsys):
     assert main(["demo", "--hours", "0.5", "-o", str(tmp_path)]) == 0
     text = capsys.readouterr().out
-    assert "[1/6] simulate" in text and "[2/6] summarise" in text and "spin plateaus" in text
-    assert "[3/6] batch calibration" in text and "intervals" in text
-    assert "[4/6] streaming EKF" in text and "A/C" in text
-    assert "[5/6] recursive against batch" in text and "interval/parameter pairs" in text
+    assert "[1/7] simulate" in text and "[2/7] summarise" in text and "spin plateaus" in text
+    assert "[3/7] batch calibration" in text and "intervals" in text
+    assert "[4/7] streaming EKF" in text and "A/C" in text
+    assert "[5/7] recursive against batch" in text and "interval/parameter pairs" in text
     assert (tmp_path / "pass.mcap").is_file() and (tmp_path / "batch" / "report.txt").is_file()
     assert (tmp_path / "compare" / "report.md").is_file()
-    assert "[6/6] diagnose" in text
+    assert "[6/7] diagnose" in text
+    assert "[7/7] campaign" in text and "inside its 95 % bounds on" in text
+    assert (tmp_path / "campaign" / "report.md").is_file() and (tmp_path / "campaign" / "spec.toml").is_file()

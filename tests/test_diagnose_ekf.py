@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import streamest
-from streamest.diagnosis import ekf_path, grid
+from streamest.diagnosis import ekf_path
 from streamest.diagnosis.model_file import declared, write_model
 
 
@@ -64,20 +64,24 @@ def test_tilted_axis_found_on_the_ekf_path(tmp_path):
 
 
 @pytest.mark.slow
-def test_ci_grid_detects_and_keeps_false_alarms_low():
-    # The CI-sized grid: two seeds of the clean pass and of a realistic 2 mrad tilt of Y1 (above
-    # this pass's detection limit of ~1.3 mrad). benchmarks/bench_diagnose.py runs the full grid.
-    tasks = [grid.Task(c, grid.CASES[c], s) for s in (1, 2) for c in ("clean", "tilt_Y1")]
-    results = grid.run_grid(tasks, workers=2)
-    rates = grid.rates(results)
-    assert rates["clean"]["anything_added"] == 0, [r["found"] for r in results if r["case"] == "clean"]
-    assert rates["tilt_Y1"]["found.accel_misalignment"] == 1.0, [r["found"] for r in results]
-    assert rates["tilt_Y1"]["within_3_sigma.accel_misalignment"] == 1.0
-    assert rates["tilt_Y1"]["false_additions"] == 0
-    assert rates["tilt_Y1"]["worst_rms_after_over_clean"] < 1.1
-    for r in results:  # the detection limits the report gives are finite and per sensor
-        lim = r["detection_limit"]["accel_misalignment"]
-        assert len(lim) == 6 and all(np.isfinite(v) and v > 0 for v in lim.values())
+def test_ci_grid_detects_and_keeps_false_alarms_low(tmp_path):
+    # The CI-sized grid, as a campaign: two seeds of the clean pass and of a realistic 2 mrad tilt
+    # of Y1 (above this pass's detection limit of ~1.3 mrad). benchmarks/campaign_diagnose.toml
+    # is the full grid.
+    spec = tmp_path / "grid.toml"
+    spec.write_text('[campaign]\nrun = "diagnose"\nscenarios = ["pass"]\nseeds = [1, 2]\n'
+                    '[cases]\nclean = []\ntilt_Y1 = ["accel_misalignment:Y1=2e-3"]\n')
+    r = streamest.campaign(spec, tmp_path / "out", workers=2)
+    assert r["tasks"]["failed"] == 0, r["aggregate"]["failed"]
+    rates = r["aggregate"]["groups"]
+    assert rates["pass clean"]["anything_added"] == 0, rates
+    assert rates["pass tilt_Y1"]["found.accel_misalignment"] == 1.0, rates
+    assert rates["pass tilt_Y1"]["within_3_sigma.accel_misalignment"] == 1.0
+    assert rates["pass tilt_Y1"]["false_additions"] == 0
+    assert rates["pass tilt_Y1"]["worst_rms_after_over_clean"] < 1.1
+    # the detection limits the report gives are finite and per sensor
+    lim = rates["pass clean"]["detection_limit"]["accel_misalignment"]
+    assert len(lim) == 6 and all(np.isfinite(v) and v > 0 for v in lim.values())
 
 
 @pytest.mark.slow

@@ -13,56 +13,56 @@ import numpy as np
 
 from ..config.builtin import builtin_path
 from ..config.tables import Table
-from ..ekf.output import OBSERVED_FRACTION
+from ..ekf.output import OBSERVED_FRACTION, truth_check
 from ..ekf.replay import replay
-from ..model.inertia import principal_axes
 from ..telemetry.mcap_io import Recording
 
 CHECKED = ("rate_rad_s", "cm_m", "accel_bias_m_s2", "accel_scale", "inertia_ratios", "gyro_bias_rad_s")
 EXTRA = ("torque_N_m",)  # not a calibration state; its NEES is printed on its own line
 
 
-def nees(path: Path, model: str | None = None, checked: tuple[str, ...] = CHECKED
-         ) -> tuple[float, int, np.ndarray, float, int, float]:
-    """NEES of the checked states at the end of the recording, their count, the mean NIS per
-    sensor, the NEES and count over the checked states the filter reports as observed, and the
-    NEES of the EXTRA states (3 dof)."""
-    run = replay(path, model)
-    rec = Recording(path)
-    md = rec.metadata("streamest.simulation")
-    tr = rec.read_truth(start_s=run.t_last - 2)
+def nees_of(run, rec: Recording, checked: tuple[str, ...] = CHECKED) -> dict:
+    """NEES of a finished replay against the truth its recording carries: over the checked states
+    (nees, dof), over those the filter reports as observed (observed_nees, observed_dof), and of
+    the EXTRA states (extra_nees, extra_dof). The errors are output.truth_check's."""
+    tc = truth_check(run, rec)
     L = run.model.layout
-    names = run.body.accel_names
-    kin, st = tr["/truth/kinematics"], tr["/truth/state"]
-    p = principal_axes(np.array(md["inertia_kg_m2"]))
-    truth = {"rate_rad_s": kin.rate_rad_s[np.searchsorted(kin.t_s, run.t_last).clip(0, len(kin) - 1)],
-             "cm_m": st.cm_m[-1],
-             "torque_N_m": st.torque_N_m[-1],
-             "accel_bias_m_s2": np.array([md["accel_errors"][n]["bias"] for n in names]),
-             "accel_scale": np.array([md["accel_errors"][n]["scale"] for n in names]),
-             "inertia_ratios": p.moments_kg_m2[:2] / run.body.preflight_major_moment_kg_m2,
-             "gyro_bias_rad_s": np.array(md["gyro_bias_rad_s"])}
+
     def block(names):
-        i = np.concatenate([np.arange(L.n)[L.slices[k]] for k in names if L.has(k)])
-        return i, np.concatenate([run.x[L.slices[k]] - truth[k] for k in names if L.has(k)])
+        names = [k for k in names if k in tc and L.has(k)]
+        if not names:
+            return np.zeros(0, int), np.zeros(0)
+        return (np.concatenate([np.arange(L.n)[L.slices[k]] for k in names]),
+                np.concatenate([np.asarray(tc[k]["error"]) for k in names]))
+
+    def value(i, e):
+        return float(e @ np.linalg.solve(run.P[np.ix_(i, i)], e)) if len(e) else float("nan")
 
     ie, ee = block(EXTRA)
-    extra = float(ee @ np.linalg.solve(run.P[np.ix_(ie, ie)], ee))
     idx, e = block(checked)
-    P = run.P[np.ix_(idx, idx)]
     # The simulated errors are the world's fixed values, not draws from the filter's prior, so in
     # the directions the prior still holds (reported "not yet observed") the error is not a chi2
     # variate; the observed states are where consistency is testable.
-    obs = np.sqrt(np.diag(P)) < OBSERVED_FRACTION * L.initial_sigma[idx]
-    Po = P[np.ix_(obs, obs)]
-    return (float(e @ np.linalg.solve(P, e)), len(e), run.stats[2] / np.maximum(run.stats[0], 1),
-            float(e[obs] @ np.linalg.solve(Po, e[obs])), int(obs.sum()), extra)
+    obs = np.sqrt(np.diag(run.P)[idx]) < OBSERVED_FRACTION * L.initial_sigma[idx]
+    return {"nees": value(idx, e), "dof": len(e), "observed_nees": value(idx[obs], e[obs]),
+            "observed_dof": int(obs.sum()), "extra_nees": value(ie, ee), "extra_dof": len(ee)}
+
+
+def nees(path: Path, model: str | None = None, checked: tuple[str, ...] = CHECKED
+         ) -> tuple[float, int, np.ndarray, float, int, float]:
+    """Replay, then: NEES of the checked states at the end of the recording, their count, the mean
+    NIS per sensor, the NEES and count over the checked states the filter reports as observed,
+    and the NEES of the EXTRA states (3 dof)."""
+    run = replay(path, model)
+    r = nees_of(run, Recording(path), checked)
+    return (r["nees"], r["dof"], run.stats[2] / np.maximum(run.stats[0], 1), r["observed_nees"], r["observed_dof"],
+            r["extra_nees"])
 
 
 # drawn_world: each seed's world draws the calibration errors from the filter's prior (the
 # textbook NEES test: then the prior-held directions are chi2 as well). Sigmas: config/filter.toml.
 DRAWN = {"bias_m_s2": "accel_bias_m_s2", "scale": "accel_scale", "temperature_m_s2_per_degC": "accel_terms",
-         "box_temperature_m_s2_per_degC": "accel_terms", "dip_shift_m_s2_per_V": "accel_terms"}
+         "box_temperature_m_s2_per_degC": "accel_terms", "dip_shift_m_s2_per_V": "bus_voltage_dip"}
 
 
 def drawn_world(seed: int, folder: Path) -> Path:

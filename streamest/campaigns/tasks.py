@@ -1,0 +1,120 @@
+"""One campaign task, run where the engine puts it: simulate (or read) a pass, run the estimator
+the spec names, score against the truth where the recording carries it. Returns a small
+JSON-able dict; the pass itself stays in the task's temporary folder (or where it was)."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+from ..model import effects as fx
+from .spec import Task
+
+
+def _recording(task: Task, tmp: Path) -> Path:
+    """The task's pass: its recording, or a fresh simulation in tmp."""
+    if task.recording:
+        p = Path(task.recording)
+        if not p.is_file():
+            raise FileNotFoundError(f"{p}: recording not found")
+        return p
+    from .. import api
+    from ..report.consistency import drawn_world
+
+    world = drawn_world(task.seed, tmp) if task.draw_truth else None
+    path = tmp / f"{task.case}_{task.seed}.mcap"
+    api.simulate(task.scenario, path, seed=task.seed, effects=list(task.effects), hours=task.hours, world=world)
+    return path
+
+
+def _replay(task: Task, path: Path) -> dict:
+    from ..ekf.output import summary
+    from ..ekf.replay import replay
+    from ..report.consistency import nees_of
+    from ..telemetry.mcap_io import Recording
+
+    run = replay(path, task.model)
+    rec = Recording(path)
+    s = summary(run, rec)
+    out = {"frames": s["frames"], "nis": s["nis"], "accepted": s["accepted"], "rejected": s["rejected"]}
+    if rec.has_truth:
+        L = run.model.layout
+        out["truth_check"] = {k: {**v, "names": list(L.names[L.slices[k]]) if L.has(k) else
+                                  [f"{k}.{n}" for n in run.body.accel_names]}
+                              for k, v in s["truth_check"].items()}
+        out["nees"] = nees_of(run, rec)
+    return out
+
+
+def _batch(task: Task, path: Path) -> dict:
+    from .. import api
+
+    r = api.batch(path, model=task.model)
+    acc = {n: {k: v for k, v in a.items() if k in ("std_before_m_s2", "std_after_m_s2")}
+           for n, a in r.get("accelerometers", {}).items()}
+    return {"intervals": len(r.get("intervals", [])), "accelerometers": acc}
+
+
+def _true_effects(task: Task, path: Path) -> tuple[str, ...] | None:
+    """The undeclared effects to score against: the task's, or a simulated recording's own (None: no truth)."""
+    if not task.recording:
+        return task.effects
+    from ..telemetry.mcap_io import Recording
+
+    md = Recording(path).metadata("streamest.simulation")
+    if not md:
+        return None
+    return tuple(f"{n}:{d['sensor']}={d['value']}" if fx.get(n).per_sensor else f"{n}={d['value']}"
+                 for n, d in md.get("effects", {}).items() if d.get("target") in ("accel", "gyro"))
+
+
+def _diagnose(task: Task, path: Path, tmp: Path) -> dict:
+    from .. import api
+    from ..diagnosis.scoring import score
+
+    r = api.diagnose(path, tmp / "diagnose", model=task.model)
+    out = {"found": [{"path": f["path"], "effect": f["effect"], "sensors": f["sensors"]} for f in r["found"]],
+           "before": r["before"], "after": r["after"],
+           "detection_limit": r.get("ekf_path", {}).get("detection_limit", {})}
+    effects = _true_effects(task, path)
+    if effects is not None:  # scoring only: the estimators never saw it
+        out["score"] = score(r, effects)
+        out["true_effects"] = list(effects)
+    return out
+
+
+def run_task(task: Task, workdir: str | None = None) -> dict:
+    """Run one task; never raises: a failure comes back as {"error", "traceback"}."""
+    t0 = time.perf_counter()
+    try:
+        with tempfile.TemporaryDirectory(dir=workdir, prefix="streamest-task-") as tmp:
+            tmp = Path(tmp)
+            path = _recording(task, tmp)
+            if task.run == "replay":
+                out = _replay(task, path)
+            elif task.run == "batch":
+                out = _batch(task, path)
+            else:
+                out = _diagnose(task, path, tmp)
+    except Exception as exc:  # a failed task is reported, it does not stop the campaign
+        return {"key": task.key, "label": task.label, "error": f"{type(exc).__name__}: {exc}",
+                "traceback": traceback.format_exc(), "seconds": time.perf_counter() - t0}
+    out.update(key=task.key, label=task.label, seconds=time.perf_counter() - t0)
+    return _plain(out)
+
+
+def _plain(x):
+    """numpy scalars and arrays as Python numbers and lists, so a result is JSON as it stands."""
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
