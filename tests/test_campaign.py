@@ -1,5 +1,6 @@
-"""Campaigns: the spec and its keys, the local and Dask engines giving the same aggregate, a killed
-campaign resumed without recomputing, and a failed task reported without stopping the rest."""
+"""Campaigns: the spec and its keys, the local and Dask engines (its own cluster or one joined by
+address) giving the same aggregate, a killed campaign resumed without recomputing, and a failed
+task reported without stopping the rest."""
 
 from __future__ import annotations
 
@@ -77,7 +78,7 @@ def test_bad_spec_names_file_and_key(tmp_path, text, match):
 
 
 @pytest.mark.slow
-def test_local_and_dask_give_the_same_aggregate(tmp_path):
+def test_local_dask_and_a_joined_cluster_give_the_same_aggregate(tmp_path):
     spec = _spec(tmp_path, TINY.format(seeds=2))
     a = streamest.campaign(spec, tmp_path / "local", engine="local", workers=2)
     b = streamest.campaign(spec, tmp_path / "dask", engine="dask", workers=2)
@@ -88,6 +89,12 @@ def test_local_and_dask_give_the_same_aggregate(tmp_path):
     assert g["errors"]["rate_rad_s[x]"]["z_std"] > 0  # two seeds, two different noise draws
     assert (tmp_path / "local" / "report.md").read_text().count("NEES") >= 1
     assert all(Path(f).is_file() for f in a["outputs"]["figures"])
+    # Joining a running cluster by its address (as --address does): the same aggregate again.
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        c = streamest.campaign(spec, tmp_path / "joined", engine="dask", address=cluster.scheduler_address)
+    assert c["tasks"]["computed"] == 2 and c["aggregate"]["groups"] == a["aggregate"]["groups"]
 
 
 @pytest.mark.slow

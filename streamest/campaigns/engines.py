@@ -18,13 +18,22 @@ def local(tasks: list[Task], workers: int, workdir: str | None = None) -> Iterat
     if not tasks:
         return
     with ProcessPoolExecutor(max_workers=workers) as ex:
-        futures = [ex.submit(run_task, t, workdir) for t in tasks]
+        futures = {ex.submit(run_task, t, workdir): t for t in tasks}
         try:
             for f in as_completed(futures):
-                yield f.result()
+                yield _result(f, futures[f])
         finally:
             for f in futures:
                 f.cancel()
+
+
+def _result(future, task: Task) -> dict:
+    """The task's result; a worker that died (killed, out of memory) makes it a failure, not the campaign's end."""
+    try:
+        return future.result()
+    except Exception as exc:
+        return {"key": task.key, "label": task.label, "error": f"the worker running it failed: {type(exc).__name__}: {exc}",
+                "traceback": "", "seconds": 0.0}
 
 
 def dask(tasks: list[Task], workers: int, address: str | None = None, workdir: str | None = None) -> Iterator[dict]:
@@ -45,9 +54,9 @@ def dask(tasks: list[Task], workers: int, address: str | None = None, workdir: s
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(cluster)
     try:
-        futures = [client.submit(run_task, t, workdir, key=f"streamest-task-{t.key}", pure=False) for t in tasks]
-        for f in dask_completed(futures):
-            yield f.result()
+        futures = {client.submit(run_task, t, workdir, key=f"streamest-task-{t.key}", pure=False): t for t in tasks}
+        for f in dask_completed(list(futures)):
+            yield _result(f, futures[f])
     finally:
         client.close()
         if cluster is not None:
