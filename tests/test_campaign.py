@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -102,14 +101,15 @@ def test_killed_campaign_resumes_without_recomputing(tmp_path):
     spec = _spec(tmp_path, TINY.format(seeds=4))
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "streamest.cli", "campaign", str(spec), "-o", str(out),
-                             "--workers", "1", "--quiet"], cwd=ROOT, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    results = out / "results"
-    deadline = time.time() + 240
-    while time.time() < deadline and not (results.is_dir() and any(results.glob("*.json"))):
-        time.sleep(0.2)
+                             "--workers", "1"], cwd=ROOT, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # Off a terminal the progress is a line per finished task: kill right after the first one.
+    for line in proc.stderr:
+        if " 1 done," in line:
+            break
     os.killpg(proc.pid, signal.SIGKILL)  # the campaign and its worker, mid-run
     proc.wait()
+    results = out / "results"
     before = {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in results.glob("*.json")}
     assert 1 <= len(before) < 4, "the kill came too late to test a resume"
     r = streamest.campaign(spec, out, workers=1)
