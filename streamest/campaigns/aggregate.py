@@ -91,8 +91,10 @@ def _diagnose_groups(c: Campaign, results: dict[str, dict]) -> dict:
     out = rates(rows) if rows else {}
     for case in out:
         lims = [r["detection_limit"] for t, r in ok if _group(t) == case and r.get("detection_limit")]
+        # null: a coefficient the pass leaves undetermined (no limit at all)
         out[case]["detection_limit"] = {
-            e: {s: float(np.median([d[e][s] for d in lims if e in d and s in d[e]])) for s in lims[0][e]}
+            e: {s: float(np.median([d[e][s] if d[e][s] is not None else np.inf for d in lims if e in d and s in d[e]]))
+                for s in lims[0][e]}
             for e in (lims[0] if lims else {})}
     return out
 

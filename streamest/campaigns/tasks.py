@@ -1,6 +1,7 @@
 """One campaign task, run where the engine puts it: simulate (or read) a pass, run the estimator
-the spec names, score against the truth where the recording carries it. Returns a small
-JSON-able dict; the pass itself stays in the task's temporary folder (or where it was)."""
+the spec names, score against the truth where the recording carries it. Returns a small strict
+JSON dict (NaN and infinities as null); the pass itself stays in the task's temporary folder (or
+where it was)."""
 
 from __future__ import annotations
 
@@ -9,9 +10,8 @@ import time
 import traceback
 from pathlib import Path
 
-import numpy as np
-
 from ..model import effects as fx
+from ..report.batch_report import json_safe
 from .spec import Task
 
 
@@ -104,17 +104,5 @@ def run_task(task: Task, workdir: str | None = None) -> dict:
         return {"key": task.key, "label": task.label, "error": f"{type(exc).__name__}: {exc}",
                 "traceback": traceback.format_exc(), "seconds": time.perf_counter() - t0}
     out.update(key=task.key, label=task.label, seconds=time.perf_counter() - t0)
-    return _plain(out)
+    return json_safe(out)
 
-
-def _plain(x):
-    """numpy scalars and arrays as Python numbers and lists, so a result is JSON as it stands."""
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _plain(x.tolist())
-    if isinstance(x, np.generic):
-        return x.item()
-    return x

@@ -231,11 +231,13 @@ def figures(r: dict, out: Path) -> list[Path]:
 
 
 def json_safe(x):
-    """The results with NaN and infinities as null (strict JSON), numpy scalars as Python numbers."""
+    """The results with NaN and infinities as null (strict JSON), numpy scalars and arrays as Python numbers and lists."""
     if isinstance(x, dict):
         return {k: json_safe(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
         return [json_safe(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return json_safe(x.tolist())
     if isinstance(x, (np.floating, float)):
         return float(x) if np.isfinite(x) else None
     if isinstance(x, np.integer):
