@@ -168,22 +168,93 @@ def campaign(spec: str | Path, output_dir: str | Path, *, engine: str = "local",
     return _campaign(spec, output_dir, engine, workers, address, progress)
 
 
+def play(recording: str | Path, link: str = "udpout:127.0.0.1:14550", *, speed: float = 1.0,
+         impair: str | dict | None = None, signing_key: str | Path | bytes | None = None, seed: int = 0,
+         start_s: float | None = None, end_s: float | None = None,
+         progress: Callable[[float], None] | None = None, stop: Callable[[], bool] | None = None) -> dict:
+    """Send a recording's telemetry over a MAVLink link at `speed` x real time, optionally impaired.
+
+    impair: "loss=0.05,dup=0.01,reorder=0.02,delay=0.1,corrupt=0.01,truncate=0.01" (fractions of
+    packets; delay in s of sample time; unsigned/forged need a signing key). Returns what was sent.
+    """
+    from .telemetry.mavlink.play import play as _play
+
+    key = _signing_key(signing_key)
+    return _play(recording, link, speed=speed, impair=impair, signing_key=key, seed=seed, start_s=start_s,
+                 end_s=end_s, progress=progress, stop=stop).to_dict()
+
+
+def _signing_key(key: str | Path | bytes | None) -> bytes | None:
+    from .telemetry.mavlink.link import load_signing_key
+
+    if key is None or isinstance(key, bytes):
+        return key
+    return load_signing_key(key)
+
+
+def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = None, *,
+            body: str | Path | None = None, model: str | Path | None = None, config: str | Path | None = None,
+            signing_key: str | Path | bytes | None = None, exit_after_idle_s: float | None = None,
+            web_port: int | None = None, foxglove_port: int | None = None, view: Callable[[dict], None] | None = None,
+            stop: Callable[[], bool] | None = None, ready: Callable[[dict], None] | None = None) -> dict:
+    """Consume a live MAVLink link, run the EKF causally, record to `output` (MCAP) and serve the views.
+
+    Returns the same summary as `replay()` (without truth) plus link.* statistics (received,
+    bad_crc, bad_signature, truncated, unknown, duplicates, reordered, late, lost, gaps, latency) and
+    the alarm log. web_port / foxglove_port serve the live page / Foxglove WebSocket on 127.0.0.1
+    (0 picks a free port); `ready` is called once with the addresses being served; `view` is called
+    with a snapshot about twice a second.
+    """
+    from .ekf.layout import load_model
+    from .live.session import Monitor, RecordingSink, run_loop
+    from .live.settings import load_settings
+    from .live.views import SnapshotSink
+    from .report.batch_report import json_safe
+
+    b = load_body(body)
+    settings = load_settings(config)
+    sinks: list = []
+    if output is not None:
+        sinks.append(RecordingSink(output))
+    served: dict = {}
+    if web_port is not None:
+        from .live.web import WebSink
+
+        sinks.append(WebSink(web_port))
+        served["web"] = sinks[-1].url
+    if foxglove_port is not None:
+        from .live.foxglove_sink import FoxgloveSink
+
+        sinks.append(FoxgloveSink(foxglove_port))
+        served["foxglove"] = sinks[-1].url
+    if view is not None:
+        sinks.append(SnapshotSink(view, settings.view_interval_s))
+    mon = Monitor(link, b, load_model(b, model), settings, signing_key=_signing_key(signing_key), sinks=sinks)
+    if ready is not None:
+        ready(served)
+    res = run_loop(mon, exit_after_idle_s=exit_after_idle_s, stop=stop)
+    if output is not None:
+        res["output"] = str(output)
+    return json_safe(res)
+
+
 def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, seed: int | None = None,
          progress: Callable[[float], None] | None = None, echo: Callable[[str], None] | None = print) -> dict:
     """The main job on the built-in default: simulate a pass, summarise it, batch-calibrate it, run the
     EKF and smoother over it, compare recursive against batch, diagnose the same pass with
-    effects no estimator declares, and run a small campaign (the EKF's consistency over seeds).
+    effects no estimator declares, run a small campaign (the EKF's consistency over seeds), and
+    play part of the pass over a loopback MAVLink link into the live monitor.
     """
     out = Path(output_dir) if output_dir is not None else Path(tempfile.mkdtemp(prefix="streamest-demo-"))
     out.mkdir(parents=True, exist_ok=True)
     say = echo or (lambda _s: None)
     path = out / f"{DEMO_SCENARIO}.mcap"
-    say(f"[1/7] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
+    say(f"[1/8] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
     sim = simulate(DEMO_SCENARIO, path, hours=hours, seed=seed, progress=progress)
     s = sim.summary()
     say(f"      {s['frames']} frames in {s['wall_s']:.1f} s wall ({s['realtime_factor']:.0f}x real time), "
         f"{s['firings']} thruster firings")
-    say("[2/7] summarise the recording (telemetry only, no truth)")
+    say("[2/8] summarise the recording (telemetry only, no truth)")
     inf = info(path)
     summ = summarise_recording(path)
     say(format_info(inf))
@@ -253,20 +324,48 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
                 f"{kres['workers']} workers")
         return kres
 
-    say(f"[3/7] batch calibration (the paper's interval method) -> {out / 'batch'}")
+    live_start = min(1000.0, 0.25 * hours * 3600)
+    live_window = (live_start, min(live_start + 600.0, hours * 3600))
+
+    def live_step() -> dict:
+        import numpy as np
+
+        from .ekf.output import summary as ekf_summary
+        from .ekf.replay import replay as ekf_replay
+        from .live.loopback import loopback
+
+        ref = ekf_summary(ekf_replay(path, window_s=live_window))
+        a, b = live_window
+        clean, _ = loopback(path, [{"start_s": a, "end_s": b}], {"output": out / "live.mcap"})
+        diff = max(abs(x - y) for x, y in zip(_flat_final(clean["final"]), _flat_final(ref["final"])))
+        say(f"      loss-free: {clean['frames']} frames, estimates equal replay's within {diff:.1e}; processing latency p50 "
+            f"{clean['link']['latency'].get('p50_ms', float('nan')):.1f} ms, p99 {clean['link']['latency'].get('p99_ms', float('nan')):.1f} ms")
+        bad, (sent,) = loopback(path, [{"start_s": a, "end_s": b, "impair": DEMO_IMPAIR, "seed": 1}])
+        lk = bad["link"]
+        z = np.abs(np.array(_flat_final(bad["final"])) - _flat_final(ref["final"])) / np.maximum(_flat_final(ref["final"], "sigma"), 1e-300)
+        say(f"      impaired ({DEMO_IMPAIR}): {sent['packets']} packets sent; lost {lk['lost']}, duplicates {lk['duplicates']}, "
+            f"reordered {lk['reordered']}, bad CRC {lk['bad_crc']}, truncated {lk['truncated']}; final estimates within "
+            f"{z.max():.2f} sigma of the loss-free ones")
+        return {"clean": clean, "impaired": bad, "max_abs_diff_clean": diff, "max_z_impaired": float(z.max())}
+
+    say(f"[3/8] batch calibration (the paper's interval method) -> {out / 'batch'}")
     bres = _demo_step("batch", say, batch_step)
-    say(f"[4/7] streaming EKF and RTS smoother -> {out / 'estimates.mcap'}")
+    say(f"[4/8] streaming EKF and RTS smoother -> {out / 'estimates.mcap'}")
     eres = _demo_step("replay", say, replay_step)
-    say(f"[5/7] recursive against batch, interval by interval -> {out / 'compare' / 'report.md'}")
+    say(f"[5/8] recursive against batch, interval by interval -> {out / 'compare' / 'report.md'}")
     cres = _demo_step("compare", say, compare_step)
-    say(f"[6/7] diagnose: the same pass with effects no estimator declares ({', '.join(DEMO_EFFECTS)}) "
+    say(f"[6/8] diagnose: the same pass with effects no estimator declares ({', '.join(DEMO_EFFECTS)}) "
         f"-> {out / 'diagnose'}")
     dres = _demo_step("diagnose", say, diagnose_step)
-    say(f"[7/7] campaign: the EKF's consistency over {DEMO_CAMPAIGN_SEEDS} seeds of a short steady pass "
+    say(f"[7/8] campaign: the EKF's consistency over {DEMO_CAMPAIGN_SEEDS} seeds of a short steady pass "
         f"({spec}; rerun it with streamest campaign) -> {out / 'campaign' / 'report.md'}")
     kres = _demo_step("campaign", say, campaign_step)
+    say(f"[8/8] live: {live_window[1] - live_window[0]:.0f} s of the pass played over loopback UDP (MAVLink 2) at 100x into "
+        f"the monitor, loss-free and impaired -> {out / 'live.mcap'} (watch one: streamest monitor --web 8000, "
+        f"then streamest play)")
+    lres = _demo_step("live", say, live_step)
     return {"simulation": s, "info": inf, "summary": summ, "batch": bres, "replay": eres, "compare": cres,
-            "diagnose": dres, "campaign": kres, "output_dir": str(out)}
+            "diagnose": dres, "campaign": kres, "live": lres, "output_dir": str(out)}
 
 
 def _demo_step(label: str, say: Callable[[str], None], step: Callable[[], dict]) -> dict:
@@ -277,6 +376,21 @@ def _demo_step(label: str, say: Callable[[str], None], step: Callable[[], dict])
     except (ValueError, FloatingPointError) as exc:
         say(f"      {label}: {exc}")
         return {"error": str(exc)}
+
+
+DEMO_IMPAIR = "loss=0.05,dup=0.01,reorder=0.02,corrupt=0.01,truncate=0.005"
+
+
+def _flat_final(final: dict, key: str = "value") -> list[float]:
+    """The final estimates (or sigmas) of a summary as one flat list, in its order."""
+    out: list[float] = []
+    for block in final.values():
+        if key in block:
+            v = block[key]
+            out += list(v) if isinstance(v, list) else [v]
+        else:
+            out += [e[key] for e in block.values()]
+    return out
 
 
 DEMO_CAMPAIGN_SEEDS = 4
@@ -291,5 +405,5 @@ seeds = {seeds}
 """
 
 
-__all__ = ["simulate", "batch", "replay", "compare", "diagnose", "campaign", "info", "list_effects", "scenarios", "summarise_recording", "demo",
+__all__ = ["simulate", "batch", "replay", "compare", "diagnose", "campaign", "play", "monitor", "info", "list_effects", "scenarios", "summarise_recording", "demo",
            "open_recording", "Recording", "SimulationResult"]

@@ -248,6 +248,48 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     return 1 if t["failed"] else 0
 
 
+def cmd_play(args: argparse.Namespace) -> int:
+    """streamest play."""
+    res = api.play(args.file, args.link, speed=args.speed, impair=args.impair, signing_key=args.signing_key,
+                   seed=args.seed, start_s=args.start, end_s=args.end,
+                   progress=_progress(not (args.json or args.quiet), f"playing at {args.speed:g}x"))
+    if args.json:
+        _print_json(res)
+        return 0
+    imp = ", ".join(f"{k} {res[k]}" for k in ("lost", "duplicated", "reordered", "corrupted", "truncated", "unsigned",
+                                               "forged") if res[k])
+    print(f"{args.file}: {res['frames']} frames in {res['packets']} packets to {args.link} in {res['wall_s']:.1f} s"
+          + (f"; impaired: {imp}" if imp else ""))
+    return 0
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    """streamest monitor."""
+    from .live.views import terminal_view
+
+    view = None if args.json or args.quiet else terminal_view(sys.stdout, sys.stdout.isatty())
+
+    def ready(served: dict) -> None:
+        if not args.quiet:  # stderr: with --json too, so that scripts know when the link is open
+            print(f"listening on {args.link}" + "".join(f"; {k} at {v}" for k, v in served.items()), file=sys.stderr)
+
+    def flushed(served: dict) -> None:
+        ready(served)
+        sys.stderr.flush()
+
+    res = api.monitor(args.link, args.output, body=args.body, model=args.model, config=args.config,
+                      signing_key=args.signing_key, exit_after_idle_s=args.exit_after_idle,
+                      web_port=args.web, foxglove_port=args.foxglove, view=view, ready=flushed)
+    if args.json:
+        _print_json(res)
+        return 0
+    lk = res["link"]
+    print(f"{res.get('frames', 0)} frames filtered; link: received {lk['received']}, lost {lk['lost']}, duplicates "
+          f"{lk['duplicates']}, reordered {lk['reordered']}, bad crc {lk['bad_crc']}, bad signature {lk['bad_signature']}"
+          + (f"; estimates in {res['output']}" if args.output else ""))
+    return 0
+
+
 def cmd_regress(args: argparse.Namespace) -> int:
     """streamest regress."""
     from . import regression
@@ -343,6 +385,34 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--json", action="store_true", help="print the summary as JSON")
     ca.add_argument("--quiet", action="store_true", help="no progress bar")
     ca.set_defaults(func=cmd_campaign)
+
+    pl = sub.add_parser("play", help="play a recording over a MAVLink link like a downlink (optionally impaired)")
+    pl.add_argument("file", help="a recording, PASS.mcap (its truth is never sent)")
+    pl.add_argument("--link", default="udpout:127.0.0.1:14550", help="where to send (default %(default)s)")
+    pl.add_argument("--speed", type=float, default=1.0, help="x real time (default %(default)s)")
+    pl.add_argument("--impair", help="loss=0.05,dup=0.01,reorder=0.02,delay=0.1,corrupt=0.01,truncate=0.01"
+                                     "[,unsigned=..,forged=..] (fractions of packets; delay in s)")
+    pl.add_argument("--signing-key", help="sign with this MAVLink 2 key (32 bytes, 64 hex digits or a passphrase)")
+    pl.add_argument("--seed", type=int, default=0, help="seed of the impairments (default %(default)s)")
+    pl.add_argument("--start", type=float, help="start at this recording time, s")
+    pl.add_argument("--end", type=float, help="stop at this recording time, s")
+    pl.add_argument("--json", action="store_true", help="print what was sent as JSON")
+    pl.add_argument("--quiet", action="store_true", help="no progress bar")
+    pl.set_defaults(func=cmd_play)
+
+    mo = sub.add_parser("monitor", help="run the EKF on a live MAVLink link: terminal view, web page, Foxglove, MCAP")
+    mo.add_argument("--link", default="udpin:127.0.0.1:14550", help="where to listen (default %(default)s)")
+    mo.add_argument("-o", "--output", help="record telemetry and estimates to LIVE.mcap as they arrive")
+    mo.add_argument("--body", help="body TOML (default: the built-in config/sloshsat.toml)")
+    mo.add_argument("--model", help="EKF model file (default: the built-in config/filter.toml)")
+    mo.add_argument("--config", help="monitor settings TOML (default: the built-in config/monitor.toml)")
+    mo.add_argument("--signing-key", help="accept only packets signed with this MAVLink 2 key")
+    mo.add_argument("--web", type=int, metavar="PORT", help="serve the live page on http://127.0.0.1:PORT (0: any free port)")
+    mo.add_argument("--foxglove", type=int, metavar="PORT", help="serve Foxglove's WebSocket protocol on 127.0.0.1:PORT")
+    mo.add_argument("--exit-after-idle", type=float, metavar="S", help="end after S seconds without packets")
+    mo.add_argument("--json", action="store_true", help="print the final summary (replay's, plus link.*) as JSON")
+    mo.add_argument("--quiet", action="store_true", help="no terminal view")
+    mo.set_defaults(func=cmd_monitor)
 
     rg = sub.add_parser("regress", help="replay the recorded passes in replay/ and compare with their expected results")
     rg.add_argument("cases", nargs="*", help="case names (default: all)")

@@ -61,12 +61,14 @@ def test_truncated_info_warns(tmp_path, capsys, pass_recording):
 def test_demo_chain(tmp_path, capsys):
     assert main(["demo", "--hours", "0.5", "-o", str(tmp_path)]) == 0
     text = capsys.readouterr().out
-    assert "[1/7] simulate" in text and "[2/7] summarise" in text and "spin plateaus" in text
-    assert "[3/7] batch calibration" in text and "intervals" in text
-    assert "[4/7] streaming EKF" in text and "A/C" in text
-    assert "[5/7] recursive against batch" in text and "interval/parameter pairs" in text
+    assert "[1/8] simulate" in text and "[2/8] summarise" in text and "spin plateaus" in text
+    assert "[3/8] batch calibration" in text and "intervals" in text
+    assert "[4/8] streaming EKF" in text and "A/C" in text
+    assert "[5/8] recursive against batch" in text and "interval/parameter pairs" in text
     assert (tmp_path / "pass.mcap").is_file() and (tmp_path / "batch" / "report.txt").is_file()
     assert (tmp_path / "compare" / "report.md").is_file()
-    assert "[6/7] diagnose" in text
-    assert "[7/7] campaign" in text and "inside its 95 % bounds on" in text
+    assert "[6/8] diagnose" in text
+    assert "[7/8] campaign" in text and "inside its 95 % bounds on" in text
     assert (tmp_path / "campaign" / "report.md").is_file() and (tmp_path / "campaign" / "spec.toml").is_file()
+    assert "[8/8] live" in text and "estimates equal replay's within 0.0e+00" in text and "bad CRC" in text
+    assert (tmp_path / "live.mcap").is_file()

@@ -21,3 +21,17 @@ def test_readme_gives_the_ci_test_command():
     ci = (ROOT / ".ci" / "run").read_text()
     assert "python -m pytest" in readme and "python -m pytest" in ci
     assert "streamest demo" in readme
+
+
+def test_icd_lists_the_mavlink_dialect():
+    """Every message of mss.xml appears in the ICD's table with its ID."""
+    import xml.etree.ElementTree as ET
+
+    text = (ROOT / "docs" / "ICD.md").read_text()
+    table = text.split("<!-- mavlink:begin -->")[1].split("<!-- mavlink:end -->")[0]
+    xml = ET.parse(ROOT / "streamest" / "telemetry" / "mavlink" / "mss.xml")
+    msgs = xml.getroot().find("messages")
+    for m in msgs:
+        assert f"| {m.get('id')} | `{m.get('name')}` |" in table, m.get("name")
+        for f in m.findall("field"):
+            assert f"`{f.get('name')}`" in table, (m.get("name"), f.get("name"))

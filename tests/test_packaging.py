@@ -25,6 +25,9 @@ def test_wheel_carries_and_finds_the_builtin_config(tmp_path):
     modules = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "streamest").rglob("*.py") if "__pycache__" not in p.parts)
     missing = [m for m in modules if m not in names]
     assert not missing, f"not in the wheel (add the package to pyproject.toml): {missing}"
+    # ... and the data files the code opens: the MAVLink dialect's XML and the live page
+    for data in ("streamest/telemetry/mavlink/mss.xml", "streamest/live/page.html", "streamest/builtin_config/monitor.toml"):
+        assert data in names, data
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
     code = "from streamest.config.builtin import config_dir; print(config_dir())"

@@ -103,7 +103,7 @@ def _count(stats, k, ok, nis, y2):
 def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin, q_var, q_boost, boost, boost_gain,
              freeze,
              S, R, G, cm_prior, i_rate, i_tau, i_damp, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
-             Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, decim, out_t, out_x, out_sig, out_stats, stats,
+             Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, emit, out_t, out_x, out_sig, out_stats, stats,
              st_xp, st_Pp, st_xf, st_Pf, st_D, P_tilt, i_quad, i_tilt, i_gscale):
     """Filter the frames of a span; returns (frames done, samples written, t of the last frame).
 
@@ -121,7 +121,10 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
     accepted updates. The registry's state-dependent
     effects, where in the state: K2 at i_quad and the tilt toward P_tilt (M, 3) at i_tilt
     (models.accel_measurement_terms), the gyro scale at i_gscale (reading G Omega + k_a Omega_a).
-    Returns frames done = -1 - f when the state stops being finite at frame f.
+    An output sample (out_t, out_x, out_sig, out_stats) is written after each block where emit is
+    true (the caller marks them by absolute block number, so the output does not depend on how
+    the stream was cut into spans). Returns frames done = -1 - f when the state stops being
+    finite at frame f.
     """
     n = x.shape[0]
     N, M = accel.shape
@@ -204,7 +207,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
         if store:
             st_xf[f] = x
             st_Pf[f] = P
-        if decim > 0 and f % decim == 0 and written < out_t.shape[0]:
+        if emit[f] and written < out_t.shape[0]:
             out_t[written] = t_s[f]
             out_x[written] = x
             for i in range(n):

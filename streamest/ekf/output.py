@@ -23,31 +23,45 @@ def _blocks(run) -> list[tuple[str, slice, tuple[str, ...]]]:
     return [(b.name, L.slices[b.name], L.names[L.slices[b.name]]) for b in L.blocks]
 
 
+def trace_series(run, t_s: np.ndarray, X: np.ndarray, SG: np.ndarray, stats: np.ndarray,
+                 stats_before: np.ndarray | None = None, prefix: str = "/estimate") -> dict[str, Series]:
+    """Topic -> Series of estimate samples: one per state block, and the innovation statistics
+    per sensor between consecutive samples (from the cumulative counters `stats`, (N, 3, sensors);
+    stats_before: the counters at the sample before the first, zeros if None)."""
+    t_ns = np.round(np.asarray(t_s) * 1e9).astype(np.int64)
+    out = {f"{prefix}/{name}": Series("Estimate", {"t_ns": t_ns, "value": X[:, sl], "sigma": SG[:, sl]}, names)
+           for name, sl, names in _blocks(run)}
+    if len(stats):
+        sensors = tuple(run.body.accel_names) + tuple(run.body.gyro.names)
+        first = np.zeros((1,) + stats.shape[1:]) if stats_before is None else stats_before[None]
+        d = np.diff(np.concatenate([first, stats]), axis=0)
+        nis = d[:, 2] / np.maximum(d[:, 0], 1)
+        out[f"{prefix}/innovations"] = Series("Innovations", {"t_ns": t_ns, "nis": nis, "accepted": d[:, 0],
+                                                               "rejected": d[:, 1]}, sensors)
+    return out
+
+
+def write_metadata(body, model, w: RecordingWriter) -> None:
+    """The body and the filter model an estimate recording was made with."""
+    w.add_metadata("streamest.body", body.to_dict())
+    w.add_metadata("streamest.ekf", {"model": model.source, "names": list(model.layout.names)})
+
+
 def write_estimates(run, path: str | Path) -> Path:
     """The estimate recording: one topic per state block and one of innovation statistics."""
+    n = run.model.layout.n
     t = np.concatenate(run.trace_t) if run.trace_t else np.zeros(0)
-    X = np.concatenate(run.trace_x) if run.trace_x else np.zeros((0, run.model.layout.n))
-    SG = np.concatenate(run.trace_sig) if run.trace_sig else np.zeros((0, run.model.layout.n))
+    X = np.concatenate(run.trace_x) if run.trace_x else np.zeros((0, n))
+    SG = np.concatenate(run.trace_sig) if run.trace_sig else np.zeros((0, n))
     st = np.concatenate(run.trace_stats) if run.trace_stats else np.zeros((0, 3, 0))
-    t_ns = np.round(t * 1e9).astype(np.int64)
-    sensors = tuple(run.body.accel_names) + tuple(run.body.gyro.names)
     with RecordingWriter(path) as w:
-        w.add_metadata("streamest.body", run.body.to_dict())
-        w.add_metadata("streamest.ekf", {"model": run.model.source, "names": list(run.model.layout.names)})
-        for name, sl, names in _blocks(run):
-            s = Series("Estimate", {"t_ns": t_ns, "value": X[:, sl], "sigma": SG[:, sl]}, names)
-            w.write_messages(w.packets(f"/estimate/{name}", s, packet_ns=1))
+        write_metadata(run.body, run.model, w)
+        for topic, s in trace_series(run, t, X, SG, st).items():
+            w.write_messages(w.packets(topic, s, packet_ns=1))
         sm = getattr(run, "smoothed", None)
         if sm is not None and len(sm.t):
-            sm_ns = np.round(sm.t * 1e9).astype(np.int64)
-            for name, sl, names in _blocks(run):
-                s = Series("Estimate", {"t_ns": sm_ns, "value": sm.x[:, sl], "sigma": sm.sigma[:, sl]}, names)
-                w.write_messages(w.packets(f"/smoothed/{name}", s, packet_ns=1))
-        if len(st):
-            d = np.diff(np.concatenate([np.zeros((1,) + st.shape[1:]), st]), axis=0)
-            nis = d[:, 2] / np.maximum(d[:, 0], 1)
-            s = Series("Innovations", {"t_ns": t_ns, "nis": nis, "accepted": d[:, 0], "rejected": d[:, 1]}, sensors)
-            w.write_messages(w.packets("/estimate/innovations", s, packet_ns=1))
+            for topic, s in trace_series(run, sm.t, sm.x, sm.sigma, np.zeros((0, 3, 0)), prefix="/smoothed").items():
+                w.write_messages(w.packets(topic, s, packet_ns=1))
     return Path(path)
 
 

@@ -171,6 +171,14 @@ def _hold_from_ns(run: EkfRun, frames) -> float:
     i0 = j
     while i0 > 0 and blk[i0 - 1] == blk[j]:
         i0 -= 1
+    # A new pass takes its rate from its first second of gyro frames (restart): it waits until
+    # that second is whole, whatever the cut.
+    gap = RESTART_GAP_S * 1e9
+    starts = np.flatnonzero(np.diff(t) > gap) + 1
+    if not np.isnan(run.t_last) and t[0] - run.t_last * 1e9 > gap:
+        starts = np.r_[0, starts]
+    if len(starts) and starts[-1] < i0 < starts[-1] + int(run.body.sample_rate_hz):
+        i0 = int(starts[-1])
     return float(t[i0]) if i0 > 0 else -np.inf
 
 
@@ -334,6 +342,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
     p = principal_axes(body.preflight_inertia_kg_m2)
     prior_ratios = p.moments_kg_m2[:2] / body.preflight_major_moment_kg_m2
     decim = max(1, int(round(body.sample_rate_hz / nb)))  # about one output per second
+    emit = (blk[starts] % decim == 0).astype(np.uint8)  # by absolute block number: the same outputs however cut
     if run.stats.shape[1] == 0:
         run.stats = np.zeros((6, m + 3))
     i_lin = L.index(f"accel_term.{terms[0]}") if terms else -1
@@ -354,7 +363,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
             continue
         sl = slice(i0, i1)
         n_blk = i1 - i0
-        n_out = n_blk // decim + 2
+        n_out = int(emit[sl].sum()) + 1
         out_t, out_x, out_sig = np.zeros(n_out), np.zeros((n_out, L.n)), np.zeros((n_out, L.n))
         out_stats = np.zeros((n_out, 3, m + 3))
         nst = n_blk if run.store is not None else 0
@@ -368,7 +377,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
             L.index("cm_m"), L.index("accel_bias_m_s2"),
             L.index("accel_scale"), L.index("inertia_ratios"), L.index("inertia_axes_rad"), L.index("gyro_bias_rad_s"),
             p.axes, body.preflight_major_moment_kg_m2, prior_ratios, r_accel, body.gyro.noise_rad_s ** 2 / nb,
-            model.gate_chi2, run.t_last, decim, out_t, out_x, out_sig, out_stats, run.stats, *st,
+            model.gate_chi2, run.t_last, emit[sl], out_t, out_x, out_sig, out_stats, run.stats, *st,
             fx.tilt_directions(body.stack("direction")), L.term_index("reading_squared"),
             L.term_index("cross_axis_force"), L.term_index("rate"))
         if done < 0:
@@ -380,7 +389,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
         run.trace_stats.append(out_stats[:written])
         if run.store is not None:
             run.store.append({"t": t[sl], "xp": st[0], "Pp": st[1], "xf": st[2], "Pf": st[3], "D": st[4],
-                              "reset": reset, "out": np.arange(0, n_blk, decim)[:written],
+                              "reset": reset, "out": np.flatnonzero(emit[sl])[:written],
                               "consider": (boost[sl] > 0) | (freeze[sl] > 0)})
         reset = None
     run.frames += len(f)

@@ -1,0 +1,269 @@
+"""The live monitor: link -> parser -> reorder buffer -> causal EKF -> sinks (recording, views).
+
+One loop on one thread: wait for bytes, parse them, put records in order, pass what is due to the
+EKF (ekf.replay.run_span: its result does not depend on how the stream is cut, so a loss-free
+link gives `streamest replay`'s numbers), then publish the new estimates to the sinks: the live
+recording, the terminal view, the web page and the Foxglove server.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..config.body import Body
+from ..ekf import replay as ekf
+from ..ekf.layout import FilterModel
+from ..ekf.output import OBSERVED_FRACTION, summary, trace_series
+from ..telemetry.frames import Telemetry
+from ..telemetry.mavlink import codec
+from ..telemetry.mavlink.link import Link, parse, parser
+from .alarms import Alarms
+from .reorder import ReorderBuffer
+from .settings import MonitorSettings
+
+INIT_FRAMES = 30  # the EKF's prior rate is the mean of the first second's gyro frames, as in replay
+
+
+@dataclass
+class Latency:
+    """Packet received -> estimate published, s (wall), one sample per estimate published."""
+
+    samples: list = field(default_factory=list)
+
+    def percentiles(self) -> dict:
+        """p50, p99, max and count, ms."""
+        if not self.samples:
+            return {"count": 0}
+        a = np.asarray(self.samples) * 1e3
+        return {"count": int(len(a)), "p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
+                "max_ms": float(a.max())}
+
+
+class Monitor:
+    """Consumes a live link and runs the EKF causally; sinks get telemetry, estimates and status."""
+
+    def __init__(self, link: str, body: Body, model: FilterModel, settings: MonitorSettings, *,
+                 signing_key: bytes | None = None, sinks: list | None = None) -> None:
+        self.address = link
+        self.link = Link(link)
+        self.body, self.model, self.settings = body, model, settings
+        self.mav = parser(src_system=255, src_component=190, key=signing_key)
+        self.reorder = ReorderBuffer(tuple(body.accel_names), settings.reorder_window_s, settings.gap_s,
+                                     rate_hz=body.sample_rate_hz)
+        self.counts = self.reorder.counts
+        self.alarms = Alarms(settings)
+        self.sinks = list(sinks or [])
+        self.run: ekf.EkfRun | None = None
+        self._waiting: list[Telemetry] = []  # telemetry before the EKF has its first second
+        self._stats_before: np.ndarray | None = None
+        self.history: deque = deque(maxlen=settings.history_samples)  # (t_s, x, sigma) published
+        self.window: dict = {}  # per-sensor windowed NIS and counts
+        self.latency = Latency()
+        self.notes: deque = deque(maxlen=50)  # refused-packet descriptions, newest last
+        self.source: tuple | None = None  # (body_sha, accel_names) the sender announced
+        self.started = time.monotonic()
+        self.last_packet: float | None = None
+        self.link_down = False
+        self.t_sample_s = float("nan")
+        self.finished = False
+
+    # -- the loop ------------------------------------------------------------------------------
+    def step(self, timeout_s: float = 0.05) -> int:
+        """Wait up to timeout_s for packets and process them; returns the number of datagrams read."""
+        ready = self.link.wait(timeout_s)
+        t_rx = time.perf_counter()
+        datas = self.link.read() if ready else []
+        now = time.monotonic()
+        if datas:
+            dec = codec.Decoded()
+            truncated = 0
+            for d in datas:
+                msgs, left = parse(self.mav, d, self.link.datagrams)
+                truncated += left
+                codec.decode_messages(msgs, self.body.n_accel, dec)
+            c = self.counts
+            c.bytes = self.link.bytes_in
+            c.truncated += truncated
+            for k, v in dec.refused.items():
+                setattr(c, k, getattr(c, k) + v)
+            self.notes.extend(dec.notes)
+            c.received += len(dec.frames) + len(dec.housekeeping) + len(dec.events) + len(dec.sources)
+            if dec.sources:
+                self._check_source(dec.sources[-1])
+            self.reorder.push(dec.frames, dec.housekeeping, dec.events)
+            if dec.frames or dec.housekeeping or dec.events or dec.sources:
+                self.last_packet = now
+                self.link_down = False
+        silent = now - (self.last_packet if self.last_packet is not None else self.started)
+        if silent > self.settings.link_loss_s and not self.link_down and self.last_packet is not None:
+            self.link_down = True
+            self.counts.link_losses += 1
+        tel = self.reorder.release(flush=silent > self.settings.idle_flush_s)
+        if tel is not None:
+            self._feed(tel, t_rx)
+        self.alarms.link(self.t_sample_s, silent if self.last_packet is not None else 0.0, self.counts, self.reorder.gap_log)
+        for s in self.sinks:
+            s.tick(self)
+        return len(datas)
+
+    def _check_source(self, src: tuple) -> None:
+        sha, names, _ = src
+        self.source = (sha, names)
+        mine = codec.body_sha(self.body.to_dict())
+        ok = sha == mine and names == ",".join(self.body.accel_names)
+        self.alarms._set("body", not ok, f"the sender's body ({sha}, accelerometers {names}) is not the monitor's "
+                                         f"({mine}, {','.join(self.body.accel_names)}): give --body", self.t_sample_s)
+
+    def _feed(self, tel: Telemetry, t_rx: float) -> None:
+        if len(tel.frames):
+            self.t_sample_s = float(tel.frames.t_ns[-1]) * 1e-9
+            limit = np.array([a.counts_limit for a in self.body.accelerometers])
+            self.alarms.saturation(self.t_sample_s, (np.abs(tel.frames.accel_counts) >= limit).sum(axis=0),
+                                   tuple(self.body.accel_names))
+        for s in self.sinks:
+            s.telemetry(self, tel)
+        if self.run is None:
+            self._waiting.append(tel)
+            if sum(len(t.frames) for t in self._waiting) < INIT_FRAMES:
+                return
+            tel = Telemetry.concat(self._waiting, tuple(self.body.accel_names))
+            self._waiting = []
+            g = tel.frames.gyro_rad_s[:INIT_FRAMES].astype(float).mean(axis=0) @ np.linalg.pinv(self.body.gyro.axes).T
+            x0, P0 = ekf.initial_state(self.model, self.body, g)
+            self.run = ekf.EkfRun(self.model, self.body, x0, P0)
+            for s in self.sinks:
+                s.started(self)
+        ekf.run_span(self.run, tel)
+        self._publish(t_rx)
+
+    def _publish(self, t_rx: float | None) -> None:
+        run = self.run
+        if not run.trace_t:
+            return
+        t = np.concatenate(run.trace_t)
+        X, SG = np.concatenate(run.trace_x), np.concatenate(run.trace_sig)
+        st = np.concatenate(run.trace_stats)
+        run.trace_t.clear(), run.trace_x.clear(), run.trace_sig.clear(), run.trace_stats.clear()
+        if not len(t):
+            return
+        series = trace_series(run, t, X, SG, st, self._stats_before)
+        self._stats_before = st[-1]
+        for i in range(len(t)):
+            self.history.append((float(t[i]), X[i], SG[i]))
+        sensors = tuple(self.body.accel_names) + tuple(self.body.gyro.names)
+        self.window = self.alarms.estimator(float(t[-1]), run, sensors)
+        for s in self.sinks:
+            s.estimates(self, series)
+        if t_rx is not None:
+            self.latency.samples.append(time.perf_counter() - t_rx)
+
+    def finish(self) -> dict:
+        """End of the pass: release and filter everything held; the final summary with link statistics."""
+        if not self.finished:
+            tel = self.reorder.release(flush=True)
+            if tel is not None:
+                self._feed(tel, None)
+            if self.run is None and self._waiting:  # less than a second in all
+                tel = Telemetry.concat(self._waiting, tuple(self.body.accel_names))
+                self._waiting = []
+                if len(tel.frames):
+                    g = tel.frames.gyro_rad_s[:INIT_FRAMES].astype(float).mean(axis=0) @ np.linalg.pinv(self.body.gyro.axes).T
+                    self.run = ekf.EkfRun(self.model, self.body, *ekf.initial_state(self.model, self.body, g))
+                    ekf.run_span(self.run, tel)
+            if self.run is not None:
+                ekf.finish(self.run)
+                self._publish(None)
+            self.finished = True
+        out = summary(self.run) if self.run is not None else {"frames": 0}
+        out["link"] = {**self.counts.to_dict(), "address": self.address, "latency": self.latency.percentiles(),
+                       "gap_spans": [{"start_s": a, "end_s": b, "frames": n} for a, b, n in self.reorder.gap_log]}
+        out["alarms"] = [{"t_s": t, "what": w, "name": n, "text": x} for t, w, n, x in self.alarms.log]
+        return out
+
+    def close(self) -> None:
+        """Close the sinks and the link."""
+        for s in self.sinks:
+            try:
+                s.close(self)
+            except Exception:  # noqa: BLE001 - one failing sink must not keep the others open
+                pass
+        self.link.close()
+
+    # -- what the views show -------------------------------------------------------------------
+    def snapshot(self) -> dict:
+        """The current estimates (value, 1-sigma, observed), windowed innovations, link counts, alarms."""
+        est: dict = {}
+        if self.run is not None:
+            L = self.run.model.layout
+            sig = np.sqrt(np.maximum(np.diag(self.run.P), 0.0))
+            for b in L.blocks:
+                sl = L.slices[b.name]
+                est[b.name] = {"names": list(L.names[sl]), "value": self.run.x[sl].tolist(), "sigma": sig[sl].tolist(),
+                               "observed": (sig[sl] <= OBSERVED_FRACTION * L.initial_sigma[sl]).tolist()}
+        return {"t_s": self.t_sample_s, "frames": self.run.frames if self.run else 0, "estimates": est,
+                "innovations": self.window, "link": self.counts.to_dict(), "link_down": self.link_down,
+                "alarms": dict(self.alarms.active), "alarm_log": self.alarms.log[-20:],
+                "latency": self.latency.percentiles(), "notes": list(self.notes)[-5:]}
+
+
+class Sink:
+    """What a monitor output implements (all optional)."""
+
+    def started(self, mon: Monitor) -> None:
+        """The EKF has started (its layout is known)."""
+
+    def telemetry(self, mon: Monitor, tel: Telemetry) -> None:
+        """Telemetry passed on to the EKF."""
+
+    def estimates(self, mon: Monitor, series: dict) -> None:
+        """New estimate samples (topic -> Series)."""
+
+    def tick(self, mon: Monitor) -> None:
+        """Once per loop."""
+
+    def close(self, mon: Monitor) -> None:
+        """The end."""
+
+
+class RecordingSink(Sink):
+    """The live MCAP recording (telemetry and estimates)."""
+
+    def __init__(self, path: str | Path) -> None:
+        from .recorder import LiveRecorder
+
+        self.rec = LiveRecorder(path)
+
+    def telemetry(self, mon: Monitor, tel: Telemetry) -> None:
+        self.rec.metadata(mon.body, mon.model, mon.address)
+        self.rec.telemetry(tel)
+
+    def estimates(self, mon: Monitor, series: dict) -> None:
+        self.rec.series(series)
+
+    def tick(self, mon: Monitor) -> None:
+        self.rec.tick()
+
+    def close(self, mon: Monitor) -> None:
+        self.rec.close()
+
+
+def run_loop(mon: Monitor, *, exit_after_idle_s: float | None = None, stop: Callable[[], bool] | None = None) -> dict:
+    """Run until idle for exit_after_idle_s after the first packet (or stop() says so); the final summary."""
+    try:
+        while True:
+            mon.step(0.05)
+            if stop is not None and stop():
+                break
+            if exit_after_idle_s is not None:
+                ref = mon.last_packet if mon.last_packet is not None else mon.started
+                if time.monotonic() - ref > exit_after_idle_s:
+                    break
+        return mon.finish()
+    finally:
+        mon.close()

@@ -1,0 +1,162 @@
+"""Link transports (pymavlink's mavutil: udpin:, udpout:, tcp:, tcpin:, serial) and MAVLink 2 signing.
+
+Only mavutil's transport is used; packets are parsed by the generated MSS dialect's own parser with
+robust parsing on, so CRC-bad, truncated, forged and unknown packets come back as counted
+BAD_DATA/UNKNOWN instead of exceptions. A UDP datagram holds whole packets: what is left of one
+after parsing is a truncated packet, dropped and counted, so it cannot swallow the next datagram's
+good packets.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import select
+import socket
+import time
+from functools import lru_cache
+from pathlib import Path
+
+from . import dialect
+
+os.environ.setdefault("MAVLINK20", "1")  # before mavutil is imported: its wire protocol comes from here
+
+SIGNING_EPOCH_S = 1420070400  # 2015-01-01 UTC: MAVLink 2 signing timestamps count 10 us from here
+SCHEMES = ("udpin:", "udpout:", "udp:", "tcp:", "tcpin:", "serial:")
+
+
+def signing_timestamp() -> int:
+    """The current MAVLink 2 signing timestamp (10 us units since 2015-01-01)."""
+    return int((time.time() - SIGNING_EPOCH_S) * 1e5)
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """A 32-byte signing key from a file: 32 raw bytes, 64 hex digits, or a passphrase (its sha256, as MAVProxy does)."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise FileNotFoundError(f"{p}: cannot read the signing key ({exc.strerror})") from None
+    text = data.strip()
+    if len(data) == 32 and not all(32 <= c < 127 for c in data):
+        return data
+    try:
+        s = text.decode()
+    except UnicodeDecodeError:
+        raise ValueError(f"{p}: a signing key file holds 32 raw bytes, 64 hex digits or a passphrase") from None
+    if len(s) == 64 and all(c in "0123456789abcdefABCDEF" for c in s):
+        return bytes.fromhex(s)
+    if not s:
+        raise ValueError(f"{p}: the signing key file is empty")
+    return hashlib.sha256(s.encode()).digest()
+
+
+@lru_cache(maxsize=1)
+def _parser_class() -> type:
+    mod = dialect.module()
+
+    class Parser(mod.MAVLink):
+        """The generated parser, with the signature checked before the replay timestamp is taken.
+
+        pymavlink records a stream's timestamp before comparing the signature, so one forged
+        packet with a late timestamp would make every genuine packet after it look replayed.
+        """
+
+        def check_signature(self, msgbuf, srcSystem, srcComponent) -> bool:
+            h = hashlib.sha256(self.signing.secret_key)
+            h.update(msgbuf[:-6])
+            if h.digest()[:6] != bytes(msgbuf[-6:]):
+                return False
+            return super().check_signature(msgbuf, srcSystem, srcComponent)
+
+    return Parser
+
+
+def parser(src_system: int = 1, src_component: int = 1, key: bytes | None = None, sign_outgoing: bool = False):
+    """A MAVLink 2 parser/packer of the MSS dialect; with a key it checks (and optionally adds) signatures."""
+    mav = _parser_class()(None, srcSystem=src_system, srcComponent=src_component)
+    mav.robust_parsing = True
+    if key is not None:
+        mav.signing.secret_key = key
+        mav.signing.sign_outgoing = sign_outgoing
+        mav.signing.timestamp = signing_timestamp()
+        mav.signing.link_id = 0
+    return mav
+
+
+class Link:
+    """One end of a link: raw bytes in and out over a mavutil transport."""
+
+    def __init__(self, address: str, *, receive_buffer_bytes: int = 8 << 20) -> None:
+        if not address.startswith(SCHEMES):
+            raise ValueError(f"link {address!r}: expected one of {', '.join(s + 'HOST:PORT' for s in SCHEMES[:5])} "
+                             "or a serial device")
+        from pymavlink import mavutil
+
+        self.address = address
+        dev = address[len("serial:"):] if address.startswith("serial:") else address
+        try:
+            self.conn = mavutil.mavlink_connection(dev, autoreconnect=True, source_system=255)
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"link {address!r}: {exc}") from None
+        self.datagrams = address.startswith(("udpin:", "udpout:", "udp:"))
+        sock = getattr(self.conn, "port", None)
+        if isinstance(sock, socket.socket) and self.datagrams:
+            try:  # a burst at 100x real time must fit while the estimator works
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, receive_buffer_bytes)
+            except OSError:
+                pass
+        self.bytes_in = 0
+
+    def fileno(self) -> int:
+        """The descriptor to wait on."""
+        sock = getattr(self.conn, "port", None)
+        return sock.fileno() if isinstance(sock, socket.socket) else self.conn.fd
+
+    def wait(self, timeout_s: float) -> bool:
+        """Wait until bytes are ready or timeout_s passes; True if ready."""
+        try:
+            r, _, _ = select.select([self.fileno()], [], [], max(timeout_s, 0.0))
+        except (OSError, ValueError):  # a TCP link being re-established
+            time.sleep(min(timeout_s, 0.05))
+            return False
+        return bool(r)
+
+    def read(self, limit: int = 4096) -> list[bytes]:
+        """What is waiting (each UDP datagram its own item), without blocking; at most `limit` reads."""
+        out = []
+        for _ in range(limit):
+            try:
+                data = self.conn.recv()
+            except (OSError, ConnectionError):
+                break
+            if not data:
+                break
+            data = bytes(data, "latin-1") if isinstance(data, str) else bytes(data)
+            self.bytes_in += len(data)
+            out.append(data)
+        return out
+
+    def write(self, data: bytes) -> None:
+        """Send bytes (a datagram on UDP)."""
+        self.conn.write(data)
+
+    def close(self) -> None:
+        """Close the transport."""
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+
+
+def parse(mav, data: bytes, datagram: bool) -> tuple[list, int]:
+    """Parse bytes into messages; (messages, truncated leftovers dropped) — on datagram links the
+    parser starts each datagram afresh."""
+    msgs = mav.parse_buffer(data) or []
+    left = 0
+    if datagram and mav.buf_len() > 0:
+        left = 1
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = 8  # HEADER_LEN_V1 + 2: the parser's initial expectation
+    return msgs, left

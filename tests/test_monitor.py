@@ -1,0 +1,279 @@
+"""The live monitor over loopback UDP: equivalence with replay, impaired links, signing, link loss,
+a killed monitor's recording, the --json summary, the web page and the Foxglove server."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import warnings
+
+import numpy as np
+import pytest
+
+import streamest
+from streamest.config.builtin import builtin_path
+from streamest.ekf import replay as ekf
+from streamest.ekf.layout import load_model
+from streamest.ekf.output import summary
+from streamest.live.loopback import free_udp_port, loopback
+from streamest.telemetry.frames import Telemetry
+from streamest.telemetry.mcap_io import Recording, RecoveryWarning
+
+SPEED = 100.0  # x real time: 3,000 frames/s
+
+
+free_port = free_udp_port
+
+
+@pytest.fixture(scope="module")
+def steady_long(tmp_path_factory):
+    """12 minutes of the steady scenario (seed 11): the accelerometers are in the filter after the 500 s switch-on."""
+    path = tmp_path_factory.mktemp("live") / "steady.mcap"
+    streamest.simulate("steady", path, hours=0.2, seed=11)
+    return path
+
+
+def run_live(recording, play_kw: dict | None = None, mon_kw: dict | None = None, plays: list | None = None):
+    """Play over loopback UDP into a monitor: (summary, what each play sent)."""
+    return loopback(recording, plays or [play_kw or {}], mon_kw, speed=SPEED)
+
+
+def _flat(final: dict) -> tuple[np.ndarray, np.ndarray]:
+    v, s = [], []
+    for block in final.values():
+        if "value" in block:
+            v += list(np.atleast_1d(block["value"]))
+            s += list(np.atleast_1d(block["sigma"]))
+        else:
+            v += [e["value"] for e in block.values()]
+            s += [e["sigma"] for e in block.values()]
+    return np.array(v, float), np.array(s, float)
+
+
+def test_loss_free_link_equals_replay(steady_long, tmp_path):
+    """Over a loss-free link the monitor's estimates equal replay's within 1e-9, and its recording replays to them."""
+    ref = streamest.replay(steady_long, tmp_path / "ref.mcap")
+    live = tmp_path / "live.mcap"
+    res, (sent,) = run_live(steady_long, mon_kw={"output": live})
+    assert sent["lost"] == 0 and res["link"]["lost"] == 0 and res["link"]["bad_crc"] == 0
+    assert res["frames"] == ref["frames"] == sent["frames"]
+    v_ref, s_ref = _flat(ref["final"])
+    v, s = _flat(res["final"])
+    assert np.max(np.abs(v - v_ref)) <= 1e-9 and np.max(np.abs(s - s_ref)) <= 1e-9
+    assert res["nis"] == pytest.approx(ref["nis"], abs=1e-9) and res["accepted"] == ref["accepted"]
+    assert ref["accepted"]["Y1"] > 0  # the accelerometers took part
+    # the estimate stream as published equals replay's estimate recording, sample by sample
+    a = Recording(tmp_path / "ref.mcap").read_series(["/estimate/rate_rad_s", "/estimate/accel_bias_m_s2"])[0]
+    b = Recording(live).read_series(["/estimate/rate_rad_s", "/estimate/accel_bias_m_s2"])[0]
+    for topic in a:
+        assert np.array_equal(a[topic].t_ns, b[topic].t_ns)
+        assert np.max(np.abs(a[topic].value - b[topic].value)) <= 1e-9
+    # the live recording holds the telemetry: replaying it gives the same result again
+    again = streamest.replay(live)
+    assert np.max(np.abs(_flat(again["final"])[0] - v_ref)) <= 1e-9
+
+
+def test_impaired_link_counts_and_stays_within_two_sigma(steady_long):
+    """5 % loss, duplicates, reordering, delay, corrupted and truncated packets: no crash, counts add up,
+    the final estimates are within 2 sigma of the loss-free replay."""
+    ref = streamest.replay(steady_long)
+    imp = "loss=0.05,dup=0.02,reorder=0.02,delay=0.2,corrupt=0.02,truncate=0.01"
+    res, (sent,) = run_live(steady_long, {"impair": imp, "seed": 4})
+    lk = res["link"]
+    assert sent["lost"] > 0 and sent["duplicated"] > 0 and sent["corrupted"] > 0 and sent["truncated"] > 0
+    # the CRC covers every byte flipped (a duplicated bad packet counts twice)
+    assert sent["corrupted"] <= lk["bad_crc"] <= sent["corrupted"] + sent["duplicated"]
+    assert sent["truncated"] <= lk["truncated"] <= sent["truncated"] + sent["duplicated"]
+    # every second copy is dropped as a duplicate, unless it was a bad packet (counted above) or came late
+    bad_copies = (lk["bad_crc"] - sent["corrupted"]) + (lk["truncated"] - sent["truncated"])
+    assert sent["duplicated"] - bad_copies - lk["late"] <= lk["duplicates"] <= sent["duplicated"]
+    assert lk["reordered"] > 0
+    # every frame sent is either passed on or counted lost (bar the very last ones)
+    missing = sent["frames"] - (lk["frames"] + lk["lost"])
+    assert 0 <= missing <= 5, (sent, lk)
+    assert lk["lost"] >= sent["lost_frames"]
+    v_ref, s_ref = _flat(ref["final"])
+    v, _ = _flat(res["final"])
+    z = np.abs(v - v_ref) / s_ref
+    assert np.max(z) < 2.0, np.max(z)
+    assert any(a["name"] == "loss" for a in res["alarms"])
+
+
+def test_signed_link_rejects_unsigned_and_forged(steady_long, tmp_path):
+    key = tmp_path / "key.txt"
+    key.write_text("ground station passphrase\n")
+    res, (sent,) = run_live(steady_long, {"signing_key": key, "impair": "unsigned=0.05,forged=0.05", "seed": 2,
+                                          "end_s": 120.0}, {"signing_key": key})
+    lk = res["link"]
+    assert sent["unsigned"] > 0 and sent["forged"] > 0
+    assert lk["bad_signature"] == sent["unsigned"] + sent["forged"]
+    assert lk["frames"] + lk["lost"] == sent["frames"]
+    # without the key on the sender every packet is refused
+    res2, (sent2,) = run_live(steady_long, {"end_s": 10.0}, {"signing_key": key})
+    assert res2["frames"] == 0 and res2["link"]["bad_signature"] >= sent2["frames"]
+
+
+def test_link_loss_and_gap_then_resume(pass_recording, tmp_path):
+    """A firing, a 2150 s jump, the pass's 8 s telemetry gap and a silent link in between: the monitor
+    carries on without a restart, flags them, and equals the EKF run over the same two windows."""
+    cfg = tmp_path / "monitor.toml"
+    cfg.write_text(builtin_path("monitor.toml").read_text().replace("link_loss_s = 2.0", "link_loss_s = 0.3"))
+    windows = [(2650.0, 2800.0), (4950.0, 5050.0)]
+    plays = [{"start_s": windows[0][0], "end_s": windows[0][1]},
+             {"start_s": windows[1][0], "end_s": windows[1][1], "silence_before_s": 1.0}]
+    res, sent = run_live(pass_recording, plays=plays, mon_kw={"config": cfg, "exit_after_idle_s": 1.5})
+    lk = res["link"]
+    # silent between the halves, and again at the end before --exit-after-idle
+    assert lk["link_losses"] == 2 and lk["gaps"] == 2 and lk["lost"] == 0
+    names = [(a["what"], a["name"]) for a in res["alarms"]]
+    assert ("raised", "link_lost") in names and ("cleared", "link_lost") in names and ("raised", "gap") in names
+    # the reference: the EKF over the two windows' telemetry (its result does not depend on the cut)
+    rec = Recording(pass_recording)
+    body = rec.body()
+    tel = Telemetry.concat([rec.read(a, b) for a, b in windows], body.accel_names)
+    model = load_model(body)
+    g = tel.frames.gyro_rad_s[:30].astype(float).mean(axis=0) @ np.linalg.pinv(body.gyro.axes).T
+    run = ekf.EkfRun(model, body, *ekf.initial_state(model, body, g))
+    ekf.run_span(run, tel)
+    ekf.finish(run)
+    ref = summary(run)
+    assert res["passes"] == ref["passes"] == 2
+    assert res["frames"] == ref["frames"] == sum(p["frames"] for p in sent)
+    assert np.max(np.abs(_flat(res["final"])[0] - _flat(ref["final"])[0])) <= 1e-9
+
+
+def _cli(*args) -> list[str]:
+    return [sys.executable, "-m", "streamest.cli", *args]
+
+
+def test_cli_json_summary_has_replays_keys_and_link_stats(steady_long, tmp_path):
+    port = free_port()
+    mon = subprocess.Popen(_cli("monitor", "--link", f"udpin:127.0.0.1:{port}", "--exit-after-idle", "2", "--json"),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert "listening on" in mon.stderr.readline()
+        play = subprocess.run(_cli("play", str(steady_long), "--link", f"udpout:127.0.0.1:{port}", "--speed", "100",
+                                   "--end", "60", "--json"), capture_output=True, text=True, timeout=120)
+        assert play.returncode == 0, play.stderr
+        out, err = mon.communicate(timeout=120)
+    finally:
+        mon.kill()
+    assert mon.returncode == 0, err
+    res = json.loads(out)
+    ref = streamest.replay(steady_long)
+    assert set(ref) - {"truth_check"} <= set(res)
+    for k in ("received", "bad_crc", "duplicates", "reordered", "lost", "bad_signature"):
+        assert k in res["link"]
+    assert res["link"]["frames"] == json.loads(play.stdout)["frames"] == 1800
+
+
+def test_killed_monitor_loses_at_most_about_a_second(steady_long, tmp_path):
+    """SIGKILL mid-pass: the recording is readable (recovered) and holds all but the last ~1 s of wall time."""
+    port = free_port()
+    live = tmp_path / "live.mcap"
+    speed = 10.0
+    mon = subprocess.Popen(_cli("monitor", "--link", f"udpin:127.0.0.1:{port}", "-o", str(live)),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    play = None
+    try:
+        assert "listening on" in mon.stderr.readline()
+        play = subprocess.Popen(_cli("play", str(steady_long), "--link", f"udpout:127.0.0.1:{port}", "--speed",
+                                     str(speed), "--quiet"), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        passed = 0
+        for line in mon.stdout:  # one status line per view interval (0.5 s) off a terminal
+            passed = int(line.split(" passed ")[1].split()[0])
+            if passed > 3000:
+                break
+        mon.send_signal(signal.SIGKILL)
+        mon.wait(timeout=30)
+    finally:
+        mon.kill()
+        if play is not None:
+            play.kill()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RecoveryWarning)
+        rec = Recording(live)
+        tel = rec.read()
+    assert any(issubclass(w.category, RecoveryWarning) for w in caught) or not rec.complete
+    budget = int(1.0 * speed * 30) + 30  # 1 s of wall time at 10x, and the reorder window
+    assert len(tel.frames) >= passed - budget, (len(tel.frames), passed)
+    assert np.all(np.diff(tel.frames.counter.astype(np.int64)) == 1)  # nothing good lost in between
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian's chromium is not installed (.ci/run installs it)")
+def test_web_page_plots_update_in_headless_chromium(steady_long):
+    pw = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+    seen: dict = {}
+    stop = threading.Event()
+
+    def browse(url: str):
+        try:
+            with pw.sync_playwright() as p:
+                b = p.chromium.launch(executable_path=shutil.which("chromium"),
+                                      args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"])
+                page = b.new_page()
+                page.goto(url)
+                page.wait_for_function("Number(document.body.dataset.samples || 0) > 0", timeout=30_000)
+                seen["first"] = int(page.eval_on_selector("#plot-rate_rad_s", "c => c.dataset.points"))
+                s1 = int(page.evaluate("document.body.dataset.samples"))
+                page.wait_for_function(f"Number(document.body.dataset.samples) > {s1 + 5}", timeout=30_000)
+                seen["later"] = int(page.eval_on_selector("#plot-rate_rad_s", "c => c.dataset.points"))
+                seen["status"] = page.inner_text("#status")
+                b.close()
+        except Exception as exc:  # noqa: BLE001 - reported by the assertions below
+            seen["error"] = repr(exc)
+        finally:
+            stop.set()
+
+    loopback(steady_long, [{"stop": stop.is_set}], {"web_port": 0, "stop": stop.is_set, "exit_after_idle_s": None,
+                                                   "ready": lambda served: threading.Thread(
+                                                       target=browse, args=(served["web"],), daemon=True).start()},
+             speed=10.0)
+    assert "error" not in seen, seen.get("error")
+    assert seen["later"] > seen["first"] > 0
+    assert "received" in seen["status"]
+
+
+def test_foxglove_websocket_client_receives_estimates(steady_long):
+    pytest.importorskip("foxglove", reason="foxglove-sdk is not installed")
+    websockets = pytest.importorskip("websockets.sync.client", reason="websockets is not installed")
+    from streamest.telemetry.schema import message_class
+
+    got: dict = {}
+    stop = threading.Event()
+
+    def client(url: str):
+        try:
+            with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
+                chans = {}
+                while "/estimate/rate_rad_s" not in chans:
+                    m = ws.recv(timeout=20)
+                    if isinstance(m, str):
+                        d = json.loads(m)
+                        if d.get("op") == "advertise":
+                            chans.update({c["topic"]: c for c in d["channels"]})
+                ch = chans["/estimate/rate_rad_s"]
+                ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": ch["id"]}]}))
+                while "names" not in got:
+                    m = ws.recv(timeout=20)
+                    if isinstance(m, bytes) and m[0] == 1:  # messageData: opcode, subscription id, log time, payload
+                        msg = message_class("Estimate").FromString(m[1 + 4 + 8:])
+                        got["names"] = list(msg.names)
+                        got["value"] = list(msg.value)
+                        got["schema"] = ch["schemaName"]
+        except Exception as exc:  # noqa: BLE001
+            got["error"] = repr(exc)
+        finally:
+            stop.set()
+
+    loopback(steady_long, [{"stop": stop.is_set}], {"foxglove_port": 0, "stop": stop.is_set, "exit_after_idle_s": None,
+                                                   "ready": lambda served: threading.Thread(
+                                                       target=client, args=(served["foxglove"],), daemon=True).start()},
+             speed=20.0)
+    assert "error" not in got, got.get("error")
+    assert got["schema"] == "streamest.v1.Estimate"
+    assert got["names"] == ["rate_rad_s[x]", "rate_rad_s[y]", "rate_rad_s[z]"] and abs(got["value"][1]) > 0.1
