@@ -20,6 +20,7 @@ from streamest.ekf import replay as ekf
 from streamest.ekf.layout import load_model
 from streamest.ekf.output import summary
 from streamest.live.loopback import free_udp_port, loopback
+from streamest.live.views import render
 from streamest.telemetry.frames import Telemetry
 from streamest.telemetry.mcap_io import Recording, RecoveryWarning
 
@@ -82,7 +83,8 @@ def test_impaired_link_counts_and_stays_within_two_sigma(steady_long):
     the final estimates are within 2 sigma of the loss-free replay."""
     ref = streamest.replay(steady_long)
     imp = "loss=0.05,dup=0.02,reorder=0.02,delay=0.2,corrupt=0.02,truncate=0.01"
-    res, (sent,) = run_live(steady_long, {"impair": imp, "seed": 4})
+    snaps: list = []
+    res, (sent,) = run_live(steady_long, {"impair": imp, "seed": 4}, {"view": snaps.append})
     lk = res["link"]
     assert sent["lost"] > 0 and sent["duplicated"] > 0 and sent["corrupted"] > 0 and sent["truncated"] > 0
     # the CRC covers every byte flipped (a duplicated bad packet counts twice)
@@ -101,6 +103,10 @@ def test_impaired_link_counts_and_stays_within_two_sigma(steady_long):
     z = np.abs(v - v_ref) / s_ref
     assert np.max(z) < 2.0, np.max(z)
     assert any(a["name"] == "loss" for a in res["alarms"])
+    # the terminal view of the last snapshot: estimates with sigma, innovations, link counters, alarms
+    page = render(snaps[-1])
+    assert "rate_rad_s:" in page and "+-" in page and f"lost {lk['lost']}" in page and "NIS" in page
+    assert "ALARM loss" in page or "no alarms" in page
 
 
 def test_signed_link_rejects_unsigned_and_forged(steady_long, tmp_path):
@@ -144,6 +150,17 @@ def test_link_loss_and_gap_then_resume(pass_recording, tmp_path):
     assert res["passes"] == ref["passes"] == 2
     assert res["frames"] == ref["frames"] == sum(p["frames"] for p in sent)
     assert np.max(np.abs(_flat(res["final"])[0] - _flat(ref["final"])[0])) <= 1e-9
+
+
+def test_other_body_raises_the_body_alarm(steady_long, tmp_path):
+    """The sender announces its body; a monitor configured with another one says so."""
+    other = tmp_path / "other.toml"
+    other.write_text(builtin_path("sloshsat.toml").read_text().replace("mass_kg = 129.0", "mass_kg = 130.0", 1))
+    assert other.read_text() != builtin_path("sloshsat.toml").read_text()
+    res, _ = run_live(steady_long, {"end_s": 5.0}, {"body": other})
+    assert ("raised", "body") in [(a["what"], a["name"]) for a in res["alarms"]]
+    same, _ = run_live(steady_long, {"end_s": 5.0})
+    assert "body" not in [a["name"] for a in same["alarms"]]
 
 
 def _cli(*args) -> list[str]:

@@ -39,6 +39,10 @@ class Alarms:
         if len(self.log) > LOG_LENGTH:  # a flapping alarm over a 26 h pass: keep the latest
             del self.log[: len(self.log) - LOG_LENGTH]
 
+    def body(self, t_s: float, ok: bool, text: str) -> None:
+        """The sender announces another body than the monitor's."""
+        self._set("body", not ok, text, t_s)
+
     def link(self, t_s: float, silent_s: float, counts, gaps: list) -> None:
         """Link rules: silence, new long gaps, loss over the window, refused packets."""
         s = self.settings

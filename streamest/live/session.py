@@ -117,8 +117,8 @@ class Monitor:
         self.source = (sha, names)
         mine = codec.body_sha(self.body.to_dict())
         ok = sha == mine and names == ",".join(self.body.accel_names)
-        self.alarms._set("body", not ok, f"the sender's body ({sha}, accelerometers {names}) is not the monitor's "
-                                         f"({mine}, {','.join(self.body.accel_names)}): give --body", self.t_sample_s)
+        self.alarms.body(self.t_sample_s, ok, f"the sender's body ({sha}, accelerometers {names}) is not the "
+                                              f"monitor's ({mine}, {','.join(self.body.accel_names)}): give --body")
 
     def _feed(self, tel: Telemetry, t_rx: float) -> None:
         if len(tel.frames):

@@ -104,6 +104,9 @@ class Link:
         if isinstance(sock, socket.socket) and self.datagrams:
             try:  # a burst at 100x real time must fit while the estimator works
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, receive_buffer_bytes)
+                if sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) < receive_buffer_bytes:
+                    # capped by net.core.rmem_max: as root, Linux's SO_RCVBUFFORCE (33) goes past it
+                    sock.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), receive_buffer_bytes)
             except OSError:
                 pass
         self.bytes_in = 0
