@@ -59,8 +59,10 @@ def render(snap: dict) -> str:
     inn = snap.get("innovations") or {}
     if inn:
         lines.append("")
-        lines.append("innovations over the window:  " + "  ".join(
-            f"{n} NIS {v['nis']:.2f} ({v['accepted']} ok, {v['rejected']} rej, {v['withheld']} held)" for n, v in inn.items()))
+        lines.append(f"{'innovations over the window':<30}" + "".join(f"{n:>12}" for n in inn))
+        lines.append(f"{'  NIS':<30}" + "".join(f"{v['nis']:>12.2f}" for v in inn.values()))
+        lines.append(f"{'  accepted/rejected/withheld':<30}"
+                     + "".join(f"{str(v['accepted']) + '/' + str(v['rejected']) + '/' + str(v['withheld']):>12}" for v in inn.values()))
     lines.append("")
     if snap["alarms"]:
         lines += [f"ALARM {k}: {v}" for k, v in snap["alarms"].items()]
