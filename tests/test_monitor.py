@@ -152,6 +152,16 @@ def test_link_loss_and_gap_then_resume(pass_recording, tmp_path):
     assert np.max(np.abs(_flat(res["final"])[0] - _flat(ref["final"])[0])) <= 1e-9
 
 
+def test_tcp_link_accepts_the_next_connection(steady_long):
+    """Over TCP each play is a connection; when one closes the monitor takes the next, and the two
+    halves together equal replay over the whole window."""
+    res, sent = loopback(steady_long, [{"end_s": 30.0}, {"start_s": 30.0, "end_s": 60.0}], transport="tcp")
+    assert res["link"]["reconnects"] == 2 and res["link"]["lost"] == 0 and res["passes"] == 1
+    ref = summary(ekf.replay(steady_long, window_s=(0.0, 60.0)))
+    assert res["frames"] == ref["frames"] == sum(p["frames"] for p in sent) == 1800
+    assert np.max(np.abs(_flat(res["final"])[0] - _flat(ref["final"])[0])) <= 1e-9
+
+
 def test_other_body_raises_the_body_alarm(steady_long, tmp_path):
     """The sender announces its body; a monitor configured with another one says so."""
     other = tmp_path / "other.toml"

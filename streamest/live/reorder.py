@@ -29,6 +29,7 @@ class LinkCounts:
     gaps: int = 0           # counter gaps longer than the gap threshold (flagged, predicted through)
     gap_frames: int = 0     # frames inside those gaps
     link_losses: int = 0    # times the link fell silent for longer than the link-loss time
+    reconnects: int = 0     # TCP peers that closed (the next connection is accepted)
     bytes: int = 0
 
     def to_dict(self) -> dict:

@@ -22,7 +22,7 @@ from ..ekf.layout import FilterModel
 from ..ekf.output import OBSERVED_FRACTION, summary, trace_series
 from ..telemetry.frames import Telemetry
 from ..telemetry.mavlink import codec
-from ..telemetry.mavlink.link import Link, parse, parser
+from ..telemetry.mavlink.link import Link, parse, parser, reset
 from .alarms import Alarms
 from .reorder import ReorderBuffer
 from .settings import MonitorSettings
@@ -78,7 +78,11 @@ class Monitor:
         """Wait up to timeout_s for packets and process them; returns the number of datagrams read."""
         ready = self.link.wait(timeout_s)
         t_rx = time.perf_counter()
+        drops = self.link.disconnects
         datas = self.link.read() if ready else []
+        if self.link.disconnects != drops:  # a TCP peer went away mid-packet, perhaps
+            self.counts.truncated += reset(self.mav)
+            self.counts.reconnects += self.link.disconnects - drops
         now = time.monotonic()
         if datas:
             dec = codec.Decoded()

@@ -38,7 +38,7 @@ def render(snap: dict) -> str:
              + ("LINK LOST" if snap["link_down"] else "link up"),
              f"link: received {lk['received']}  lost {lk['lost']}  dup {lk['duplicates']}  reordered {lk['reordered']}  "
              f"late {lk['late']}  bad crc {lk['bad_crc']}  bad sig {lk['bad_signature']}  truncated {lk['truncated']}  "
-             f"unknown {lk['unknown']}  gaps {lk['gaps']}"]
+             f"unknown {lk['unknown']}  gaps {lk['gaps']}  reconnects {lk['reconnects']}"]
     lat = snap.get("latency", {})
     if lat.get("count"):
         lines.append(f"latency (packet -> estimate): p50 {lat['p50_ms']:.1f} ms  p99 {lat['p99_ms']:.1f} ms")

@@ -110,6 +110,7 @@ class Link:
             except OSError:
                 pass
         self.bytes_in = 0
+        self.disconnects = 0  # TCP peers that closed (a new one is accepted)
 
     def fileno(self) -> int:
         """The descriptor to wait on."""
@@ -130,8 +131,15 @@ class Link:
         out = []
         for _ in range(limit):
             try:
-                data = self.conn.recv()
+                data = self.conn.recv(65536)
             except (OSError, ConnectionError):
+                break
+            if isinstance(data, bytes) and not data and self.address.startswith("tcpin:") and self.conn.port is not None:
+                # the peer closed: listen for the next connection (mavutil would read EOF forever)
+                self.conn.port.close()
+                self.conn.port = None
+                self.conn.fd = self.conn.listen.fileno()
+                self.disconnects += 1
                 break
             if not data:
                 break
@@ -152,14 +160,17 @@ class Link:
             pass
 
 
+def reset(mav) -> int:
+    """Drop a partial packet left in the parser (a stream that broke off); 1 if there was one."""
+    left = int(mav.buf_len() > 0)
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = 8  # HEADER_LEN_V1 + 2: the parser's initial expectation
+    return left
+
+
 def parse(mav, data: bytes, datagram: bool) -> tuple[list, int]:
     """Parse bytes into messages; (messages, truncated leftovers dropped) — on datagram links the
     parser starts each datagram afresh."""
     msgs = mav.parse_buffer(data) or []
-    left = 0
-    if datagram and mav.buf_len() > 0:
-        left = 1
-        mav.buf = bytearray()
-        mav.buf_index = 0
-        mav.expected_length = 8  # HEADER_LEN_V1 + 2: the parser's initial expectation
-    return msgs, left
+    return msgs, reset(mav) if datagram else 0
