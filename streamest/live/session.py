@@ -153,7 +153,8 @@ class Monitor:
         t = np.concatenate(run.trace_t)
         X, SG = np.concatenate(run.trace_x), np.concatenate(run.trace_sig)
         st = np.concatenate(run.trace_stats)
-        run.trace_t.clear(), run.trace_x.clear(), run.trace_sig.clear(), run.trace_stats.clear()
+        for trace in (run.trace_t, run.trace_x, run.trace_sig, run.trace_stats):
+            trace.clear()  # published: the monitor keeps no trace (a 26 h pass would hold it all)
         if not len(t):
             return
         series = trace_series(run, t, X, SG, st, self._stats_before)

@@ -1,9 +1,9 @@
 """Play a recording over a link like a downlink: paced by sample time, optionally impaired.
 
 Impairments (`loss=0.05,dup=0.01,reorder=0.02,delay=0.1,corrupt=0.01,truncate=0.01,unsigned=0.02,
-forged=0.02`): a fraction of packets lost, sent twice, held back behind 1-5 later packets,
-delayed by up to `delay` s of sample time, with one byte flipped, cut short, sent unsigned, or
-signed with a wrong key. They are drawn from a seeded generator, so a test's link is repeatable.
+forged=0.02`): a fraction of packets lost, sent twice, held back behind 1-5 later packets, with
+one byte flipped, cut short, sent unsigned, or signed with a wrong key; with delay=S, half of
+the packets are held back by up to S s of sample time. They are drawn from a seeded generator, so a test's link is repeatable.
 Truth topics are never sent: the downlink carries telemetry only.
 """
 
@@ -126,10 +126,12 @@ def play(recording: str | Path, link: str, *, speed: float = 1.0, impair: str | 
         while late and late[0][0] <= now_ns:
             send(heapq.heappop(late)[2])
 
+    stopped = False
     for span in rec.spans(start_s, end_s):
-        if stop is not None and stop():
-            break
-        for r in span.records():
+        for k, r in enumerate(span.records()):
+            if stop is not None and k % 30 == 0 and stop():
+                stopped = True
+                break
             t_ns = r.t_ns
             if t0_ns is None:
                 t0_ns = t_ns
@@ -164,6 +166,8 @@ def play(recording: str | Path, link: str, *, speed: float = 1.0, impair: str | 
             for h in [h for h in held if h[0] <= 0]:
                 held.remove(h)
                 send(h[2])
+        if stopped:
+            break
         if progress and len(span.frames):
             progress(min(1.0, (int(span.frames.t_ns[-1]) - start_ns) / max(end_ns - start_ns, 1)))
     for h in held:
