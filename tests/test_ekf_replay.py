@@ -104,7 +104,8 @@ def test_result_does_not_depend_on_how_the_telemetry_is_cut(pass_recording):
     # The same frames, housekeeping and events fed in ~3000 random spans (down to one frame; a
     # live link delivers packets, a file delivers chunks) give the replay's state bit for bit:
     # averaging blocks, the accelerometers' lag, a firing's lead and the causal housekeeping
-    # regressors carry over between spans. The pass has a firing and an 8 s gap.
+    # regressors carry over between spans. The pass has a firing and an 8 s gap. (A new pass after
+    # a long gap is in tests/test_monitor.py::test_link_loss_and_gap_then_resume.)
     from streamest.ekf.layout import load_model
     from streamest.ekf.replay import EkfRun, finish, initial_state, replay, run_span
     from streamest.telemetry.frames import Telemetry
@@ -124,3 +125,7 @@ def test_result_does_not_depend_on_how_the_telemetry_is_cut(pass_recording):
     assert run.frames == ref.frames == len(t)
     assert np.array_equal(run.x, ref.x) and np.array_equal(run.P, ref.P)
     assert np.array_equal(run.stats, ref.stats)
+    # ... and the estimates it publishes: the same samples at the same times (outputs go by
+    # absolute block number, not by span)
+    assert np.array_equal(np.concatenate(run.trace_t), np.concatenate(ref.trace_t))
+    assert np.array_equal(np.concatenate(run.trace_x), np.concatenate(ref.trace_x))
