@@ -198,6 +198,25 @@ def test_cli_json_summary_has_replays_keys_and_link_stats(steady_long, tmp_path)
     assert res["link"]["frames"] == json.loads(play.stdout)["frames"] == 1800
 
 
+def test_ctrl_c_ends_the_pass_with_its_summary_and_a_complete_recording(steady_long, tmp_path):
+    port = free_port()
+    live = tmp_path / "live.mcap"
+    mon = subprocess.Popen(_cli("monitor", "--link", f"udpin:127.0.0.1:{port}", "-o", str(live), "--json"),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert "listening on" in mon.stderr.readline()
+        subprocess.run(_cli("play", str(steady_long), "--link", f"udpout:127.0.0.1:{port}", "--speed", "100",
+                            "--end", "30", "--quiet"), check=True, timeout=120)
+        mon.send_signal(signal.SIGINT)
+        out, err = mon.communicate(timeout=60)
+    finally:
+        mon.kill()
+    assert mon.returncode == 0, err
+    res = json.loads(out)
+    rec = Recording(live)
+    assert rec.complete and 0 < res["frames"] == len(rec.read().frames) <= 900
+
+
 def test_killed_monitor_loses_at_most_about_a_second(steady_long, tmp_path):
     """SIGKILL mid-pass: the recording is readable (recovered) and holds all but the last ~1 s of wall time."""
     port = free_port()

@@ -259,16 +259,19 @@ class RecordingSink(Sink):
 
 
 def run_loop(mon: Monitor, *, exit_after_idle_s: float | None = None, stop: Callable[[], bool] | None = None) -> dict:
-    """Run until idle for exit_after_idle_s after the first packet (or stop() says so); the final summary."""
+    """Run until idle for exit_after_idle_s after the first packet, stop() says so, or Ctrl-C; the final summary."""
     try:
-        while True:
-            mon.step(0.05)
-            if stop is not None and stop():
-                break
-            if exit_after_idle_s is not None:
-                ref = mon.last_packet if mon.last_packet is not None else mon.started
-                if time.monotonic() - ref > exit_after_idle_s:
+        try:
+            while True:
+                mon.step(0.05)
+                if stop is not None and stop():
                     break
+                if exit_after_idle_s is not None:
+                    ref = mon.last_packet if mon.last_packet is not None else mon.started
+                    if time.monotonic() - ref > exit_after_idle_s:
+                        break
+        except KeyboardInterrupt:  # the operator ends the pass: filter what is held, summarise, close
+            pass
         return mon.finish()
     finally:
         mon.close()
