@@ -42,7 +42,7 @@ from .loop import ALPHA, PLAUSIBLE
 from .model_file import declared, write_model
 
 MAX_ROUNDS = 3
-HALF_Z = 2.0
+HALF_Z = 1.5  # each half beyond this z: the whole-pass test (Bonferroni) already holds the false alarms
 HALF_RATIO = 3.0  # each half's effect within this factor of the whole pass's
 POWER_Z = 1.2816  # one-sided 90 % quantile: a coefficient (z_crit + POWER_Z) sigma is found 9 times in 10
 
