@@ -330,6 +330,7 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
     def live_step() -> dict:
         import numpy as np
 
+        from .ekf.output import flat_final
         from .ekf.output import summary as ekf_summary
         from .ekf.replay import replay as ekf_replay
         from .live.loopback import loopback
@@ -337,12 +338,12 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
         ref = ekf_summary(ekf_replay(path, window_s=live_window))
         a, b = live_window
         clean, _ = loopback(path, [{"start_s": a, "end_s": b}], {"output": out / "live.mcap"})
-        diff = max(abs(x - y) for x, y in zip(_flat_final(clean["final"]), _flat_final(ref["final"])))
+        diff = max(abs(x - y) for x, y in zip(flat_final(clean["final"]), flat_final(ref["final"])))
         say(f"      loss-free: {clean['frames']} frames, estimates equal replay's within {diff:.1e}; processing latency p50 "
             f"{clean['link']['latency'].get('p50_ms', float('nan')):.1f} ms, p99 {clean['link']['latency'].get('p99_ms', float('nan')):.1f} ms")
         bad, (sent,) = loopback(path, [{"start_s": a, "end_s": b, "impair": DEMO_IMPAIR, "seed": 1}])
         lk = bad["link"]
-        z = np.abs(np.array(_flat_final(bad["final"])) - _flat_final(ref["final"])) / np.maximum(_flat_final(ref["final"], "sigma"), 1e-300)
+        z = np.abs(np.array(flat_final(bad["final"])) - flat_final(ref["final"])) / np.maximum(flat_final(ref["final"], "sigma"), 1e-300)
         say(f"      impaired ({DEMO_IMPAIR}): {sent['packets']} packets sent; lost {lk['lost']}, duplicates {lk['duplicates']}, "
             f"reordered {lk['reordered']}, bad CRC {lk['bad_crc']}, truncated {lk['truncated']}; final estimates within "
             f"{z.max():.2f} sigma of the loss-free ones")
@@ -379,18 +380,6 @@ def _demo_step(label: str, say: Callable[[str], None], step: Callable[[], dict])
 
 
 DEMO_IMPAIR = "loss=0.05,dup=0.01,reorder=0.02,corrupt=0.01,truncate=0.005"
-
-
-def _flat_final(final: dict, key: str = "value") -> list[float]:
-    """The final estimates (or sigmas) of a summary as one flat list, in its order."""
-    out: list[float] = []
-    for block in final.values():
-        if key in block:
-            v = block[key]
-            out += list(v) if isinstance(v, list) else [v]
-        else:
-            out += [e[key] for e in block.values()]
-    return out
 
 
 DEMO_CAMPAIGN_SEEDS = 4

@@ -18,7 +18,7 @@ import streamest
 from streamest.config.builtin import builtin_path
 from streamest.ekf import replay as ekf
 from streamest.ekf.layout import load_model
-from streamest.ekf.output import summary
+from streamest.ekf.output import flat_final, summary
 from streamest.live.loopback import free_udp_port, loopback
 from streamest.live.views import render
 from streamest.telemetry.frames import Telemetry
@@ -44,15 +44,7 @@ def run_live(recording, play_kw: dict | None = None, mon_kw: dict | None = None,
 
 
 def _flat(final: dict) -> tuple[np.ndarray, np.ndarray]:
-    v, s = [], []
-    for block in final.values():
-        if "value" in block:
-            v += list(np.atleast_1d(block["value"]))
-            s += list(np.atleast_1d(block["sigma"]))
-        else:
-            v += [e["value"] for e in block.values()]
-            s += [e["sigma"] for e in block.values()]
-    return np.array(v, float), np.array(s, float)
+    return np.array(flat_final(final), float), np.array(flat_final(final, "sigma"), float)
 
 
 def test_loss_free_link_equals_replay(steady_long, tmp_path):

@@ -108,6 +108,18 @@ def summary(run, recording: Recording | None = None) -> dict:
     return out
 
 
+def flat_final(final: dict, key: str = "value") -> list[float]:
+    """A summary's final estimates (key="value") or sigmas (key="sigma") as one flat list, in its order."""
+    out: list[float] = []
+    for block in final.values():
+        if key in block:
+            v = block[key]
+            out += list(v) if isinstance(v, list) else [v]
+        else:
+            out += [e[key] for e in block.values()]
+    return out
+
+
 def trace_truth_check(run, rec: Recording) -> dict:
     """Rate error of the filtered and smoothed traces against truth over the pass: rms error and rms z."""
     L = run.model.layout
