@@ -89,6 +89,22 @@ def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path 
     return result
 
 
+def import_csv(log: str | Path, body: str | Path, output: str | Path | None = None, *,
+               window_s: tuple[float, float] | None = None, column_map: str | Path | None = None) -> dict:
+    """Import a CSV IMU log (plain or gzip) as a recording, by the body file's `[import.csv]` column map.
+
+    The free-flight window is detected (`[import.free_flight]`) unless `window_s` = (start, end),
+    seconds from the log's first row, is given; output defaults to the log's name with .mcap.
+    Returns the import metadata: source sha256, rows, sampling, free_flight {start_s, end_s, ...}.
+    """
+    from .importer import import_csv as _import
+
+    if output is None:
+        name = Path(log).name
+        output = Path(name[:-len(".csv.gz")] if name.endswith(".csv.gz") else Path(name).stem).with_suffix(".mcap")
+    return _import(log, body, output, window_s=window_s, column_map=column_map)
+
+
 def replay(recording: str | Path, output: str | Path | None = None, *, model: str | Path | None = None,
            body: str | Path | None = None, smooth: bool = False,
            progress: Callable[[float], None] | None = None) -> dict:

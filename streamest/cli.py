@@ -263,6 +263,32 @@ def cmd_play(args: argparse.Namespace) -> int:
     return 0
 
 
+def _window(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        a, b = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise ValueError(f"--window {text!r}: give START:END in seconds, e.g. 1.0:1.65") from None
+    return a, b
+
+
+def cmd_import_csv(args: argparse.Namespace) -> int:
+    """streamest import-csv."""
+    res = api.import_csv(args.file, args.body, args.output, window_s=_window(args.window), column_map=args.map)
+    if args.json:
+        _print_json(res)
+        return 0
+    ff = res["free_flight"]
+    print(f"{args.file}: {res['rows']} frames at {res['sample_rate_hz']:.1f} Hz, aux {', '.join(res['aux']) or 'none'}"
+          f" -> {res['output']}")
+    print(f"free flight ({ff['source']}): {ff['start_s']:.4f} to {ff['end_s']:.4f} s ({ff['duration_s']:.3f} s"
+          + (f", ends at {ff['end_reason']}; triad at ["
+             + ", ".join(f"{1e3 * v:.2f}" for v in ff["lever_arm_m"]) + "] mm from the c.m., "
+             f"residual {ff['residual_rms_m_s2']:.2f} m/s^2 rms" if "lever_arm_m" in ff else "") + ")")
+    return 0
+
+
 def cmd_monitor(args: argparse.Namespace) -> int:
     """streamest monitor."""
     from .live.views import terminal_view
@@ -413,6 +439,15 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--json", action="store_true", help="print the final summary (replay's, plus link.*) as JSON")
     mo.add_argument("--quiet", action="store_true", help="no terminal view")
     mo.set_defaults(func=cmd_monitor)
+
+    ic = sub.add_parser("import-csv", help="import a CSV IMU log (plain or .gz) as a recording, by a column map")
+    ic.add_argument("file", help="the log, LOG.csv or LOG.csv.gz")
+    ic.add_argument("--body", required=True, help="body TOML with an [import.csv] column map (e.g. config/tumbling_body.toml)")
+    ic.add_argument("-o", "--output", help="the recording to write (default: LOG.mcap here)")
+    ic.add_argument("--map", help="a TOML with the [import.csv] table, instead of the body's")
+    ic.add_argument("--window", metavar="START:END", help="the free-flight window, s from the first row (default: detected)")
+    ic.add_argument("--json", action="store_true", help="print the import metadata as JSON")
+    ic.set_defaults(func=cmd_import_csv)
 
     rg = sub.add_parser("regress", help="replay the recorded passes in replay/ and compare with their expected results")
     rg.add_argument("cases", nargs="*", help="case names (default: all)")

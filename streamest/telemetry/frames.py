@@ -35,7 +35,7 @@ class Series:
         cols = {}
         for f in m.columns:
             w = len(accel_names) if f.width == "M" else int(f.width)
-            shape = (0,) if w == 1 else (0, w)
+            shape = (0,) if f.width == 1 else (0, w)  # an M-wide column stays 2-D even for one name
             cols[f.name] = np.empty(shape, dtype=NUMPY_DTYPES[f.proto_type])
         return cls(kind, cols, accel_names)
 

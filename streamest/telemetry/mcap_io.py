@@ -109,7 +109,7 @@ def _decode_merged(kind: str, blob: bytes, first: bytes) -> Series:
         arr = np.array(getattr(msg, f.name), dtype=NUMPY_DTYPES[f.proto_type])
         if arr.size != n * width:
             raise RecordingError(f"{kind}.{f.name} has {arr.size} values for {n} samples x {width}")
-        cols[f.name] = arr if width == 1 else arr.reshape(n, width)
+        cols[f.name] = arr if f.width == 1 else arr.reshape(n, width)  # M-wide stays 2-D for one name
     return Series(kind, cols, names)
 
 

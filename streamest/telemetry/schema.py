@@ -70,11 +70,15 @@ MESSAGES: dict[str, MessageType] = {m.name: m for m in (
         _NAMES)),
     MessageType("Event", "a discrete event: thruster firing, tank opening, MSS switch-on", (
         Field("t_ns", "sfixed64", 1, "event time, ns since the mission epoch", repeated=False),
-        Field("kind", "string", 1, "thruster | tank_open | mss_on", repeated=False),
+        Field("kind", "string", 1, "thruster | tank_open | mss_on | free_flight", repeated=False),
         Field("name", "string", 1, "thruster pair (e.g. Z2-Z3) or tank name", repeated=False),
-        Field("duration_s", "double", 1, "firing duration, s (thruster)", repeated=False),
+        Field("duration_s", "double", 1, "firing duration, s (thruster); window length, s (free_flight)", repeated=False),
         Field("value", "double", 1, "HPT after a tank opening, bar", repeated=False),
         Field("text", "string", 1, "free text", repeated=False))),
+    MessageType("Auxiliary", "auxiliary channels a log carries beside the MSS (e.g. a flywheel's speed)", (
+        _T_NS,
+        Field("value", "float", "M", "channel values, one per name, in the unit the name ends with"),
+        Field("names", "string", "names", "channel names (with their unit, e.g. flywheel_rad_s), the order of value"))),
     MessageType("TruthKinematics", "simulation truth at 30 Hz (scoring only)", (
         _T_NS,
         Field("rate_rad_s", "double", 3, "true body rate Omega, rad/s, tank axes"),
@@ -114,6 +118,7 @@ TOPICS: dict[str, str] = {
     "/mss/frames": "MssFrames",
     "/mss/housekeeping": "Housekeeping",
     "/mss/events": "Event",
+    "/aux/channels": "Auxiliary",
     "/truth/kinematics": "TruthKinematics",
     "/truth/state": "TruthState",
 }

@@ -30,7 +30,7 @@
       <field type="int64_t" name="t_ns">Event time, ns since the mission epoch.</field>
       <field type="double" name="duration_s">Firing duration, s (thruster).</field>
       <field type="double" name="value">HPT after a tank opening, bar.</field>
-      <field type="char[16]" name="kind">thruster | tank_open | mss_on.</field>
+      <field type="char[16]" name="kind">thruster | tank_open | mss_on | free_flight.</field>
       <field type="char[16]" name="name">Thruster pair (e.g. Z2-Z3) or tank name.</field>
       <field type="char[64]" name="text">Free text.</field>
     </message>

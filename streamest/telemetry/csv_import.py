@@ -1,0 +1,193 @@
+"""Reading IMU logs in CSV into the recording's streams, by a column map the body file carries.
+
+The map is the body file's `[import.csv]` table (or a separate TOML with the same table): which
+column is the time and in what unit, which column feeds each accelerometer and gyro the body
+names, and which columns are auxiliary channels (a flywheel's speed). A 3-axis accelerometer is
+three single-axis entries of the body at one point. Accelerometer values are stored as the counts
+the recording holds (`value / counts_to_m_s2`); a column that is not on that grid is refused,
+since rounding it would lose what was measured. This module knows no physics: finding the
+free-flight window is `preprocess/free_flight.py`'s, and `streamest.import_csv` joins the two.
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..config.body import Body
+from ..config.tables import ConfigError, Table
+from .frames import Series
+
+TIME_UNITS_NS = {"s": 1e9, "ms": 1e6, "us": 1e3, "ns": 1.0}
+ACCEL_UNITS_M_S2 = {"m/s^2": 1.0, "g": 9.80665, "counts": None}
+GYRO_UNITS_RAD_S = {"rad/s": 1.0, "deg/s": np.pi / 180.0}
+GRID_TOLERANCE_COUNTS = 0.02  # printed decimals leave ~1e-4 count; more than this is not a count grid
+
+
+class CsvImportError(ValueError):
+    """A CSV log cannot be imported (the message names the file, line or column at fault)."""
+
+
+@dataclass(frozen=True)
+class ColumnMap:
+    """Which CSV column feeds which channel of the body, and in what unit."""
+
+    time_column: str
+    time_unit: str
+    accelerometer_unit: str
+    gyro_unit: str
+    columns: dict[str, str]  # body channel (accelerometer or gyro name) -> CSV column
+    aux: dict[str, str] = field(default_factory=dict)  # aux channel name (with unit) -> CSV column
+    delimiter: str = ","
+    source: str = ""
+
+
+def load_column_map(path: str | Path, body: Body) -> ColumnMap:
+    """The `[import.csv]` table of a body (or import) TOML file, checked against the body's channels."""
+    root = Table.load(path)
+    t = root.table("import").table("csv")
+    cols = t.table("columns")
+    wanted = list(body.accel_names) + list(body.gyro.names)
+    columns = {}
+    for name in wanted:
+        if not cols.has(name):
+            raise cols.error(name, f"no column given for the body's channel {name!r} "
+                                   f"(the body has {', '.join(wanted)})")
+        columns[name] = cols.str(name)
+    extra = sorted(set(cols.data) - set(wanted))
+    if extra:
+        raise cols.error(extra[0], f"{extra[0]!r} is not a channel of the body ({', '.join(wanted)})")
+    aux_t = t.table("aux", {})
+    aux = {k: aux_t.str(k) for k in list(aux_t.data)}
+    cm = ColumnMap(t.str("time_column"), t.str("time_unit", choices=tuple(TIME_UNITS_NS)),
+                   t.str("accelerometer_unit", "m/s^2", choices=tuple(ACCEL_UNITS_M_S2)),
+                   t.str("gyro_unit", "rad/s", choices=tuple(GYRO_UNITS_RAD_S)),
+                   columns, aux, t.str("delimiter", ","), root.source)
+    aux_t.finish()
+    cols.finish()
+    t.finish()
+    return cm
+
+
+@dataclass
+class ImportedLog:
+    """A CSV log as the recording's streams, with what the import found out about it."""
+
+    frames: Series
+    aux: Series
+    t_s: np.ndarray  # sample times from the first row, s
+    accel_m_s2: np.ndarray  # (N, M) the accelerometers in m/s^2, body order
+    gyro_rad_s: np.ndarray  # (N, 3)
+    info: dict  # source, sha256, rows, sampling statistics
+
+
+def _open_text(path: Path):
+    raw = path.read_bytes()
+    text = gzip.decompress(raw) if raw[:2] == b"\x1f\x8b" else raw
+    return raw, io.StringIO(text.decode("utf-8", errors="strict"))
+
+
+def _read_columns(path: Path, names: list[str], delimiter: str) -> tuple[dict[str, np.ndarray], str, int]:
+    try:
+        raw, fh = _open_text(path)
+    except (OSError, UnicodeDecodeError, EOFError, gzip.BadGzipFile) as exc:
+        raise CsvImportError(f"{path}: cannot be read as a (gzip) UTF-8 CSV: {exc}") from None
+    header = [h.strip() for h in fh.readline().rstrip("\r\n").split(delimiter)]
+    missing = [n for n in names if n not in header]
+    if missing:
+        raise CsvImportError(f"{path}: no column {missing[0]!r} in the header "
+                           f"(it has {', '.join(header)}); fix the column map")
+    idx = [header.index(n) for n in names]
+    body_at = fh.tell()
+    try:
+        data = np.loadtxt(fh, delimiter=delimiter, usecols=idx, dtype=float, ndmin=2)
+    except ValueError as exc:
+        fh.seek(body_at)
+        raise CsvImportError(f"{path}: {_first_bad_cell(fh, idx, header, delimiter) or exc}") from None
+    if not len(data):
+        raise CsvImportError(f"{path}: no data rows after the header")
+    bad = ~np.isfinite(data)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise CsvImportError(f"{path}: line {r + 2}, column {names[c]!r}: not a finite number ({data[r, c]})")
+    return {n: data[:, i] for i, n in enumerate(names)}, hashlib.sha256(raw).hexdigest(), len(data)
+
+
+def _first_bad_cell(fh, idx: list[int], header: list[str], delimiter: str) -> str:
+    """Where the first unreadable cell is (numpy's own row numbers are not consistent)."""
+    for line_no, line in enumerate(fh, start=2):
+        cells = line.rstrip("\r\n").split(delimiter)
+        if len(cells) < len(header):
+            return f"line {line_no}: {len(cells)} fields, the header has {len(header)}"
+        for i in idx:
+            try:
+                float(cells[i])
+            except ValueError:
+                return f"line {line_no}, column {header[i]!r}: {cells[i]!r} is not a number"
+    return ""
+
+
+def read_csv(path: str | Path, body: Body, cmap: ColumnMap) -> ImportedLog:
+    """Read a CSV log by its column map into frames (counts, rad/s) and auxiliary channels."""
+    path = Path(path)
+    wanted = [cmap.time_column] + [cmap.columns[n] for n in body.accel_names + body.gyro.names] + list(cmap.aux.values())
+    cols, sha, n = _read_columns(path, list(dict.fromkeys(wanted)), cmap.delimiter)
+    t_raw = cols[cmap.time_column]
+    step = np.diff(t_raw)
+    if np.any(step <= 0):
+        i = int(np.flatnonzero(step <= 0)[0])
+        raise CsvImportError(f"{path}: line {i + 3}, column {cmap.time_column!r}: time does not increase "
+                           f"({t_raw[i]} then {t_raw[i + 1]})")
+    t_ns = np.round((t_raw - t_raw[0]) * TIME_UNITS_NS[cmap.time_unit]).astype(np.int64)
+    dt_s = np.diff(t_ns) * 1e-9
+    rate_hz = 1.0 / float(np.median(dt_s)) if n > 1 else body.sample_rate_hz
+    if abs(rate_hz / body.sample_rate_hz - 1.0) > 0.02:
+        raise CsvImportError(f"{path}: samples come at {rate_hz:.1f} Hz, the body's mss.sample_rate_hz is "
+                           f"{body.sample_rate_hz} (more than 2 % apart): wrong time_unit or body?")
+    counts = np.empty((n, body.n_accel), dtype=np.int32)
+    accel = np.empty((n, body.n_accel))
+    to_m_s2 = ACCEL_UNITS_M_S2[cmap.accelerometer_unit]
+    for j, a in enumerate(body.accelerometers):
+        col = cols[cmap.columns[a.name]]
+        c = col if to_m_s2 is None else col * to_m_s2 / a.counts_to_m_s2
+        off = np.abs(c - np.round(c))
+        if off.max() > GRID_TOLERANCE_COUNTS:
+            i = int(np.argmax(off))
+            raise CsvImportError(f"{path}: line {i + 2}, column {cmap.columns[a.name]!r}: {col[i]} is "
+                               f"{off[i]:.3f} counts off the grid of {a.name}'s counts_to_m_s2 "
+                               f"{a.counts_to_m_s2} ({body.source}); rounding would lose data, so give "
+                               "the sensor's true resolution")
+        counts[:, j] = np.round(c).astype(np.int32)
+        accel[:, j] = counts[:, j] * a.counts_to_m_s2
+    gyro = np.column_stack([cols[cmap.columns[g]] * GYRO_UNITS_RAD_S[cmap.gyro_unit] for g in body.gyro.names])
+    frames = Series("MssFrames", {"t_ns": t_ns, "counter": np.arange(n, dtype=np.uint32),
+                                  "accel_counts": counts, "gyro_rad_s": gyro.astype(np.float32)},
+                    body.accel_names)
+    aux = Series("Auxiliary", {"t_ns": t_ns, "value": np.column_stack(
+        [cols[c] for c in cmap.aux.values()]).astype(np.float32) if cmap.aux else np.zeros((n, 0), np.float32)},
+        tuple(cmap.aux))
+    gaps = int(np.sum(dt_s > 1.5 / rate_hz))
+    info = {"source_file": path.name, "sha256": sha, "rows": n, "column_map": cmap.source,
+            "columns": dict(cmap.columns), "aux": dict(cmap.aux), "sample_rate_hz": rate_hz,
+            "dt_s_min": float(dt_s.min()) if n > 1 else 0.0, "dt_s_max": float(dt_s.max()) if n > 1 else 0.0,
+            "gaps": gaps, "first_row_time": float(t_raw[0]), "time_unit": cmap.time_unit}
+    return ImportedLog(frames, aux, t_ns * 1e-9, accel, gyro, info)
+
+
+def triad_index(body: Body, names: list[str]) -> list[int]:
+    """Indices of three accelerometers that form an orthogonal triad at one point, in x, y, z order."""
+    idx = [body.accel_index(n) for n in names]
+    if len(idx) != 3:
+        raise ConfigError(f"{body.source}: import.free_flight.triad needs three accelerometers, got {names}")
+    pos = body.stack("position_m")[idx]
+    S = body.stack("direction")[idx]
+    if np.ptp(pos, axis=0).max() > 1e-6:
+        raise ConfigError(f"{body.source}: the triad {names} is not at one point")
+    if not np.allclose(np.abs(S), np.eye(3), atol=1e-9):
+        raise ConfigError(f"{body.source}: the triad {names} must point along +-x, +-y, +-z in that order")
+    return idx
