@@ -20,7 +20,7 @@ from .config.tables import Table
 from .preprocess.free_flight import FreeFlight, FreeFlightError, detect_free_flight
 from .telemetry.csv_import import CsvImportError, load_column_map, read_csv, triad_index
 from .telemetry.frames import Event
-from .telemetry.mcap_io import RecordingWriter
+from .telemetry.mcap_io import AUX_TOPIC, RecordingWriter
 
 DETECTOR_KEYS = ("threshold_m_s2", "lowpass_hz", "seed_rate_rad_s", "end_guard_s", "min_duration_s")
 
@@ -85,6 +85,6 @@ def import_csv(log: str | Path, body: str | Path, output: str | Path, *,
         w.add_metadata("streamest.import", log.info)
         streams = {"/mss/frames": log.frames}
         if len(log.aux.accel_names):
-            streams["/aux/channels"] = log.aux
+            streams[AUX_TOPIC] = log.aux
         w.write_span(streams, [event])
     return {**log.info, "output": str(output)}

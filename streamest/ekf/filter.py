@@ -17,6 +17,7 @@ from numba import njit
 
 from . import models
 
+RATIO_MIN = 0.05  # A/C and B/C are held in the physical domain (below, J is near singular)
 MAX_REJECTED = 30  # consecutive gated updates of one sensor (10 s of 1/3 s means) before the gate yields
 
 
@@ -35,12 +36,14 @@ def transition_rows(A, dt, i_rate):
 
 
 @njit(cache=True)
-def predict(x, P, dt, q_var, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A):
-    """x <- f(x), P <- F P F^T + Q (in place); A is scratch (3, n), E (the rate rows of F - I) on return."""
+def predict(x, P, dt, q_var, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, A):
+    """x <- f(x), P <- F P F^T + Q (in place); A is scratch (3, n), E (the rate rows of F - I) on return.
+
+    rotor = [h, h'] of an internal rotor over the step (zeros: none), tank axes."""
     n = x.shape[0]
-    models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A)
+    models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, A)
     xn = np.empty(n)
-    models.propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, xn)
+    models.propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, xn)
     x[:] = xn
     # F = I + E with E nonzero only in the three rate rows: F P F^T = P + E P + (E P)^T + E P E^T.
     # E to second order, E = A dt + (A_rr dt)(A dt)/2, still in the rate rows only.
@@ -100,17 +103,35 @@ def _count(stats, k, ok, nis, y2):
 
 
 @njit(cache=True)
+def hold_physical(x, i_ratio):
+    """Hold a = A/C, b = B/C where a rigid body's moments can be: a, b >= RATIO_MIN and the triangle
+    inequalities A + B >= C, |A - B| <= C (a + b >= 1, |a - b| <= 1), by the nearest such point."""
+    a, b = x[i_ratio], x[i_ratio + 1]
+    if a + b < 1.0:  # onto the line a + b = 1
+        d = 0.5 * (1.0 - a - b)
+        a, b = a + d, b + d
+    if a - b > 1.0:
+        d = 0.5 * (a - b - 1.0)
+        a, b = a - d, b + d
+    elif b - a > 1.0:
+        d = 0.5 * (b - a - 1.0)
+        a, b = a + d, b - d
+    x[i_ratio] = max(a, RATIO_MIN)
+    x[i_ratio + 1] = max(b, RATIO_MIN)
+
+
+@njit(cache=True)
 def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin, q_var, q_boost, boost, boost_gain,
              freeze,
              S, R, G, cm_prior, i_rate, i_tau, i_damp, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
              Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, emit, out_t, out_x, out_sig, out_stats, stats,
-             st_xp, st_Pp, st_xf, st_Pf, st_D, P_tilt, i_quad, i_tilt, i_gscale):
+             st_xp, st_Pp, st_xf, st_Pf, st_D, P_tilt, i_quad, i_tilt, i_gscale, rotor):
     """Filter the frames of a span; returns (frames done, samples written, t of the last frame).
 
     For the smoother, when st_xf has rows: per frame the predicted state and covariance (st_xp,
     st_Pp), the filtered ones (st_xf, st_Pf) and the rate rows of Phi - I of the prediction (st_D,
     (N, 3, n); Phi = I + D is the transition, since F differs from I only in the rate rows).
-    accel (N, M) in m/s^2 after Eq. 1, gyro (N, 3) rad/s; *_ok masks (saturated, missing); X_lin
+    accel (N, M) in m/s^2 after Eq. 1, gyro (N, 3) rad/s; r_accel (M,), r_gyro (3,) their noise variances; *_ok masks (saturated, missing); X_lin
     (N, M, K) regressors of the K linear error terms whose coefficients start at i_lin (term-major,
     M each); while boost[f] the process noise density q_boost is added (manoeuvres, slosh), and
     while boost[f] or freeze[f] (switch-on) the gyro updates move only the states where
@@ -123,7 +144,8 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
     (models.accel_measurement_terms), the gyro scale at i_gscale (reading G Omega + k_a Omega_a).
     An output sample (out_t, out_x, out_sig, out_stats) is written after each block where emit is
     true (the caller marks them by absolute block number, so the output does not depend on how
-    the stream was cut into spans). Returns frames done = -1 - f when the state stops being
+    the stream was cut into spans). rotor (N, 6): an internal rotor's momentum h and its rate h'
+    (tank axes) over the interval that ends at each frame, zeros without one. Returns frames done = -1 - f when the state stops being
     finite at frame f.
     """
     n = x.shape[0]
@@ -146,7 +168,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             step = gap / steps
             qs = q_var + q_boost * boost[f]
             for _ in range(steps):
-                predict(x, P, step, qs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A)
+                predict(x, P, step, qs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor[f], A)
                 if store:  # Phi <- (I + E) Phi, E (predict's A on return) in the rate rows only
                     D[:] = D + A + np.ascontiguousarray(A[:, i_rate:i_rate + 3]) @ D
         if store:
@@ -173,11 +195,11 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             k = M + a
             # Through a manoeuvre the gyros move only the states of boost_gain (rate, torque): the
             # liquid's transient must not teach the filter its inertia or the gyro bias.
-            ok, nis = update_scalar(x, P, h, zp, gyro[f, a], r_gyro, gate if stats[3, k] < MAX_REJECTED else 1e300,
+            ok, nis = update_scalar(x, P, h, zp, gyro[f, a], r_gyro[a], gate if stats[3, k] < MAX_REJECTED else 1e300,
                                     boost_gain if (boost[f] > 0 or freeze[f] > 0) else None)
             _count(stats, k, ok, nis, (gyro[f, a] - zp) ** 2)
-        models.rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, wd)
-        models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A)
+        models.rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor[f], wd)
+        models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor[f], A)
         for k in range(M):
             if not accel_ok[f, k]:
                 stats[4, k] += 1  # withheld: saturated, missing, switch-on, manoeuvre
@@ -192,6 +214,8 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             ok, nis = update_scalar(x, P, h, zp, accel[f, k], r_accel[k],
                                     gate if stats[3, k] < MAX_REJECTED else 1e300)
             _count(stats, k, ok, nis, (accel[f, k] - zp) ** 2)
+        if i_ratio >= 0:  # a model that lacks an effect can push the ratios out of the physical domain
+            hold_physical(x, i_ratio)
         finite = True
         for i in range(n):
             if not np.isfinite(x[i]):

@@ -89,6 +89,15 @@ def _size(b: Block, body: Body) -> int:
 
 
 @dataclass(frozen=True)
+class Rotor:
+    """An internal rotor whose speed an auxiliary channel carries: momentum h = J_r w_r axis (Eqs. 2-4's h)."""
+
+    channel: str  # the auxiliary channel of its speed relative to the body, rad/s
+    axis: np.ndarray  # unit spin axis, body (tank) axes
+    inertia_kg_m2: float  # J_r about its axis
+
+
+@dataclass(frozen=True)
 class FilterModel:
     """A model file: the state layout and the filter's tuning."""
 
@@ -104,6 +113,9 @@ class FilterModel:
     acquire_s: float = 0.0  # inertia acquisition (ekf/acquisition.py) after this much quiet gyro data; 0: off
     acquire_ratio_sigma: float = 3e-3
     acquire_axes_sigma_rad: tuple = (3e-3, 3e-3, 0.15)
+    switch_on_s: float = 500.0  # accelerometers withheld this long after a switch-on or a pass's first frame
+    noise_from_data: bool = False  # measurement noise measured on the replay window (ekf/noise.py), not the body's
+    rotor: Rotor | None = None
 
 
 def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
@@ -111,14 +123,28 @@ def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
     t = Table.load(path if path is not None else builtin_path("filter.toml"))
     man, meas = t.table("manoeuvre"), t.table("measurement")
     acq = t.table("acquisition", {})
+    from ..preprocess.pipeline import SWITCH_ON_S
+
     out = FilterModel(_layout(t, body), man.float("rate_rad_s", min=0.0), man.float("torque_N_m", min=0.0),
                       man.float("cm_m", 0.0, min=0.0),
                       man.float("settle_s", 600.0, min=0.0), meas.float("gate_chi2", 25.0, positive=True),
                       meas.int("average_frames", 10, min=1), t.source, meas.bool("accelerometers", True),
                       acq.float("seconds", 0.0, min=0.0), acq.float("ratio_sigma", 3e-3, positive=True),
-                      tuple(_per_element(acq, "axes_sigma_rad", 3)) if acq.has("axes_sigma_rad") else (3e-3, 3e-3, 0.15))
+                      tuple(_per_element(acq, "axes_sigma_rad", 3)) if acq.has("axes_sigma_rad") else (3e-3, 3e-3, 0.15),
+                      meas.float("switch_on_s", SWITCH_ON_S, min=0.0),
+                      meas.str("noise", "body", choices=("body", "from_data")) == "from_data",
+                      _rotor(t))
     for tb in (man, meas, acq, t):
         tb.finish()
+    return out
+
+
+def _rotor(t: Table) -> Rotor | None:
+    if not t.has("rotor"):
+        return None
+    r = t.table("rotor")
+    out = Rotor(r.str("channel"), r.unit_vector("axis"), r.float("inertia_kg_m2", positive=True))
+    r.finish()
     return out
 
 

@@ -114,9 +114,10 @@ def state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios):
 
 
 @njit(cache=True)
-def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, out):
-    """Omega' of the state x: Euler's equations with the external torque and the liquid's
-    nutation damping -k Q diag(A, B, 0) Q^T Omega (as the simulator models it)."""
+def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, out):
+    """Omega' of the state x: Euler's equations with the external torque, the liquid's
+    nutation damping -k Q diag(A, B, 0) Q^T Omega (as the simulator models it) and an internal
+    rotor's momentum rotor = [h (3), h' (3)], N m s and N m, tank axes (zeros: none)."""
     J, Ji, M = state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios)
     tau = np.zeros(3)
     if i_tau >= 0:
@@ -124,13 +125,13 @@ def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, out
     w = x[i_rate:i_rate + 3]
     if i_damp >= 0:
         tau -= x[i_damp] * mv3(M, w)
-    z = np.zeros(3)
-    euler_rate_dot(J, Ji, w, tau, z, z, out)
+    euler_rate_dot(J, Ji, w, tau, rotor[:3], rotor[3:], out)
 
 
 @njit(cache=True)
-def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, A):
-    """A (3, n) = d Omega'/d x, analytic in every parameter (Omega, tau, k, the inertia ratios and axes)."""
+def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, A):
+    """A (3, n) = d Omega'/d x, analytic in every parameter (Omega, tau, k, the inertia ratios and
+    axes); a rotor's momentum h enters d Omega'/d Omega through Omega x (J Omega + h)."""
     n = x.shape[0]
     for i in range(3):
         for j in range(n):
@@ -138,6 +139,8 @@ def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ra
     J, Ji, M = state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios)
     w = x[i_rate:i_rate + 3]
     L = mv3(J, w)
+    for i in range(3):
+        L[i] += rotor[i]
     Wx = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
     Lx = np.array([[0.0, -L[2], L[1]], [L[2], 0.0, -L[0]], [-L[1], L[0], 0.0]])
     Dw = -mm3(Ji, mm3(Wx, J) - Lx)
@@ -164,7 +167,7 @@ def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ra
     rotation(theta, Rm)
     Q = mm3(Q0, Rm)
     wd = np.empty(3)
-    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, wd)
+    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, wd)
     kd = x[i_damp] if i_damp >= 0 else 0.0
     if i_ratio >= 0:
         for a in range(2):
@@ -225,8 +228,9 @@ def right_jacobian(theta, out):
 
 
 @njit(cache=True)
-def propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, x_out):
-    """One step of the process model: classical Runge-Kutta for Omega, the other blocks held.
+def propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, x_out):
+    """One step of the process model: classical Runge-Kutta for Omega, the other blocks (and the
+    rotor's h, h' over the step) held.
 
     RK4, not the midpoint rule: the midpoint rule's frequency error (w dt)^2 / 12 is 4.5e-4 of
     the nutation frequency at 0.6 rad/s with 1/3 s steps, and the inertia ratios come from that
@@ -238,16 +242,16 @@ def propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios
     k3 = np.empty(3)
     k4 = np.empty(3)
     xs = x.copy()
-    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, k1)
+    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, k1)
     for i in range(3):
         xs[i_rate + i] = x[i_rate + i] + 0.5 * dt * k1[i]
-    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, k2)
+    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, k2)
     for i in range(3):
         xs[i_rate + i] = x[i_rate + i] + 0.5 * dt * k2[i]
-    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, k3)
+    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, k3)
     for i in range(3):
         xs[i_rate + i] = x[i_rate + i] + dt * k3[i]
-    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, k4)
+    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, k4)
     for i in range(3):
         x_out[i_rate + i] = x[i_rate + i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 

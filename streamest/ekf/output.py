@@ -96,6 +96,13 @@ def summary(run, recording: Recording | None = None) -> dict:
            "innovation_rms": dict(zip(sensors, np.sqrt(st[5] / np.maximum(st[0], 1)).tolist())),
            "final": final, "not_yet_observed": not_observed, "model": run.model.source,
            "acquisition": run.acquisition.result}
+    if run.window_s is not None:
+        out["window_s"] = list(run.window_s)
+    if run.noise_var is not None:  # the noise of one update as measured on the window (ekf/noise.py)
+        out["noise_from_data"] = dict(zip(sensors, np.sqrt(np.concatenate(run.noise_var)).tolist()))
+    if run.model.rotor is not None:
+        out["rotor"] = {"channel": run.model.rotor.channel, "axis": run.model.rotor.axis.tolist(),
+                        "inertia_kg_m2": run.model.rotor.inertia_kg_m2}
     sm = getattr(run, "smoothed", None)
     if sm is not None:
         out["smoothed"] = {"samples": int(len(sm.t)),

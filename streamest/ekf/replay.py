@@ -21,7 +21,7 @@ from ..model.sensor_output import lowpass_group_delay_s, lowpass_noise_gain
 from ..preprocess import convert, dips, rates
 from ..telemetry.frames import Telemetry
 from ..telemetry.mcap_io import Recording
-from ..preprocess.pipeline import RESTART_GAP_S, SWITCH_ON_S
+from ..preprocess.pipeline import RESTART_GAP_S
 from . import acquisition
 from . import filter as kf
 from .layout import FilterModel, load_model
@@ -54,6 +54,9 @@ class EkfRun:
     acquisition: acquisition.Acquisition = field(default_factory=acquisition.Acquisition)
     pending: Telemetry | None = None  # the previous span's tail, held back until the next span (or finish)
     before_afresh: tuple | None = None  # (x, P) just before replay(afresh_at=...) restarted a block
+    noise_var: tuple | None = None  # measured (accel (M,), gyro (3,)) variances of one update (ekf/noise.py)
+    rotor_last: tuple | None = None  # (t_s, h (3)) of the last block, for the rotor's h' across spans
+    window_s: tuple | None = None  # the window filtered (given, or the recording's free flight)
 
 
 def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -188,11 +191,12 @@ def _split(tel: Telemetry, cut_ns: float) -> tuple[Telemetry, Telemetry]:
     The events all go with the part filtered now, if it has frames: a firing's settling starts
     HOLD_S before its event, and those frames may be on either side of the cut.
     """
-    f, hk = tel.frames, tel.housekeeping
+    f, hk, x = tel.frames, tel.housekeeping, tel.aux
     fa, ha = f.t_ns < cut_ns, hk.t_ns < cut_ns
+    xa = None if x is None else x.t_ns < cut_ns
     now = bool(fa.any())
-    return (Telemetry(f.take(fa), hk.take(ha), list(tel.events) if now else []),
-            Telemetry(f.take(~fa), hk.take(~ha), [] if now else list(tel.events)))
+    return (Telemetry(f.take(fa), hk.take(ha), list(tel.events) if now else [], None if x is None else x.take(xa)),
+            Telemetry(f.take(~fa), hk.take(~ha), [] if now else list(tel.events), None if x is None else x.take(~xa)))
 
 
 def run_span(run: EkfRun, tel: Telemetry, final: bool = False) -> None:
@@ -290,7 +294,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
         run.switch_on_s = max(t_on, run.switch_on_s) if not np.isnan(run.switch_on_s) else t_on
     switching_on = np.zeros(len(t), bool)
     if not np.isnan(run.switch_on_s):
-        switching_on = (t >= run.switch_on_s) & (t < run.switch_on_s + SWITCH_ON_S)
+        switching_on = (t >= run.switch_on_s) & (t < run.switch_on_s + model.switch_on_s)
         a_ok &= ~switching_on[:, None]
     g = f.gyro_rad_s.astype(float)
     g_ok = np.isfinite(g)
@@ -336,9 +340,13 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
     boost_gain[L.slices["rate_rad_s"]] = 1.0
     if L.has("torque_N_m"):
         boost_gain[L.slices["torque_N_m"]] = 1.0
+    rotor_in = _rotor_input(run, tel, f, starts, t, restarted)
     a0 = body.accelerometers[0]
     white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)
     r_accel = white ** 2 / nb
+    r_gyro = np.full(3, body.gyro.noise_rad_s ** 2 / nb)
+    if run.noise_var is not None:
+        r_accel, r_gyro = run.noise_var
     p = principal_axes(body.preflight_inertia_kg_m2)
     prior_ratios = p.moments_kg_m2[:2] / body.preflight_major_moment_kg_m2
     decim = max(1, int(round(body.sample_rate_hz / nb)))  # about one output per second
@@ -376,10 +384,10 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
             body.cm_predicted_m, L.index("rate_rad_s"), L.index("torque_N_m"), L.index("nutation_damping_per_s"),
             L.index("cm_m"), L.index("accel_bias_m_s2"),
             L.index("accel_scale"), L.index("inertia_ratios"), L.index("inertia_axes_rad"), L.index("gyro_bias_rad_s"),
-            p.axes, body.preflight_major_moment_kg_m2, prior_ratios, r_accel, body.gyro.noise_rad_s ** 2 / nb,
+            p.axes, body.preflight_major_moment_kg_m2, prior_ratios, r_accel, r_gyro,
             model.gate_chi2, run.t_last, emit[sl], out_t, out_x, out_sig, out_stats, run.stats, *st,
             fx.tilt_directions(body.stack("direction")), L.term_index("reading_squared"),
-            L.term_index("cross_axis_force"), L.term_index("rate"))
+            L.term_index("cross_axis_force"), L.term_index("rate"), rotor_in[sl])
         if done < 0:
             raise FloatingPointError(f"the EKF state diverged at t = {t[i0 - 1 - done]:.2f} s (frame block {-1 - done} "
                                      f"of the span starting at {t[0]:.1f} s); the model file's tuning does not fit this pass")
@@ -393,6 +401,57 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
                               "consider": (boost[sl] > 0) | (freeze[sl] > 0)})
         reset = None
     run.frames += len(f)
+
+
+def _rotor_input(run: EkfRun, tel: Telemetry, f, starts: np.ndarray, t_blk: np.ndarray, restarted: bool) -> np.ndarray:
+    """(blocks, 6): an internal rotor's momentum h and its rate h' over the interval ending at each block.
+
+    h = J_r w_r axis from the block mean of the rotor's speed channel (interpolated to the frame
+    times); h' the difference to the previous block over its interval, so that the prediction
+    between two blocks exchanges exactly the momentum the rotor took (h held at the interval's mean).
+    """
+    out = np.zeros((len(t_blk), 6))
+    rotor = run.model.rotor
+    if rotor is None:
+        return out
+    aux = tel.aux
+    if aux is None or rotor.channel not in aux.accel_names:
+        have = ", ".join(aux.accel_names) if aux is not None else "none"
+        raise ValueError(f"the model's rotor needs the auxiliary channel {rotor.channel!r}; "
+                         f"the recording has {have}")
+    j = aux.accel_names.index(rotor.channel)
+    w_r = np.interp(f.t_ns, aux.t_ns, aux.value[:, j].astype(float))
+    ends = np.r_[starts[1:], len(w_r)]
+    h = np.outer(np.add.reduceat(w_r, starts) / (ends - starts), rotor.inertia_kg_m2 * rotor.axis)
+    prev_t, prev_h = (t_blk[0], h[0]) if run.rotor_last is None or restarted else run.rotor_last
+    t_prev = np.r_[prev_t, t_blk[:-1]]
+    h_prev = np.vstack([prev_h, h[:-1]])
+    dt = t_blk - t_prev
+    out[:, :3] = 0.5 * (h + h_prev)
+    out[:, 3:] = np.where(dt[:, None] > 0, (h - h_prev) / np.where(dt > 0, dt, 1.0)[:, None], 0.0)
+    run.rotor_last = (t_blk[-1], h[-1])
+    return out
+
+
+def measure_noise(rec: Recording, run: EkfRun, window_s: tuple | None) -> tuple[np.ndarray, np.ndarray]:
+    """The variances of one update measured on the data (ekf/noise.py): accelerometers (M,), gyros (3,)."""
+    from .noise import block_mean_noise
+
+    body, nb = run.body, run.model.average_frames
+    tel = rec.read(*(window_s if window_s is not None else (None, None)))
+    f = tel.frames
+    temps = np.broadcast_to(body.stack("t_ref_degC"), f.accel_counts.shape)
+    a = convert.to_m_s2(f.accel_counts, temps, body)
+    sa = block_mean_noise(f.t_s, a, nb)
+    sg = block_mean_noise(f.t_s, f.gyro_rad_s.astype(float), nb)
+    return sa ** 2, sg ** 2
+
+
+def free_flight_window(rec: Recording) -> tuple[float, float] | None:
+    """The free-flight window an imported recording carries (metadata streamest.import), s."""
+    imp = rec.metadata("streamest.import") or {}
+    ff = imp.get("free_flight")
+    return (float(ff["start_s"]), float(ff["end_s"]) + 1e-6) if ff else None
 
 
 def _acquire(run: EkfRun, Q0: np.ndarray) -> np.ndarray | None:
@@ -440,6 +499,8 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
     rec = Recording(path)
     body = body or rec.body()
     model = load_model(body, model_path)
+    if window_s is None:
+        window_s = free_flight_window(rec)  # an imported log: only its free flight is rigid-body motion
     run = None
     end_ns = max((c.end_ns for c in rec.chunks), default=1)
     start_ns = min((c.start_ns for c in rec.chunks), default=0)
@@ -447,7 +508,7 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
     segments: list = []  # (checkpoint, chunk indices) for the smoother
     seg_start = -np.inf
     if smooth and (window_s is not None or afresh_at is not None):
-        raise ValueError("replay: smooth cannot be combined with window_s or afresh_at")
+        raise ValueError("replay: smooth cannot be combined with window_s, afresh_at or a free-flight window")
     if afresh_at is not None and not model.layout.has(afresh_at[1]):
         raise ValueError(f"replay: afresh_at names {afresh_at[1]!r}, not a block of the model's state")
     for i, span in rec.chunk_spans():
@@ -459,7 +520,9 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
             progress(share * min(1.0, (int(span.frames.t_ns[-1]) - start_ns) / max(end_ns - start_ns, 1)))
         if run is None:
             x0, P0 = initial_state(model, body, span.frames.gyro_rad_s[:30].astype(float).mean(axis=0) @ np.linalg.pinv(body.gyro.axes).T)
-            run = EkfRun(model, body, x0, P0)
+            run = EkfRun(model, body, x0, P0, window_s=window_s)
+            if model.noise_from_data:
+                run.noise_var = measure_noise(rec, run, window_s)
         if smooth:
             if span.frames.t_s[0] - seg_start >= smoother.SEGMENT_S:
                 segments.append((smoother.checkpoint(run), []))

@@ -132,6 +132,7 @@ class Telemetry:
     frames: Series
     housekeeping: Series
     events: list[Event] = field(default_factory=list)
+    aux: Series | None = None  # auxiliary channels (a flywheel's speed), None when the source has none
 
     @property
     def accel_names(self) -> tuple[str, ...]:
@@ -172,11 +173,14 @@ class Telemetry:
         """The part of the span with start_ns <= t < end_ns."""
         ev = [e for e in self.events if (start_ns is None or e.t_ns >= start_ns)
               and (end_ns is None or e.t_ns < end_ns)]
-        return Telemetry(self.frames.between(start_ns, end_ns), self.housekeeping.between(start_ns, end_ns), ev)
+        return Telemetry(self.frames.between(start_ns, end_ns), self.housekeeping.between(start_ns, end_ns), ev,
+                         None if self.aux is None else self.aux.between(start_ns, end_ns))
 
     @classmethod
     def concat(cls, parts: list["Telemetry"], accel_names: tuple[str, ...] = ()) -> "Telemetry":
         """Join consecutive spans."""
+        auxes = [p.aux for p in parts if p.aux is not None]
         return cls(Series.concat([p.frames for p in parts], "MssFrames", accel_names),
                    Series.concat([p.housekeeping for p in parts], "Housekeeping", accel_names),
-                   [e for p in parts for e in p.events])
+                   [e for p in parts for e in p.events],
+                   Series.concat(auxes, "Auxiliary", auxes[0].accel_names) if auxes else None)

@@ -31,6 +31,7 @@ from .frames import Event, Series, Telemetry
 from .schema import MESSAGES, NUMPY_DTYPES, TELEMETRY_TOPICS, TOPICS, TRUTH_PREFIX, descriptor_set_bytes, message_class
 
 MAGIC = b"\x89MCAP0\r\n"
+AUX_TOPIC = "/aux/channels"
 _REC = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
 _CHUNK_HEAD = struct.Struct("<QQQI")
@@ -476,9 +477,11 @@ class Recording:
         """The MSS frames, housekeeping and events in [start_s, end_s) (no truth)."""
         start_ns = None if start_s is None else int(round(start_s * 1e9))
         end_ns = None if end_s is None else int(round(end_s * 1e9))
-        ser, ev = self.read_series(TELEMETRY_TOPICS[:2] + ("/mss/events",), start_ns, end_ns)
+        aux = (AUX_TOPIC,) if AUX_TOPIC in self.topics else ()
+        ser, ev = self.read_series(TELEMETRY_TOPICS[:2] + ("/mss/events",) + aux, start_ns, end_ns)
         names = ser["/mss/frames"].accel_names or ser["/mss/housekeeping"].accel_names
-        return Telemetry(_fill_names(ser["/mss/frames"], names), _fill_names(ser["/mss/housekeeping"], names), ev)
+        return Telemetry(_fill_names(ser["/mss/frames"], names), _fill_names(ser["/mss/housekeeping"], names), ev,
+                         ser.get(AUX_TOPIC))
 
     def spans(self, start_s: float | None = None, end_s: float | None = None) -> Iterator[Telemetry]:
         """Telemetry chunk by chunk in time order, never holding more than a chunk's worth."""
@@ -492,14 +495,15 @@ class Recording:
         start_ns = None if start_s is None else int(round(start_s * 1e9))
         end_ns = None if end_s is None else int(round(end_s * 1e9))
         where = {id(c): i for i, c in enumerate(self._scan.chunks)}
-        for c, msgs in self.iter_raw(TELEMETRY_TOPICS, start_ns, end_ns, chunk_indices):
+        for c, msgs in self.iter_raw(TELEMETRY_TOPICS + (AUX_TOPIC,), start_ns, end_ns, chunk_indices):
             ser, ev = self._decode_chunk(msgs)
             f = ser.get("/mss/frames")
             h = ser.get("/mss/housekeeping")
+            x = ser.get(AUX_TOPIC)
             names = (f or h).accel_names if (f or h) is not None else ()
             span = Telemetry(_sorted(f) if f is not None else Series.empty("MssFrames", names),
                              _sorted(h) if h is not None else Series.empty("Housekeeping", names),
-                             sorted(ev, key=lambda e: e.t_ns))
+                             sorted(ev, key=lambda e: e.t_ns), _sorted(x) if x is not None else None)
             yield where[id(c)], span.between(start_ns, end_ns)
 
     def read_truth(self, start_s: float | None = None, end_s: float | None = None) -> dict[str, Series]:
