@@ -10,7 +10,7 @@ from streamest.ekf import models
 
 from test_ekf_models import setup
 
-ROTOR = np.zeros(6)  # no internal rotor: [h (3), h' (3)]
+ROTOR = np.zeros(8)  # no internal rotor: [h (3), h' (3), w, w']
 
 
 def test_predict_and_updates_match_filterpy(body):
@@ -27,7 +27,7 @@ def test_predict_and_updates_match_filterpy(body):
     class Ekf(ExtendedKalmanFilter):
         def predict_x(self, u=0):
             out = np.empty(n)
-            models.propagate(self.x, dt, *idx, Q0, C, pr, ROTOR, out)
+            models.propagate(self.x, dt, *idx, Q0, C, pr, -1, ROTOR, out)
             self.x = out
 
     ref = ExtendedKalmanFilter.__new__(Ekf)
@@ -40,21 +40,21 @@ def test_predict_and_updates_match_filterpy(body):
     for step in range(5):
         # filterpy: F from the same Jacobian (to second order in dt, in the rate rows), then its
         # predict (x = f(x), P = F P F^T + Q).
-        models.rate_dot_jacobian(ref.x, *idx, Q0, C, pr, ROTOR, A)
+        models.rate_dot_jacobian(ref.x, *idx, Q0, C, pr, -1, ROTOR, A)
         Arr = A[:, i_rate:i_rate + 3] * dt
         F = np.eye(n)
         F[i_rate:i_rate + 3] += A * dt + 0.5 * Arr @ (A * dt)
         ref.F = F
         ref.predict()
-        kf.predict(x, P, dt, q_var, *idx, Q0, C, pr, ROTOR, A)
+        kf.predict(x, P, dt, q_var, *idx, Q0, C, pr, -1, ROTOR, A)
         np.testing.assert_allclose(x, ref.x, rtol=1e-9, atol=1e-9 * np.abs(ref.x).max())
         np.testing.assert_allclose(P, ref.P, rtol=1e-9, atol=1e-9 * np.abs(ref.P).max())
         for k in range(body.n_accel):
             def hx(xx, k=k):
                 wd = np.empty(3)
                 AA = np.empty((3, n))
-                models.rate_dot(xx, *idx, Q0, C, pr, ROTOR, wd)
-                models.rate_dot_jacobian(xx, *idx, Q0, C, pr, ROTOR, AA)
+                models.rate_dot(xx, *idx, Q0, C, pr, -1, ROTOR, wd)
+                models.rate_dot_jacobian(xx, *idx, Q0, C, pr, -1, ROTOR, AA)
                 h = np.empty(n)
                 z = models.accel_measurement(xx, k, S, R, body.cm_predicted_m, i_rate, i_cm, i_b, i_s, wd, AA, h)
                 return z, h

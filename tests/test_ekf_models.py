@@ -9,7 +9,7 @@ from streamest.ekf import models
 from streamest.ekf.layout import load_layout
 from streamest.model.inertia import principal_axes
 
-ROTOR = np.zeros(6)  # no internal rotor: [h (3), h' (3)]
+ROTOR = np.zeros(8)  # no internal rotor: [h (3), h' (3), w, w']
 
 
 def setup(body):
@@ -32,27 +32,37 @@ def setup(body):
     return L, x, idx, P0.axes, C, prior_ratios
 
 
-@pytest.mark.parametrize("axes_rad, rotor", [([0.01, -0.02, 0.015], ROTOR), ([0.004, -0.003, -0.25], ROTOR),
-                                             ([0.01, -0.02, 0.015], np.array([0.3, -0.2, 1.5, 0.05, 0.1, -0.2]))])
-def test_rate_dot_jacobian(body, axes_rad, rotor):
+@pytest.mark.parametrize("axes_rad, rotor, k_state", [
+    ([0.01, -0.02, 0.015], ROTOR, False), ([0.004, -0.003, -0.25], ROTOR, False),
+    ([0.01, -0.02, 0.015], np.array([0.3, -0.2, 1.5, 0.05, 0.1, -0.2, 0.0, 0.0]), False),
+    ([0.01, -0.02, 0.015], np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 900.0, 2.0e4]), True)])
+def test_rate_dot_jacobian(body, axes_rad, rotor, k_state):
     # The second point is 14 deg about e3, as far as case 1's tensor is from the preflight one:
     # there the rotation's right Jacobian differs from the identity by ~12 %. The third carries an
-    # internal rotor (h about half of J Omega), which enters through Omega x (J Omega + h).
+    # internal rotor (h about half of J Omega), which enters through Omega x (J Omega + h); the
+    # fourth a rotor whose k = J_r axis is in the state (h = k w), spinning up at 2e4 rad/s^2.
     L, x, idx, Q0, C, pr = setup(body)
     x[L.slices["inertia_axes_rad"]] = axes_rad
-    A = np.empty((3, L.n))
-    models.rate_dot_jacobian(x, *idx, Q0, C, pr, rotor, A)
-    num = np.empty((3, L.n))
+    i_rot = -1
+    if k_state:
+        i_rot = L.n
+        x = np.r_[x, 1.0e-3, -5.0e-4, 2.0e-3]
+    n = len(x)
+    A = np.empty((3, n))
+    models.rate_dot_jacobian(x, *idx, Q0, C, pr, i_rot, rotor, A)
+    num = np.empty((3, n))
     fp, fm = np.empty(3), np.empty(3)
-    for j in range(L.n):
-        h = 1e-7 * max(1.0, abs(x[j]))
+    for j in range(n):
+        h = 1e-7 * max(1.0, abs(x[j])) if j < L.n else 1e-9
         xp, xm = x.copy(), x.copy()
         xp[j] += h
         xm[j] -= h
-        models.rate_dot(xp, *idx, Q0, C, pr, rotor, fp)
-        models.rate_dot(xm, *idx, Q0, C, pr, rotor, fm)
+        models.rate_dot(xp, *idx, Q0, C, pr, i_rot, rotor, fp)
+        models.rate_dot(xm, *idx, Q0, C, pr, i_rot, rotor, fm)
         num[:, j] = (fp - fm) / (2 * h)
     np.testing.assert_allclose(A, num, rtol=1e-5, atol=1e-10)
+    if k_state:
+        assert np.abs(A[:, i_rot:]).max() > 1.0  # the rotor's columns are really exercised
 
 
 def test_rate_dot_is_eulers_equations(body):
@@ -63,12 +73,12 @@ def test_rate_dot_is_eulers_equations(body):
     models.inertia(Q0, C, x[L.slices["inertia_ratios"]], x[L.slices["inertia_axes_rad"]], J, Ji, M)
     np.testing.assert_allclose(J @ Ji, np.eye(3), atol=1e-12)
     out = np.empty(3)
-    models.rate_dot(x, *idx, Q0, C, pr, ROTOR, out)
+    models.rate_dot(x, *idx, Q0, C, pr, -1, ROTOR, out)
     w = x[L.slices["rate_rad_s"]]
     tau = x[L.slices["torque_N_m"]] - x[L.slices["nutation_damping_per_s"]][0] * (M @ w)
     np.testing.assert_allclose(out, euler(J, w, tau), rtol=1e-12)
     h, h_dot = np.array([0.3, -0.2, 1.5]), np.array([0.05, 0.1, -0.2])
-    models.rate_dot(x, *idx, Q0, C, pr, np.r_[h, h_dot], out)
+    models.rate_dot(x, *idx, Q0, C, pr, -1, np.r_[h, h_dot, 0.0, 0.0], out)
     np.testing.assert_allclose(out, Ji @ (tau - h_dot - np.cross(w, J @ w + h)), rtol=1e-12)
 
 
@@ -93,9 +103,9 @@ def test_accel_measurement_jacobian(body):
 
     def predict(xx, k):
         wd = np.empty(3)
-        models.rate_dot(xx, *idx, Q0, C, pr, ROTOR, wd)
+        models.rate_dot(xx, *idx, Q0, C, pr, -1, ROTOR, wd)
         A = np.empty((3, L.n))
-        models.rate_dot_jacobian(xx, *idx, Q0, C, pr, ROTOR, A)
+        models.rate_dot_jacobian(xx, *idx, Q0, C, pr, -1, ROTOR, A)
         h = np.empty(L.n)
         z = models.accel_measurement(xx, k, S, R, body.cm_predicted_m, i_rate, i_cm, i_b, i_s, wd, A, h)
         return z, h
@@ -140,9 +150,9 @@ def test_state_dependent_effects_jacobian(body, tmp_path):
 
     def predict(xx, k):
         wd = np.empty(3)
-        models.rate_dot(xx, *idx, Q0, C, pr, ROTOR, wd)
+        models.rate_dot(xx, *idx, Q0, C, pr, -1, ROTOR, wd)
         A = np.empty((3, L.n))
-        models.rate_dot_jacobian(xx, *idx, Q0, C, pr, ROTOR, A)
+        models.rate_dot_jacobian(xx, *idx, Q0, C, pr, -1, ROTOR, A)
         h = np.empty(L.n)
         z = models.accel_measurement_terms(xx, k, S, R, P, body.cm_predicted_m, *ii, wd, A, h)
         return z, h

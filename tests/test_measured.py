@@ -28,11 +28,20 @@ def runs(tmp_path_factory):
     truth = tomllib.loads((MEASURED / "truth.toml").read_text())
     j_fw = truth["calibration"]["final_calibration"]["repo_procedure_estimate"]["flywheel_inertia_kg_m2"]
     (d / "rotor.toml").write_text(RIGID.read_text() + ROTOR.format(j=j_fw))
+    (d / "rotor_k.toml").write_text(rotor_in_state(RIGID.read_text(), 3.0e-6))
+    models = (("rigid", RIGID), ("rotor", d / "rotor.toml"), ("rotor_k", d / "rotor_k.toml"))
     out = {}
     for log in LOGS:
         rec = streamest.import_csv(MEASURED / f"{log}.csv.gz", "tumbling_body", d / f"{log}.mcap")["output"]
-        out[log] = {m: streamest.replay(rec, model=p) for m, p in (("rigid", RIGID), ("rotor", d / "rotor.toml"))}
+        out[log] = {m: streamest.replay(rec, model=p) for m, p in models}
     return truth, out
+
+
+def rotor_in_state(text: str, prior_kg_m2: float) -> str:
+    """The model file with the rotor's k = J_r axis in the state (prior sigma per component)."""
+    text = text.replace('"gyro_bias_rad_s"]', '"gyro_bias_rad_s", "rotor_momentum_kg_m2"]', 1)
+    text = text.replace("[initial_sigma]\n", f"[initial_sigma]\nrotor_momentum_kg_m2 = {prior_kg_m2}\n", 1)
+    return text + '\n[rotor]\nchannel = "flywheel_rad_s"\n'
 
 
 def test_replay_filters_the_free_flight_only(runs):
@@ -66,3 +75,17 @@ def test_flywheel_momentum_makes_the_filter_consistent(runs):
             assert rotor["innovation_rms"][s] < 0.5 * rigid["innovation_rms"][s], (log, s)
         assert all(0.2 < v < 3.0 for v in rotor["nis"].values()), (log, rotor["nis"])
         assert sum(rotor["rejected"].values()) < 0.3 * sum(rigid["rejected"].values()), log
+
+
+def test_flywheel_inertia_and_axis_from_the_throw(runs):
+    # With k = J_r axis in the state (prior 3e-6 per component, zero mean), the throw alone gives
+    # the flywheel's momentum per unit speed: the dataset's calibrate.py finds J_r = 1.69e-6 over
+    # its calibration set, and takes the axis as -z. Tolerances: 10 % and 1 degree (the EKF's
+    # sigma is 0.3 %; the board's mounting and the eRPM scale are not known better).
+    truth, out = runs
+    j_ref = truth["calibration"]["final_calibration"]["repo_procedure_estimate"]["flywheel_inertia_kg_m2"]
+    for log in LOGS:
+        k = np.array(out[log]["rotor_k"]["final"]["rotor_momentum_kg_m2"]["value"])
+        j_r = np.linalg.norm(k)
+        assert abs(j_r / j_ref - 1.0) < 0.10, (log, j_r)
+        assert np.degrees(np.arccos(-k[2] / j_r)) < 1.0, (log, k)

@@ -39,6 +39,8 @@ BLOCKS: tuple[Block, ...] = (
     Block("inertia_ratios", 2, "1", "principal axes", "A/C and B/C (C fixed from the preflight value)"),
     Block("inertia_axes_rad", 3, "rad", "prior principal axes", "small rotation of the principal axes from the prior"),
     Block("gyro_bias_rad_s", 3, "rad/s", "gyro axes", "gyro bias"),
+    Block("rotor_momentum_kg_m2", 3, "kg m^2", "tank axes",
+          "an internal rotor's J_r times its spin axis: h = k w, w the speed channel of [rotor]"),
 )
 BLOCK_NAMES = tuple(b.name for b in BLOCKS)
 
@@ -93,8 +95,8 @@ class Rotor:
     """An internal rotor whose speed an auxiliary channel carries: momentum h = J_r w_r axis (Eqs. 2-4's h)."""
 
     channel: str  # the auxiliary channel of its speed relative to the body, rad/s
-    axis: np.ndarray  # unit spin axis, body (tank) axes
-    inertia_kg_m2: float  # J_r about its axis
+    axis: np.ndarray | None  # unit spin axis, body (tank) axes; None: estimated (rotor_momentum_kg_m2)
+    inertia_kg_m2: float | None  # J_r about its axis; None: estimated
 
 
 @dataclass(frozen=True)
@@ -125,7 +127,8 @@ def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
     acq = t.table("acquisition", {})
     from ..preprocess.pipeline import SWITCH_ON_S
 
-    out = FilterModel(_layout(t, body), man.float("rate_rad_s", min=0.0), man.float("torque_N_m", min=0.0),
+    layout = _layout(t, body)
+    out = FilterModel(layout, man.float("rate_rad_s", min=0.0), man.float("torque_N_m", min=0.0),
                       man.float("cm_m", 0.0, min=0.0),
                       man.float("settle_s", 600.0, min=0.0), meas.float("gate_chi2", 25.0, positive=True),
                       meas.int("average_frames", 10, min=1), t.source, meas.bool("accelerometers", True),
@@ -133,17 +136,27 @@ def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
                       tuple(_per_element(acq, "axes_sigma_rad", 3)) if acq.has("axes_sigma_rad") else (3e-3, 3e-3, 0.15),
                       meas.float("switch_on_s", SWITCH_ON_S, min=0.0),
                       meas.str("noise", "body", choices=("body", "from_data")) == "from_data",
-                      _rotor(t))
+                      _rotor(t, layout))
     for tb in (man, meas, acq, t):
         tb.finish()
     return out
 
 
-def _rotor(t: Table) -> Rotor | None:
+def _rotor(t: Table, layout: StateLayout) -> Rotor | None:
+    estimated = layout.has("rotor_momentum_kg_m2")
     if not t.has("rotor"):
+        if estimated:
+            raise t.table("state").error("blocks", "rotor_momentum_kg_m2 needs a [rotor] table naming its speed channel")
         return None
     r = t.table("rotor")
-    out = Rotor(r.str("channel"), r.unit_vector("axis"), r.float("inertia_kg_m2", positive=True))
+    if estimated:
+        for key in ("axis", "inertia_kg_m2"):
+            if r.has(key):
+                raise r.error(key, "the state estimates the rotor's momentum (rotor_momentum_kg_m2): "
+                                   "give it as a prior there, not here")
+        out = Rotor(r.str("channel"), None, None)
+    else:
+        out = Rotor(r.str("channel"), r.unit_vector("axis"), r.float("inertia_kg_m2", positive=True))
     r.finish()
     return out
 

@@ -113,11 +113,24 @@ def state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios):
     return J, Ji, M
 
 
+@njit(cache=True, inline="always")
+def rotor_momentum(x, i_rot, rotor):
+    """An internal rotor's h and h' (tank axes): rotor = [h (3), h' (3), w, w'] gives h directly,
+    or, with the state's k (kg m^2, J_r times the axis) at i_rot, h = k w and h' = k w'."""
+    h = rotor[:3].copy()
+    hd = rotor[3:6].copy()
+    if i_rot >= 0:
+        for i in range(3):
+            h[i] += x[i_rot + i] * rotor[6]
+            hd[i] += x[i_rot + i] * rotor[7]
+    return h, hd
+
+
 @njit(cache=True)
-def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, out):
+def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, out):
     """Omega' of the state x: Euler's equations with the external torque, the liquid's
     nutation damping -k Q diag(A, B, 0) Q^T Omega (as the simulator models it) and an internal
-    rotor's momentum rotor = [h (3), h' (3)], N m s and N m, tank axes (zeros: none)."""
+    rotor's momentum (rotor_momentum; zeros: none)."""
     J, Ji, M = state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios)
     tau = np.zeros(3)
     if i_tau >= 0:
@@ -125,13 +138,15 @@ def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rot
     w = x[i_rate:i_rate + 3]
     if i_damp >= 0:
         tau -= x[i_damp] * mv3(M, w)
-    euler_rate_dot(J, Ji, w, tau, rotor[:3], rotor[3:], out)
+    h, hd = rotor_momentum(x, i_rot, rotor)
+    euler_rate_dot(J, Ji, w, tau, h, hd, out)
 
 
 @njit(cache=True)
-def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, A):
+def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, A):
     """A (3, n) = d Omega'/d x, analytic in every parameter (Omega, tau, k, the inertia ratios and
-    axes); a rotor's momentum h enters d Omega'/d Omega through Omega x (J Omega + h)."""
+    axes, a rotor's k); a rotor's momentum h enters d Omega'/d Omega through Omega x (J Omega + h),
+    and d Omega'/d k_rotor = -J^-1 (w' I + w [Omega x])."""
     n = x.shape[0]
     for i in range(3):
         for j in range(n):
@@ -139,8 +154,9 @@ def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ra
     J, Ji, M = state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios)
     w = x[i_rate:i_rate + 3]
     L = mv3(J, w)
+    h_rot, _hd = rotor_momentum(x, i_rot, rotor)
     for i in range(3):
-        L[i] += rotor[i]
+        L[i] += h_rot[i]
     Wx = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
     Lx = np.array([[0.0, -L[2], L[1]], [L[2], 0.0, -L[0]], [-L[1], L[0], 0.0]])
     Dw = -mm3(Ji, mm3(Wx, J) - Lx)
@@ -154,6 +170,12 @@ def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ra
             A[i, i_rate + j] = Dw[i, j]
             if i_tau >= 0:
                 A[i, i_tau + j] = Ji[i, j]
+    if i_rot >= 0:
+        Rk = rotor[7] * np.eye(3) + rotor[6] * Wx
+        Dk3 = -mm3(Ji, Rk)
+        for i in range(3):
+            for j in range(3):
+                A[i, i_rot + j] = Dk3[i, j]
     if i_ratio < 0 and i_axes < 0:
         return
     # The inertia parameters p enter through J and M only: J Omega' = g(J, M) gives
@@ -167,7 +189,7 @@ def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ra
     rotation(theta, Rm)
     Q = mm3(Q0, Rm)
     wd = np.empty(3)
-    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, wd)
+    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, wd)
     kd = x[i_damp] if i_damp >= 0 else 0.0
     if i_ratio >= 0:
         for a in range(2):
@@ -228,7 +250,7 @@ def right_jacobian(theta, out):
 
 
 @njit(cache=True)
-def propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, x_out):
+def propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, x_out):
     """One step of the process model: classical Runge-Kutta for Omega, the other blocks (and the
     rotor's h, h' over the step) held.
 
@@ -242,16 +264,16 @@ def propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios
     k3 = np.empty(3)
     k4 = np.empty(3)
     xs = x.copy()
-    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, k1)
+    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, k1)
     for i in range(3):
         xs[i_rate + i] = x[i_rate + i] + 0.5 * dt * k1[i]
-    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, k2)
+    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, k2)
     for i in range(3):
         xs[i_rate + i] = x[i_rate + i] + 0.5 * dt * k2[i]
-    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, k3)
+    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, k3)
     for i in range(3):
         xs[i_rate + i] = x[i_rate + i] + dt * k3[i]
-    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, rotor, k4)
+    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, k4)
     for i in range(3):
         x_out[i_rate + i] = x[i_rate + i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 

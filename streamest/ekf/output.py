@@ -101,8 +101,9 @@ def summary(run, recording: Recording | None = None) -> dict:
     if run.noise_var is not None:  # the noise of one update as measured on the window (ekf/noise.py)
         out["noise_from_data"] = dict(zip(sensors, np.sqrt(np.concatenate(run.noise_var)).tolist()))
     if run.model.rotor is not None:
-        out["rotor"] = {"channel": run.model.rotor.channel, "axis": run.model.rotor.axis.tolist(),
-                        "inertia_kg_m2": run.model.rotor.inertia_kg_m2}
+        r = run.model.rotor
+        out["rotor"] = {"channel": r.channel, "estimated": r.axis is None,
+                        "axis": None if r.axis is None else r.axis.tolist(), "inertia_kg_m2": r.inertia_kg_m2}
     sm = getattr(run, "smoothed", None)
     if sm is not None:
         out["smoothed"] = {"samples": int(len(sm.t)),

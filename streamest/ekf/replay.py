@@ -387,7 +387,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
             p.axes, body.preflight_major_moment_kg_m2, prior_ratios, r_accel, r_gyro,
             model.gate_chi2, run.t_last, emit[sl], out_t, out_x, out_sig, out_stats, run.stats, *st,
             fx.tilt_directions(body.stack("direction")), L.term_index("reading_squared"),
-            L.term_index("cross_axis_force"), L.term_index("rate"), rotor_in[sl])
+            L.term_index("cross_axis_force"), L.term_index("rate"), rotor_in[sl], L.index("rotor_momentum_kg_m2"))
         if done < 0:
             raise FloatingPointError(f"the EKF state diverged at t = {t[i0 - 1 - done]:.2f} s (frame block {-1 - done} "
                                      f"of the span starting at {t[0]:.1f} s); the model file's tuning does not fit this pass")
@@ -404,13 +404,14 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
 
 
 def _rotor_input(run: EkfRun, tel: Telemetry, f, starts: np.ndarray, t_blk: np.ndarray, restarted: bool) -> np.ndarray:
-    """(blocks, 6): an internal rotor's momentum h and its rate h' over the interval ending at each block.
+    """(blocks, 8): an internal rotor over the interval ending at each block, [h, h', w, w'] (models.rotor_momentum).
 
-    h = J_r w_r axis from the block mean of the rotor's speed channel (interpolated to the frame
-    times); h' the difference to the previous block over its interval, so that the prediction
-    between two blocks exchanges exactly the momentum the rotor took (h held at the interval's mean).
+    w is the block mean of the rotor's speed channel (interpolated to the frame times), held at
+    the interval's mean, and w' its change from the previous block over the interval, so that the
+    prediction between two blocks exchanges exactly the momentum the rotor took. A rotor given in
+    the model file (J_r, axis) fills h and h'; one in the state (rotor_momentum_kg_m2 = k) w, w'.
     """
-    out = np.zeros((len(t_blk), 6))
+    out = np.zeros((len(t_blk), 8))
     rotor = run.model.rotor
     if rotor is None:
         return out
@@ -422,14 +423,19 @@ def _rotor_input(run: EkfRun, tel: Telemetry, f, starts: np.ndarray, t_blk: np.n
     j = aux.accel_names.index(rotor.channel)
     w_r = np.interp(f.t_ns, aux.t_ns, aux.value[:, j].astype(float))
     ends = np.r_[starts[1:], len(w_r)]
-    h = np.outer(np.add.reduceat(w_r, starts) / (ends - starts), rotor.inertia_kg_m2 * rotor.axis)
-    prev_t, prev_h = (t_blk[0], h[0]) if run.rotor_last is None or restarted else run.rotor_last
+    w = np.add.reduceat(w_r, starts) / (ends - starts)
+    prev_t, prev_w = (t_blk[0], w[0]) if run.rotor_last is None or restarted else run.rotor_last
     t_prev = np.r_[prev_t, t_blk[:-1]]
-    h_prev = np.vstack([prev_h, h[:-1]])
+    w_prev = np.r_[prev_w, w[:-1]]
     dt = t_blk - t_prev
-    out[:, :3] = 0.5 * (h + h_prev)
-    out[:, 3:] = np.where(dt[:, None] > 0, (h - h_prev) / np.where(dt > 0, dt, 1.0)[:, None], 0.0)
-    run.rotor_last = (t_blk[-1], h[-1])
+    w_mid = 0.5 * (w + w_prev)
+    w_dot = np.where(dt > 0, (w - w_prev) / np.where(dt > 0, dt, 1.0), 0.0)
+    if rotor.axis is None:
+        out[:, 6], out[:, 7] = w_mid, w_dot
+    else:
+        k = rotor.inertia_kg_m2 * rotor.axis
+        out[:, :3], out[:, 3:6] = np.outer(w_mid, k), np.outer(w_dot, k)
+    run.rotor_last = (t_blk[-1], w[-1])
     return out
 
 
