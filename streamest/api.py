@@ -105,6 +105,19 @@ def import_csv(log: str | Path, body: str | Path, output: str | Path | None = No
     return _import(log, body, output, window_s=window_s, column_map=column_map)
 
 
+def tumbling_report(recordings: Iterable[str | Path], truth: str | Path, output_dir: str | Path | None = None, *,
+                    model: str | Path | None = None, progress: Callable[[str], None] | None = None) -> dict:
+    """Offsets, whole-body and object inertia over imported tumbling-body logs, against truth.toml.
+
+    Each recording (named <set>__<config>__<LOG>.mcap, as the dataset's files) goes through the
+    EKF with the flywheel in its state (the rigid model, default config/filter_tumbling.toml, plus
+    internal_rotor:flywheel_rad_s); J_r is calibrated on the proof body (docs/method.md).
+    """
+    from .report.tumbling import report
+
+    return report([Path(r) for r in recordings], truth, output_dir, model, progress or (lambda _s: None))
+
+
 def replay(recording: str | Path, output: str | Path | None = None, *, model: str | Path | None = None,
            body: str | Path | None = None, smooth: bool = False,
            progress: Callable[[float], None] | None = None) -> dict:

@@ -8,6 +8,7 @@ import json
 import numpy as np
 import sys
 import time
+from pathlib import Path
 import warnings
 from typing import Callable, Sequence
 
@@ -289,6 +290,17 @@ def cmd_import_csv(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tumbling_report(args: argparse.Namespace) -> int:
+    """streamest tumbling-report."""
+    res = api.tumbling_report(args.files, args.truth, args.output, model=args.model,
+                              progress=None if args.json else (lambda s: print(s, file=sys.stderr)))
+    if args.json:
+        _print_json(res)
+    else:
+        print((Path(res["outputs"]["report"]).read_text() if "outputs" in res else json.dumps(res, indent=1)))
+    return 0
+
+
 def cmd_monitor(args: argparse.Namespace) -> int:
     """streamest monitor."""
     from .live.views import terminal_view
@@ -448,6 +460,14 @@ def build_parser() -> argparse.ArgumentParser:
     ic.add_argument("--window", metavar="START:END", help="the free-flight window, s from the first row (default: detected)")
     ic.add_argument("--json", action="store_true", help="print the import metadata as JSON")
     ic.set_defaults(func=cmd_import_csv)
+
+    tr = sub.add_parser("tumbling-report", help="IMU offsets, body and object inertia over imported tumbling-body logs")
+    tr.add_argument("files", nargs="+", help="imported logs, <set>__<config>__<LOG>.mcap (streamest import-csv)")
+    tr.add_argument("--truth", required=True, help="the dataset's truth.toml (masses, the proof body; scoring)")
+    tr.add_argument("-o", "--output", help="write tumbling_report.md and .json here")
+    tr.add_argument("--model", help="the rigid model file (default: the built-in config/filter_tumbling.toml)")
+    tr.add_argument("--json", action="store_true", help="print the result as JSON")
+    tr.set_defaults(func=cmd_tumbling_report)
 
     rg = sub.add_parser("regress", help="replay the recorded passes in replay/ and compare with their expected results")
     rg.add_argument("cases", nargs="*", help="case names (default: all)")

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import streamest
+from streamest.diagnosis.model_file import write_model
 
 ROOT = Path(__file__).resolve().parents[1]
 MEASURED = ROOT.parent / "shared" / "measured" / "tumbling-body"
@@ -28,20 +29,13 @@ def runs(tmp_path_factory):
     truth = tomllib.loads((MEASURED / "truth.toml").read_text())
     j_fw = truth["calibration"]["final_calibration"]["repo_procedure_estimate"]["flywheel_inertia_kg_m2"]
     (d / "rotor.toml").write_text(RIGID.read_text() + ROTOR.format(j=j_fw))
-    (d / "rotor_k.toml").write_text(rotor_in_state(RIGID.read_text(), 3.0e-6))
+    write_model(RIGID, ["internal_rotor:flywheel_rad_s"], d / "rotor_k.toml")  # k in the state, prior 3e-6
     models = (("rigid", RIGID), ("rotor", d / "rotor.toml"), ("rotor_k", d / "rotor_k.toml"))
     out = {}
     for log in LOGS:
         rec = streamest.import_csv(MEASURED / f"{log}.csv.gz", "tumbling_body", d / f"{log}.mcap")["output"]
         out[log] = {m: streamest.replay(rec, model=p) for m, p in models}
     return truth, out
-
-
-def rotor_in_state(text: str, prior_kg_m2: float) -> str:
-    """The model file with the rotor's k = J_r axis in the state (prior sigma per component)."""
-    text = text.replace('"gyro_bias_rad_s"]', '"gyro_bias_rad_s", "rotor_momentum_kg_m2"]', 1)
-    text = text.replace("[initial_sigma]\n", f"[initial_sigma]\nrotor_momentum_kg_m2 = {prior_kg_m2}\n", 1)
-    return text + '\n[rotor]\nchannel = "flywheel_rad_s"\n'
 
 
 def test_replay_filters_the_free_flight_only(runs):
@@ -89,3 +83,46 @@ def test_flywheel_inertia_and_axis_from_the_throw(runs):
         j_r = np.linalg.norm(k)
         assert abs(j_r / j_ref - 1.0) < 0.10, (log, j_r)
         assert np.degrees(np.arccos(-k[2] / j_r)) < 1.0, (log, k)
+
+
+@pytest.mark.parametrize("log, runs_in_flight", [("final_calibration__device_only__LOG00119", True),
+                                                  ("prelim_tests__mavlab_config_b__LOG00100", False)])
+def test_diagnosis_traces_the_residual_to_the_flywheel(tmp_path, log, runs_in_flight):
+    # From the rigid model: the loop must find the flywheel channel among its candidates (the
+    # registry's state effects and an internal rotor on each auxiliary channel), add it, and the
+    # filter must be more consistent after. LOG00100's flight ends before its flywheel starts:
+    # there the rotor must not be added.
+    rec = streamest.import_csv(MEASURED / f"{log}.csv.gz", "tumbling_body", tmp_path / "m.mcap")["output"]
+    r = streamest.diagnose(rec, tmp_path / "dg", model=RIGID)
+    rotors = [f for f in r["found"] if f["effect"] == "internal_rotor:flywheel_rad_s"]
+    assert bool(rotors) == runs_in_flight, r["found"]
+    assert (tmp_path / "dg" / "report.md").is_file() and (tmp_path / "dg" / "model.toml").is_file()
+    if runs_in_flight:
+        ro = rotors[0]["rotor"]
+        assert "z" in rotors[0]["sensor"] and abs(ro["inertia_kg_m2"] / 1.69e-6 - 1) < 0.1, ro
+        assert np.mean(list(r["after"]["nis"].values())) < 0.2 * np.mean(list(r["before"]["nis"].values()))
+        for s in ("AX", "AY", "AZ"):
+            assert r["after"]["residual_rms_m_s2"][s] < r["before"]["residual_rms_m_s2"][s]
+        # The model file it wrote is one the EKF takes: the same result again from it.
+        again = streamest.replay(rec, model=tmp_path / "dg" / "model.toml")
+        assert again["nis"] == pytest.approx(r["after"]["nis"])
+
+
+def test_tumbling_report_on_the_final_calibration_set(tmp_path):
+    # Two device-only and two proof-body throws: the report's device offset meets issue 8's
+    # acceptance (repeat within 1 mm, the dataset's estimate within 2 mm); J_r, calibrated on the
+    # proof body, lands between the dataset's stated real-world 1.2e-6 and its calibrate.py 1.69e-6
+    # (within 30 %: both are estimates), and reproduces the proof body's diagonal within 10 %.
+    logs = LOGS + ("final_calibration__proof_body__LOG00122", "final_calibration__proof_body__LOG00124")
+    recs = [streamest.import_csv(MEASURED / f"{log}.csv.gz", "tumbling_body", tmp_path / f"{log}.mcap")["output"]
+            for log in logs]
+    r = streamest.tumbling_report(recs, MEASURED / "truth.toml", tmp_path / "rep")
+    dev = r["configs"]["final_calibration__device_only"]["imu_offset_from_cm_m"]
+    truth = tomllib.loads((MEASURED / "truth.toml").read_text())
+    ref = truth["calibration"]["final_calibration"]["repo_procedure_estimate"]
+    assert max(dev["spread_max_minus_min"]) < 1e-3
+    assert np.max(np.abs(-np.array(dev["mean"]) - ref["device_cm_from_imu_m"])) < 2e-3
+    cal = r["calibration"]["final_calibration"]
+    assert abs(cal["flywheel_inertia_kg_m2"] / ref["flywheel_inertia_kg_m2"] - 1) < 0.3, cal["flywheel_inertia_kg_m2"]
+    assert max(abs(e) for e in cal["proof_body_reproduced_diag_error"]) < 0.10, cal["proof_body_reproduced_diag_error"]
+    assert (tmp_path / "rep" / "tumbling_report.md").read_text().startswith("# Tumbling body")

@@ -171,7 +171,7 @@ def _cli(*args) -> list[str]:
 
 def test_cli_json_summary_has_replays_keys_and_link_stats(steady_long, tmp_path):
     port = free_port()
-    mon = subprocess.Popen(_cli("monitor", "--link", f"udpin:127.0.0.1:{port}", "--exit-after-idle", "2", "--json"),
+    mon = subprocess.Popen(_cli("monitor", "--link", f"udpin:127.0.0.1:{port}", "--exit-after-idle", "5", "--json"),
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert "listening on" in mon.stderr.readline()

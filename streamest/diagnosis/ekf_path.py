@@ -22,6 +22,11 @@ sigma. Then it joins the model and the next round starts, until nothing passes.
 
 Each candidate's posterior sigma on the first round is also the pass's detection limit for it:
 (z threshold + 1.28) sigma is the magnitude found nine times in ten.
+
+Beside the registry's effects, each auxiliary channel of the recording (a flywheel's speed) is a
+candidate internal rotor, `internal_rotor:<channel>`: its momentum per unit speed k (kg m^2,
+J_r times the axis, three components in the body axes) in the state, h = k w in Euler's
+equations (ekf/layout.py rotor_momentum_kg_m2), tested the same way on 3 dof.
 """
 
 from __future__ import annotations
@@ -37,9 +42,9 @@ from scipy import stats
 from ..config.body import Body
 from ..ekf.replay import can_estimate, replay
 from ..model import effects as fx
-from ..telemetry.mcap_io import Recording
+from ..telemetry.mcap_io import AUX_TOPIC, Recording
 from .loop import ALPHA, PLAUSIBLE
-from .model_file import declared, write_model
+from .model_file import declared, rotor_channel, rotor_prior, write_model
 
 MAX_ROUNDS = 3
 HALF_Z = 1.5  # each half beyond this z: the whole-pass test (Bonferroni) already holds the false alarms
@@ -59,6 +64,12 @@ class Test:
     dof: int
     p_value: float
     nis: dict
+    posterior: tuple = ()  # (c, C): the block's posterior mean and covariance, prior included
+
+    @property
+    def log_p(self) -> float:
+        """ln p, exact where p underflows (a model that lacks a large effect gives chi2 in the 1e4s)."""
+        return float(stats.chi2.logsf(self.chi2, self.dof))
 
     def z(self) -> np.ndarray:
         """Estimate over sigma, per sensor."""
@@ -90,15 +101,44 @@ class EkfLoopResult:
     priors: dict = field(default_factory=dict)  # effect -> prior sigma the model file gives it
 
 
-def candidates(model: str | Path | None, body: Body) -> list[str]:
-    """Registry effects the EKF can carry and the model file does not declare yet."""
+ROTOR = "internal_rotor:"  # candidate name prefix: an internal rotor whose speed is this auxiliary channel
+ROTOR_AXES = ("x", "y", "z")
+
+
+def is_rotor(effect: str) -> bool:
+    """Whether a candidate is an internal rotor on an auxiliary channel."""
+    return effect.startswith(ROTOR)
+
+
+def candidates(model: str | Path | None, body: Body, aux_channels: tuple[str, ...] = (),
+               housekeeping: bool = True) -> list[str]:
+    """Registry effects the EKF can carry and the model file does not declare yet, and an internal
+    rotor on each auxiliary channel while the model has none. Without housekeeping, only the
+    effects whose regressor the state gives (the others would be regressed on nothing)."""
     have = set(declared(model))
-    return [e.name for e in sorted(fx.REGISTRY.values(), key=lambda e: e.name)
-            if e.target in ("accel", "gyro") and e.name not in have and can_estimate(e.name, body)]
+    out = [e.name for e in sorted(fx.REGISTRY.values(), key=lambda e: e.name)
+           if e.target in ("accel", "gyro") and e.name not in have and can_estimate(e.name, body)
+           and (housekeeping or e.state_regressor)]
+    if rotor_channel(model) is None:
+        out += [f"{ROTOR}{ch}" for ch in aux_channels]
+    return out
+
+
+def realistic(effect: str, model: str | Path | None) -> float:
+    """The magnitude the effect's prior is built on: the registry's, or for a rotor a tenth of the
+    model file's rotor_momentum_kg_m2 prior (a flywheel and a reaction wheel differ by 1e4)."""
+    return rotor_prior(model) / 10.0 if is_rotor(effect) else abs(fx.get(effect).default)
+
+
+def regressor_name(effect: str) -> str:
+    """What the effect's coefficient multiplies."""
+    if is_rotor(effect):
+        return f"{effect[len(ROTOR):]} (h = k w and h' = k w' in Euler's equations)"
+    return fx.get(effect).regressor_name
 
 
 def _block(effect: str) -> str:
-    return f"{fx.get(effect).target}_term.{effect}"
+    return "rotor_momentum_kg_m2" if is_rotor(effect) else f"{fx.get(effect).target}_term.{effect}"
 
 
 def _test(effect: str, body: Body, L, x: np.ndarray, P: np.ndarray, nis: dict) -> Test:
@@ -107,20 +147,28 @@ def _test(effect: str, body: Body, L, x: np.ndarray, P: np.ndarray, nis: dict) -
     c, C = x[sl].copy(), P[sl, sl].copy()
     value, sigma = without_prior(c, np.diag(C), L.initial_sigma[sl] ** 2)
     chi2 = float(c @ np.linalg.solve(C, c))
-    names = list(body.accel_names) if fx.get(effect).target == "accel" else list(fx.GYRO_AXES)
-    return Test(effect, names, value, sigma, chi2, len(c), float(stats.chi2.sf(chi2, len(c))), nis)
+    if is_rotor(effect):
+        names = list(ROTOR_AXES)
+    else:
+        names = list(body.accel_names) if fx.get(effect).target == "accel" else list(fx.GYRO_AXES)
+    return Test(effect, names, value, sigma, chi2, len(c), float(stats.chi2.sf(chi2, len(c))), nis, (c, C))
 
 
 def test_effect(path: str | Path, model: str | Path | None, effect: str, body: Body, workdir: Path,
-                window_s: tuple[float, float] | None = None, afresh_at_s: float | None = None) -> Test | tuple[Test, Test]:
+                window_s: tuple[float, float] | None = None, afresh_at_s: float | None = None
+                ) -> Test | tuple[Test, Test] | None:
     """Replay with the effect's coefficients in the state; the joint chi-squared of their estimate.
 
     With afresh_at_s, the coefficients start again from their prior at that time (the rest of the
-    state carries on): returns the tests on the data before it and on the data after it.
+    state carries on): returns the tests on the data before it and on the data after it. None
+    when the filter with the effect diverges (the effect cannot be tested on these data).
     """
-    m = write_model(model, [effect], workdir / f"with_{effect}.toml")
-    run = replay(path, m, body, window_s=window_s,
-                 afresh_at=None if afresh_at_s is None else (afresh_at_s, _block(effect)))
+    m = write_model(model, [effect], workdir / f"with_{effect.replace(':', '_')}.toml")
+    afresh = None if afresh_at_s is None else (afresh_at_s, _block(effect))
+    try:
+        run = replay(path, m, body, window_s=window_s, afresh_at=afresh)
+    except FloatingPointError:
+        return None
     st = run.stats
     nis = dict(zip(list(body.accel_names) + list(body.gyro.names), (st[2] / np.maximum(st[0], 1)).tolist()))
     L = run.model.layout
@@ -148,6 +196,41 @@ def without_prior(c: np.ndarray, var: np.ndarray, prior_var: np.ndarray) -> tupl
     return value, np.sqrt(var_d)
 
 
+def _rotor_halves(path, model, effect, body, wd, full: Test, first_window) -> tuple[Test, Test] | None:
+    """A rotor's halves: the first filtered alone, the second as what the whole window adds to it.
+
+    A rotor's k cannot restart mid-window as an error term does: at zero, with the rotor spinning
+    and braking, the heavier bodies' filters lose the throw. So the second half's estimate is the
+    information the whole window's posterior holds beyond the first half's, per component of k
+    (c_d = var_d (c_f / var_f - c_h / var_h), 1 / var_d = 1 / var_f - 1 / var_h), exact for a
+    linear filter.
+    """
+    first = test_effect(path, model, effect, body, wd, window_s=first_window)
+    if first is None:
+        return None
+    # Per component, like without_prior: a full-matrix subtraction is not positive definite where
+    # the first half already holds all there is on some direction of k.
+    (cf, Cf), (ch, Ch) = full.posterior, first.posterior
+    vf, vh = np.diag(Cf), np.diag(Ch)
+    info = 1.0 / vf - 1.0 / vh
+    ok = info > 1e-6 / vh
+    var_d = np.where(ok, 1.0 / np.where(ok, info, 1.0), np.inf)
+    cd = np.where(ok, (cf / vf - ch / vh) * np.where(ok, var_d, 0.0), 0.0)
+    chi2 = float(np.sum(np.where(ok, cd ** 2 / np.where(ok, var_d, 1.0), 0.0)))
+    second = Test(effect, full.sensors, cd, np.sqrt(var_d), chi2, full.dof,
+                  float(stats.chi2.sf(chi2, full.dof)), full.nis, (cd, np.diag(var_d)))
+    return first, second
+
+
+def _mean_nis(path, model, body: Body) -> float:
+    """The mean over the sensors of the filter's NIS with this model file (inf if it diverges)."""
+    try:
+        st = replay(path, model, body).stats
+    except FloatingPointError:
+        return float("inf")
+    return float(np.mean(st[2] / np.maximum(st[0], 1)))
+
+
 def _time_span_s(path) -> tuple[float, float]:
     rec = Recording(path)
     return min(c.start_ns for c in rec.chunks) / 1e9, max(c.end_ns for c in rec.chunks) / 1e9 + 1e-3
@@ -156,22 +239,36 @@ def _time_span_s(path) -> tuple[float, float]:
 def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: float = ALPHA,
         say: Callable[[str], None] = lambda _s: None, workdir: str | Path | None = None) -> EkfLoopResult:
     """Rounds of candidate tests on the EKF until nothing significant remains (the model files in workdir)."""
+    from ..ekf.replay import free_flight_window
+
+    rec = Recording(path)
+    aux = tuple(rec.read_series([AUX_TOPIC])[0][AUX_TOPIC].accel_names) if AUX_TOPIC in rec.topics else ()
+    housekeeping = "/mss/housekeeping" in rec.topics
     tmp = tempfile.TemporaryDirectory() if workdir is None else None
     wd = Path(workdir) if workdir is not None else Path(tmp.name)
     wd.mkdir(parents=True, exist_ok=True)
     out = EkfLoopResult()
     current = model
     added: list[str] = []
-    t0, t1 = _time_span_s(path)
+    t0, t1 = free_flight_window(rec) or _time_span_s(path)
     try:
         for rnd in range(MAX_ROUNDS):
-            pool = candidates(current, body)
+            pool = candidates(current, body, aux, housekeeping)
             if not pool:
                 break
-            tests = {}
+            # Without housekeeping there is no batch path to confirm a finding: it must also make
+            # the filter more consistent (a lower mean NIS than without it).
+            base_nis = None if housekeeping else _mean_nis(path, current, body)
+            tests, diverged = {}, []
             for name in pool:
                 say(f"EKF path, round {rnd + 1}: {name} in the state")
-                tests[name] = test_effect(path, current, name, body, wd)
+                t = test_effect(path, current, name, body, wd)
+                if t is None:
+                    diverged.append(name)
+                else:
+                    tests[name] = t
+            if not tests:
+                break
             K = len(pool)
             p_thr = alpha / K
             k_max = max(t.dof for t in tests.values())
@@ -180,14 +277,19 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
                 out.detection_limit = {n: dict(zip(t.sensors, ((z_thr + POWER_Z) * t.sigma).tolist()))
                                        for n, t in tests.items()}
             out.tried.append([{"effect": n, "chi2": t.chi2, "dof": t.dof, "p": t.p_value,
-                               "max_abs_z": float(np.max(np.abs(t.z())))} for n, t in tests.items()])
+                               "max_abs_z": float(np.max(np.abs(t.z())))} for n, t in tests.items()]
+                             + [{"effect": n, "diverged": True} for n in diverged])
             best = None
-            for n, t in sorted(tests.items(), key=lambda kv: kv[1].p_value):
+            for n, t in sorted(tests.items(), key=lambda kv: kv[1].log_p):
                 if t.p_value >= p_thr:
                     break
-                realistic = abs(fx.get(n).default)
-                named = [j for j in range(t.dof) if abs(t.z()[j]) > z_thr and abs(t.value[j]) <= PLAUSIBLE * realistic]
+                named = [j for j in range(t.dof)
+                         if abs(t.z()[j]) > z_thr and abs(t.value[j]) <= PLAUSIBLE * realistic(n, current)]
                 if not named:
+                    continue
+                if base_nis is not None and np.mean(list(t.nis.values())) >= base_nis:
+                    say(f"EKF path: {n} significant (chi2 {t.chi2:.1f}) but the filter is no more consistent with it "
+                        f"(mean NIS {np.mean(list(t.nis.values())):.2f} against {base_nis:.2f})")
                     continue
                 halves = _replicate(path, current, n, body, wd, named, t, (t0, t1))
                 if halves is None:
@@ -198,15 +300,20 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
             if best is None:
                 break
             n, t, named, halves, p_thr = best
-            e = fx.get(n)
             out.found.append(EkfFinding(
-                n, e.regressor_name, [t.sensors[j] for j in named],
+                n, regressor_name(n), [t.sensors[j] for j in named],
                 {t.sensors[j]: {"value": float(t.value[j]), "sigma": float(t.sigma[j]), "z": float(t.z()[j])}
                  for j in range(t.dof)}, t.chi2, t.dof, t.p_value, p_thr, halves))
             say(f"EKF path: found {n} on {', '.join(out.found[-1].sensors)} (chi2 {t.chi2:.1f} on {t.dof} dof)")
             added.append(n)
             # The prior of a found effect: wide against what was found, so that it does not pull it.
-            out.priors[n] = max(10.0 * abs(fx.get(n).default), 10.0 * float(np.max(np.abs(t.value[named]))))
+            found_max = float(np.max(np.abs(t.value[named])))
+            # (A rotor's prior stays near its own: wider, the filter is lost at the first spin-up
+            # before it has learnt k, docs/method.md.)
+            # Without housekeeping (a short throw) the same holds for every effect: a model file whose
+            # prior is far wider than the one tested is a different, less stable filter.
+            wide = 3.0 if is_rotor(n) or not housekeeping else 10.0
+            out.priors[n] = max(10.0 * realistic(n, current), wide * found_max)
             current = write_model(model, added, wd / f"model_round{rnd + 1}.toml", out.priors)
     finally:
         if tmp is not None:
@@ -228,7 +335,13 @@ def _replicate(path, model, effect, body, wd, named, full: Test, span) -> dict |
     still counts. Both halves must have z >= HALF_Z and s within a factor HALF_RATIO of 1.
     """
     c = full.value[named]
-    halves = test_effect(path, model, effect, body, wd, afresh_at_s=0.5 * (span[0] + span[1]))
+    mid = 0.5 * (span[0] + span[1])
+    if is_rotor(effect):
+        halves = _rotor_halves(path, model, effect, body, wd, full, (span[0], mid))
+    else:
+        halves = test_effect(path, model, effect, body, wd, afresh_at_s=mid)
+    if halves is None or any(h is None for h in halves):
+        return None  # the filter diverges on a half: not replicated
     zs, fits = {}, []
     for label, h in zip(("first", "second"), halves):
         wgt = c * c / h.sigma[named] ** 2

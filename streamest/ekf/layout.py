@@ -246,6 +246,12 @@ def _layout(t: Table, body: Body) -> StateLayout:
     for term in list(known_terms) + list(known_gyro):
         if sig.has(term):
             sig.float(term, positive=True)
+    for b in BLOCKS:  # likewise the tuning of a block the state does not carry (a diagnosis may add it)
+        if b.name not in chosen:
+            if sig.has(b.name):
+                _per_element(sig, b.name, _size(b, body))
+            if q.has(b.name):
+                q.float(b.name, min=0.0)
     for tb in (sig, q, st):
         tb.finish()
     return StateLayout(tuple(blocks), slices, tuple(names), np.array(s0), np.array(qd), tuple(stateful))

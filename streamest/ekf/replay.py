@@ -540,8 +540,8 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
             finish(run)
             run.before_afresh = (run.x.copy(), run.P.copy())
             name = afresh_at[1]
-            set_afresh(run, name, 0.0, run.model.layout.initial_sigma[run.model.layout.slices[name]],
-                       np.zeros(run.model.layout.n, bool))
+            sl = run.model.layout.slices[name]
+            set_afresh(run, name, 0.0, run.model.layout.initial_sigma[sl], np.zeros(run.model.layout.n, bool))
             span, afresh_at = span.between(t_ns, None), None
         run_span(run, span)
     if run is not None:

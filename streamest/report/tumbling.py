@@ -1,0 +1,264 @@
+"""The tumbling-body report: per configuration, the IMU's offset from the c.m., the whole body's
+inertia and an attached object's inertia, from the EKF with the flywheel in its state.
+
+Absolute inertia. Euler's equations with an internal rotor, J Omega' + Omega x (J Omega + h) =
+tau - h', are homogeneous in (J, h, tau): the filter, whose major moment C is the body file's,
+estimates the rotor's k = J_r axis at the scale C_prior / C_true. With J_r known, the scale is
+s = J_r / |k| and the absolute tensor J = s J_filter, J_filter = Q diag(A/C, B/C, 1) Q^T C_prior.
+
+J_r is calibrated as the dataset's authors do, on a body of known inertia (the proof body): per
+calibration set, with the device's J_dev = J_r G_dev (G = J_filter / |k| averaged over its
+device-only throws) and each proof-body throw's total J_r G_j, the proof body about its own c.m. is
+
+    J_pb,j = J_r (G_j - G_dev) - m_dev PA(c_dev - c_j) - m_pb PA(c_pb,j - c_j),
+
+PA(r) = |r|^2 I - r r^T (parallel axes), c the c.m.s in the IMU frame (the EKF's cm_m; the
+object's from the masses, c_pb = (M c_j - m_dev c_dev) / m_pb). J_r is the least-squares fit of
+the diagonal to the proof body's known tensor, and the same formula with that J_r gives every
+other object's inertia. Inputs: the masses (weighed) and the proof body's tensor (the standard);
+the grid objects' tensors in truth.toml only score the result.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..config.builtin import builtin_path
+
+RIGID_MODEL = "filter_tumbling.toml"
+ROTOR = "internal_rotor:flywheel_rad_s"
+AUTHORS = "object inertia within 2-9 %, principal axes within 2-3 degrees on the prelim tests (the dataset's authors)"
+
+
+@dataclass
+class Throw:
+    """One free flight through the EKF with the flywheel in its state."""
+
+    log: str
+    set: str
+    config: str
+    cm_m: np.ndarray  # the c.m. in the IMU frame (the IMU's offset from the c.m. is -cm_m)
+    cm_sigma_m: np.ndarray
+    k_kg_m2: np.ndarray  # the rotor's momentum per unit speed at the filter's scale
+    k_sigma_kg_m2: np.ndarray
+    J_filter_kg_m2: np.ndarray  # the tensor at the filter's scale (C = the body file's)
+    nis: dict
+    kept_pass: int = 0  # which pass of replay_iterated was kept
+
+    @property
+    def scaled(self) -> bool:
+        """Whether the rotor's k is measured (|k| > 5 sigma): only then is the scale, and so the
+        absolute inertia, known (a throw whose flywheel is still gives offsets only)."""
+        return bool(np.linalg.norm(self.k_kg_m2) > 5.0 * np.linalg.norm(self.k_sigma_kg_m2))
+
+
+def pa(r: np.ndarray) -> np.ndarray:
+    """The parallel-axis tensor |r|^2 I - r r^T (times a mass: the shift of an inertia by r)."""
+    r = np.asarray(r, float)
+    return (r @ r) * np.eye(3) - np.outer(r, r)
+
+
+def filter_inertia(final: dict, body) -> np.ndarray:
+    """J_filter from a replay summary's final inertia ratios and axes (ekf.models.inertia)."""
+    from ..ekf.models import inertia
+    from ..model.inertia import principal_axes
+
+    ratios = np.array([final["inertia_ratios"]["A_over_C"]["value"], final["inertia_ratios"]["B_over_C"]["value"]])
+    theta = np.array(final["inertia_axes_rad"]["value"]) if "inertia_axes_rad" in final else np.zeros(3)
+    J, Ji, M = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    inertia(principal_axes(body.preflight_inertia_kg_m2).axes, body.preflight_major_moment_kg_m2, ratios, theta, J, Ji, M)
+    return J
+
+
+def replay_iterated(rec: Path, model: Path, passes: int = 3) -> tuple[dict, int]:
+    """The EKF over the throw, then again with its prior centred on the previous pass's inertia
+    and c.m. (the same prior sigmas): an iterated filter for a 0.6 s window, where the first
+    pass's linearisation about the device's inertia is far off for a heavier body. The pass with
+    the lowest mean NIS is kept (a re-centred pass can also lose the throw). Returns (summary, pass)."""
+    import dataclasses
+
+    from ..ekf.output import summary
+    from ..ekf.replay import replay
+    from ..telemetry.mcap_io import Recording
+
+    R = Recording(rec)
+    body = R.body()
+    best, best_i = None, 0
+    for i in range(passes):
+        try:
+            s = summary(replay(rec, model, body), R)
+        except FloatingPointError:
+            break
+        if best is None or np.mean(list(s["nis"].values())) < np.mean(list(best["nis"].values())):
+            best, best_i = s, i
+        f = s["final"]
+        body = dataclasses.replace(body, preflight_inertia_kg_m2=filter_inertia(f, R.body()),
+                                   cm_predicted_m=np.array(f["cm_m"]["value"]))
+    if best is None:
+        raise FloatingPointError(f"{rec}: the EKF diverges on this throw")
+    return best, best_i
+
+
+def run_throws(recordings: list[Path], model: Path, say: Callable[[str], None], passes: int = 3) -> list[Throw]:
+    """Each recording through the iterated EKF; names set__config__LOG as the dataset's."""
+    from ..telemetry.mcap_io import Recording
+
+    out = []
+    for rec in recordings:
+        name = rec.stem
+        parts = name.split("__")
+        if len(parts) < 3:
+            raise ValueError(f"{rec}: expected a name <set>__<config>__<LOG> (the dataset's file names)")
+        say(f"{name}: the EKF with the flywheel")
+        s, kept = replay_iterated(rec, model, passes)
+        f = s["final"]
+        out.append(Throw(name, parts[0], parts[1], np.array(f["cm_m"]["value"]), np.array(f["cm_m"]["sigma"]),
+                         np.array(f["rotor_momentum_kg_m2"]["value"]), np.array(f["rotor_momentum_kg_m2"]["sigma"]),
+                         filter_inertia(f, Recording(rec).body()), s["nis"], kept))
+    return out
+
+
+def _g(t: Throw) -> np.ndarray:
+    return t.J_filter_kg_m2 / np.linalg.norm(t.k_kg_m2)
+
+
+def object_inertia(j_r: float, total: Throw, g_dev: np.ndarray, c_dev: np.ndarray, m_dev: float,
+                   m_obj: float) -> np.ndarray:
+    """An attached object's tensor about its own c.m. (IMU-frame axes), by the procedure above."""
+    c_tot = total.cm_m
+    c_obj = ((m_dev + m_obj) * c_tot - m_dev * c_dev) / m_obj
+    return j_r * (_g(total) - g_dev) - m_dev * pa(c_dev - c_tot) - m_obj * pa(c_obj - c_tot)
+
+
+def calibrate_rotor(proof: list[Throw], g_dev: np.ndarray, c_dev: np.ndarray, m_dev: float, m_pb: float,
+                    J_pb: np.ndarray) -> float:
+    """J_r (kg m^2) fitted so that the proof-body throws give its known tensor (least squares, diagonal)."""
+    num = den = 0.0
+    for t in proof:
+        c_obj = ((m_dev + m_pb) * t.cm_m - m_dev * c_dev) / m_pb
+        g = np.diag(_g(t) - g_dev)
+        p = np.diag(m_dev * pa(c_dev - t.cm_m) + m_pb * pa(c_obj - t.cm_m))
+        num += float(g @ (np.diag(J_pb) + p))
+        den += float(g @ g)
+    return num / den
+
+
+def principal_angle_deg(J_est: np.ndarray, J_true: np.ndarray) -> float:
+    """The largest angle between matching principal axes (by moment order), degrees."""
+    _, Ve = np.linalg.eigh(J_est)
+    _, Vt = np.linalg.eigh(J_true)
+    return float(np.degrees(np.max(np.arccos(np.clip(np.abs(np.sum(Ve * Vt, axis=0)), 0.0, 1.0)))))
+
+
+def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str | Path | None = None,
+           model: str | Path | None = None, say: Callable[[str], None] = lambda _s: None) -> dict:
+    """The report over the recordings (imported logs of the dataset), against truth.toml."""
+    from ..diagnosis.model_file import write_model
+
+    truth = tomllib.loads(Path(truth_path).read_text())
+    od = Path(output_dir) if output_dir is not None else None
+    if od is not None:
+        od.mkdir(parents=True, exist_ok=True)
+    base = Path(model) if model is not None else builtin_path(RIGID_MODEL)
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        m = write_model(base, [ROTOR], (od if od is not None else Path(tmp)) / "model_flywheel.toml")
+        throws = run_throws([Path(r) for r in recordings], m, say)
+    by_config: dict[str, list[Throw]] = {}
+    for t in throws:
+        by_config.setdefault(f"{t.set}__{t.config}", []).append(t)
+    scaled = {k: [t for t in ts if t.scaled] for k, ts in by_config.items()}
+    out: dict = {"model": str(m), "authors": AUTHORS, "configs": {}, "calibration": {}}
+    for key, ts in sorted(by_config.items()):
+        cm = np.array([t.cm_m for t in ts])
+        out["configs"][key] = {"throws": [t.log for t in ts], "without_flywheel": [t.log for t in ts if not t.scaled],
+                               "imu_offset_from_cm_m": {"mean": (-cm.mean(axis=0)).tolist(),
+                                                        "spread_max_minus_min": np.ptp(cm, axis=0).tolist()},
+                               "nis_mean": float(np.mean([np.mean(list(t.nis.values())) for t in ts]))}
+    for cal_set in ("final_calibration", "prelim_calibration"):
+        dev = scaled.get(f"{cal_set}__device_only", [])
+        proof = scaled.get(f"{cal_set}__proof_body", [])
+        if not dev or not proof:
+            continue
+        cal = truth["calibration"][cal_set]
+        m_dev, m_pb, J_pb = cal["device_mass_kg"], cal["proof_body_mass_kg"], np.array(cal["proof_body_inertia_kg_m2"])
+        g_dev = np.mean([_g(t) for t in dev], axis=0)
+        c_dev = np.mean([t.cm_m for t in dev], axis=0)
+        j_r = calibrate_rotor(proof, g_dev, c_dev, m_dev, m_pb, J_pb)
+        ref = truth["calibration"][cal_set].get("repo_procedure_estimate", {})
+        entry = {"flywheel_inertia_kg_m2": j_r, "device_inertia_kg_m2": (j_r * g_dev).tolist(),
+                 "device_cm_from_imu_m": c_dev.tolist(),
+                 "dataset_estimate": {k: ref.get(k) for k in ("flywheel_inertia_kg_m2", "device_cm_from_imu_m",
+                                                              "device_inertia_kg_m2")}}
+        # The proof body back from its own calibration (a check of the fit, not an independent test).
+        pbs = [object_inertia(j_r, t, g_dev, c_dev, m_dev, m_pb) for t in proof]
+        entry["proof_body_reproduced_diag_error"] = (np.mean([np.diag(p) for p in pbs], axis=0) / np.diag(J_pb) - 1).tolist()
+        out["calibration"][cal_set] = entry
+    prelim = out["calibration"].get("prelim_calibration")
+    objects = {}
+    for key, ts in sorted(by_config.items()):
+        c = truth.get("configs", {}).get(key, {})
+        if "object_inertia_kg_m2" not in c or key.endswith("proof_body") or prelim is None:
+            continue
+        cal = truth["calibration"][c["calibration_set"]]
+        calib = out["calibration"].get(c["calibration_set"])
+        if calib is None:
+            continue
+        dev = scaled[f"{c['calibration_set']}__device_only"]
+        g_dev = np.mean([_g(t) for t in dev], axis=0)
+        ts = scaled[key]
+        if not ts:
+            continue
+        c_dev = np.array(calib["device_cm_from_imu_m"])
+        J_true = np.array(c["object_inertia_kg_m2"])
+        ests = [object_inertia(calib["flywheel_inertia_kg_m2"], t, g_dev, c_dev, cal["device_mass_kg"],
+                               c["object_mass_kg"]) for t in ts]
+        J_mean = np.mean(ests, axis=0)
+        objects[key] = {"throws": len(ts), "inertia_kg_m2": J_mean.tolist(),
+                        "diag_error": (np.diag(J_mean) / np.diag(J_true) - 1).tolist(),
+                        "diag_error_per_throw": [(np.diag(e) / np.diag(J_true) - 1).tolist() for e in ests],
+                        "principal_axes_error_deg": principal_angle_deg(J_mean, J_true),
+                        "truth_inertia_kg_m2": J_true.tolist()}
+    out["objects"] = objects
+    if od is not None:
+        (od / "tumbling_report.json").write_text(json.dumps(out, indent=1))
+        (od / "tumbling_report.md").write_text(markdown(out, truth))
+        out["outputs"] = {"json": str(od / "tumbling_report.json"), "report": str(od / "tumbling_report.md")}
+    return out
+
+
+def markdown(r: dict, truth: dict) -> str:
+    """The report page."""
+    L = ["# Tumbling body: offsets and inertia from the EKF with the flywheel in its state", "",
+         f"Model file: `{Path(r['model']).name}` (the rigid model with `{ROTOR}` added). Procedure: "
+         "streamest/report/tumbling.py; the masses and the proof body's tensor are its inputs, the grid "
+         "objects' tensors only score it.", "", "## IMU offset from the c.m., per configuration (mm)", "",
+         "| configuration | throws | mean | spread (max - min) | mean NIS |", "|---|---:|---|---|---:|"]
+    for k, c in r["configs"].items():
+        o = c["imu_offset_from_cm_m"]
+        L.append(f"| {k} | {len(c['throws'])} | " + ", ".join(f"{1e3 * v:.2f}" for v in o["mean"]) + " | "
+                 + ", ".join(f"{1e3 * v:.2f}" for v in o["spread_max_minus_min"]) + f" | {c['nis_mean']:.2f} |")
+    L += ["", "## Calibration (flywheel inertia, device)", "",
+          "| set | J_r (kg m^2) | dataset's J_r | device c.m. from the IMU (mm) | dataset's | device diag (kg m^2) | dataset's | proof body reproduced (diag error) |",
+          "|---|---:|---:|---|---|---|---|---|"]
+    for k, c in r["calibration"].items():
+        d = c["dataset_estimate"]
+        L.append(f"| {k} | {c['flywheel_inertia_kg_m2']:.3e} | {d['flywheel_inertia_kg_m2']:.3e} | "
+                 + ", ".join(f"{1e3 * v:.2f}" for v in c["device_cm_from_imu_m"]) + " | "
+                 + ", ".join(f"{1e3 * v:.2f}" for v in d["device_cm_from_imu_m"]) + " | "
+                 + ", ".join(f"{v:.3e}" for v in np.diag(c["device_inertia_kg_m2"])) + " | "
+                 + ", ".join(f"{v:.3e}" for v in np.diag(d["device_inertia_kg_m2"])) + " | "
+                 + ", ".join(f"{100 * v:+.1f} %" for v in c["proof_body_reproduced_diag_error"]) + " |")
+    L += ["", "## Objects (device removed), against truth.toml", "", f"Beside: {r['authors']}.", "",
+          "| configuration | throws | diag error (xx, yy, zz) | principal axes error (deg) |", "|---|---:|---|---:|"]
+    for k, o in r["objects"].items():
+        L.append(f"| {k} | {o['throws']} | " + ", ".join(f"{100 * v:+.1f} %" for v in o["diag_error"])
+                 + f" | {o['principal_axes_error_deg']:.1f} |")
+    return "\n".join(L) + "\n"
