@@ -16,7 +16,9 @@ PA(r) = |r|^2 I - r r^T (parallel axes), c the c.m.s in the IMU frame (the EKF's
 object's from the masses, c_pb = (M c_j - m_dev c_dev) / m_pb). J_r is the least-squares fit of
 the diagonal to the proof body's known tensor, and the same formula with that J_r gives every
 other object's inertia. Inputs: the masses (weighed) and the proof body's tensor (the standard);
-the grid objects' tensors in truth.toml only score the result.
+the grid objects' tensors in truth.toml only score the result. A throw whose mean NIS exceeds
+NIS_GATE, or with more than REJECTED_GATE of its updates gated out, is one the filter did not
+follow, and is not used to calibrate.
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ from ..config.builtin import builtin_path
 
 RIGID_MODEL = "filter_tumbling.toml"
 ROTOR = "internal_rotor:flywheel_rad_s"
+NIS_GATE = 3.0  # a throw whose mean NIS is above this is one the filter did not follow: not used to calibrate
+REJECTED_GATE = 0.10  # nor one with more than this fraction of its updates gated out (the NIS counts only the rest)
 AUTHORS = "object inertia within 2-9 %, principal axes within 2-3 degrees on the prelim tests (the dataset's authors)"
 
 
@@ -50,6 +54,12 @@ class Throw:
     J_filter_kg_m2: np.ndarray  # the tensor at the filter's scale (C = the body file's)
     nis: dict
     kept_pass: int = 0  # which pass of replay_iterated was kept
+    rejected_fraction: float = 0.0  # of the updates offered, those the gate refused
+
+    @property
+    def followed(self) -> bool:
+        """Whether the filter followed the throw: mean NIS and the gate's refusals within bounds."""
+        return bool(np.mean(list(self.nis.values())) <= NIS_GATE and self.rejected_fraction <= REJECTED_GATE)
 
     @property
     def scaled(self) -> bool:
@@ -120,7 +130,8 @@ def run_throws(recordings: list[Path], model: Path, say: Callable[[str], None], 
         f = s["final"]
         out.append(Throw(name, parts[0], parts[1], np.array(f["cm_m"]["value"]), np.array(f["cm_m"]["sigma"]),
                          np.array(f["rotor_momentum_kg_m2"]["value"]), np.array(f["rotor_momentum_kg_m2"]["sigma"]),
-                         filter_inertia(f, Recording(rec).body()), s["nis"], kept))
+                         filter_inertia(f, Recording(rec).body()), s["nis"], kept,
+                         sum(s["rejected"].values()) / max(1, sum(s["rejected"].values()) + sum(s["accepted"].values()))))
     return out
 
 
@@ -175,16 +186,18 @@ def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str
     for t in throws:
         by_config.setdefault(f"{t.set}__{t.config}", []).append(t)
     scaled = {k: [t for t in ts if t.scaled] for k, ts in by_config.items()}
+    followed = {k: [t for t in ts if t.followed] for k, ts in scaled.items()}
     out: dict = {"model": str(m), "authors": AUTHORS, "configs": {}, "calibration": {}}
     for key, ts in sorted(by_config.items()):
         cm = np.array([t.cm_m for t in ts])
         out["configs"][key] = {"throws": [t.log for t in ts], "without_flywheel": [t.log for t in ts if not t.scaled],
+                               "not_followed": [t.log for t in ts if not t.followed],
                                "imu_offset_from_cm_m": {"mean": (-cm.mean(axis=0)).tolist(),
                                                         "spread_max_minus_min": np.ptp(cm, axis=0).tolist()},
                                "nis_mean": float(np.mean([np.mean(list(t.nis.values())) for t in ts]))}
     for cal_set in ("final_calibration", "prelim_calibration"):
-        dev = scaled.get(f"{cal_set}__device_only", [])
-        proof = scaled.get(f"{cal_set}__proof_body", [])
+        dev = followed.get(f"{cal_set}__device_only", [])
+        proof = followed.get(f"{cal_set}__proof_body", [])
         if not dev or not proof:
             continue
         cal = truth["calibration"][cal_set]
@@ -193,7 +206,10 @@ def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str
         c_dev = np.mean([t.cm_m for t in dev], axis=0)
         j_r = calibrate_rotor(proof, g_dev, c_dev, m_dev, m_pb, J_pb)
         ref = truth["calibration"][cal_set].get("repo_procedure_estimate", {})
-        entry = {"flywheel_inertia_kg_m2": j_r, "device_inertia_kg_m2": (j_r * g_dev).tolist(),
+        entry = {"used": [t.log for t in dev + proof],
+                 "not_followed": [t.log for k in (f"{cal_set}__device_only", f"{cal_set}__proof_body")
+                                  for t in by_config.get(k, []) if t not in dev + proof],
+                 "flywheel_inertia_kg_m2": j_r, "device_inertia_kg_m2": (j_r * g_dev).tolist(),
                  "device_cm_from_imu_m": c_dev.tolist(),
                  "dataset_estimate": {k: ref.get(k) for k in ("flywheel_inertia_kg_m2", "device_cm_from_imu_m",
                                                               "device_inertia_kg_m2")}}
@@ -211,7 +227,7 @@ def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str
         calib = out["calibration"].get(c["calibration_set"])
         if calib is None:
             continue
-        dev = scaled[f"{c['calibration_set']}__device_only"]
+        dev = followed[f"{c['calibration_set']}__device_only"]
         g_dev = np.mean([_g(t) for t in dev], axis=0)
         ts = scaled[key]
         if not ts:
@@ -256,6 +272,10 @@ def markdown(r: dict, truth: dict) -> str:
                  + ", ".join(f"{v:.3e}" for v in np.diag(c["device_inertia_kg_m2"])) + " | "
                  + ", ".join(f"{v:.3e}" for v in np.diag(d["device_inertia_kg_m2"])) + " | "
                  + ", ".join(f"{100 * v:+.1f} %" for v in c["proof_body_reproduced_diag_error"]) + " |")
+    for k, c in r["calibration"].items():
+        if c["not_followed"]:
+            L.append(f"\n{k}: not used (mean NIS above {NIS_GATE} or over {100 * REJECTED_GATE:.0f} % of the updates "
+                     f"gated out): {', '.join(c['not_followed'])}")
     L += ["", "## Objects (device removed), against truth.toml", "", f"Beside: {r['authors']}.", "",
           "| configuration | throws | diag error (xx, yy, zz) | principal axes error (deg) |", "|---|---:|---|---:|"]
     for k, o in r["objects"].items():
