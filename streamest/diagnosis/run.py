@@ -55,6 +55,8 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
         # intervals do not exist there; the EKF path alone, with the auxiliary channels as candidates.
         if len(paths) > 1:
             raise ValueError("diagnose: a log without housekeeping is diagnosed alone; give one recording")
+        from .ekf_only import diagnose_ekf_only
+
         return diagnose_ekf_only(paths[0], output_dir, body, model, say, alpha)
     _passes, db, body = database(paths, body, say)
     say(f"{len(db)} intervals; the loop on the batch residuals")
@@ -157,111 +159,6 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
         (od / "report.md").write_text(markdown(out))
         return out
     return json_safe(out)
-
-
-def _estimates(path: str, model) -> dict:
-    """The EKF's summary with its final estimates (inertia, c.m., rotor) for the before/after table."""
-    from ..ekf.output import summary
-    from ..ekf.replay import replay
-
-    s = summary(replay(path, model), Recording(path))
-    keep = ("cm_m", "inertia_ratios", "inertia_axes_rad", "rotor_momentum_kg_m2", "accel_bias_m_s2", "gyro_bias_rad_s")
-    return {"nis": s["nis"], "innovation_rms": s["innovation_rms"], "rejected": s["rejected"],
-            "accepted": s["accepted"], "final": {k: v for k, v in s["final"].items() if k in keep},
-            "model": str(model) if model else "built-in", "window_s": s.get("window_s")}
-
-
-def diagnose_ekf_only(path: str, output_dir: str | Path | None, body: Body | None, model, say,
-                      alpha: float = loop.ALPHA) -> dict:
-    """The loop on the EKF alone (a log without housekeeping): candidates, the model file, before/after."""
-    rec = Recording(path)
-    body = body or rec.body()
-    od = Path(output_dir) if output_dir is not None else None
-    if od is not None:
-        od.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        say("the loop on the EKF: each candidate effect in its state")
-        er = ekf_path.run(path, body, model, alpha, say, Path(tmp) / "ekf")
-    out: dict = {"sources": [path], "intervals": 0, "paths": ["ekf"],
-                 "note": "no housekeeping in this recording: no batch intervals; the EKF path alone",
-                 "found": [], "ekf_path": {"tried": er.tried, "detection_limit": er.detection_limit,
-                                           "realistic_magnitude": {e: ekf_path.realistic(e, model)
-                                                                   for e in er.detection_limit}}}
-    for f in er.found:
-        d = _finding(f, "ekf")
-        d["evidence"] = (f"EKF with the effect in its state: chi2 = {f.chi2:.1f} on {f.dof} dof, p = {f.p_value:.1e} "
-                         f"< {f.threshold_p:.1e} (alpha / candidates); replicated on each half of the window alone "
-                         f"(z {', '.join(f'{k} {v:+.1f}' for k, v in f.halves_z.items())})")
-        if ekf_path.is_rotor(f.effect):
-            k = np.array([f.coefficient[a]["value"] for a in ekf_path.ROTOR_AXES])
-            d["rotor"] = {"channel": f.effect[len(ekf_path.ROTOR):], "inertia_kg_m2": float(np.linalg.norm(k)),
-                          "axis": (k / np.linalg.norm(k)).tolist()}
-        out["found"].append(d)
-    added = [d["effect"] for d in out["found"]]
-    out["ekf_model_effects"] = added
-    with tempfile.TemporaryDirectory() as tmp:
-        model_out = write_model(model, added, (od if od is not None else Path(tmp)) / "model.toml", er.priors)
-        if od is not None:
-            out["model_file"] = str(model_out)
-        say("EKF before and after, with the model file")
-        out["ekf"] = {"before": _estimates(path, model), "after": _estimates(path, model_out)}
-    accel = list(body.accel_names)
-    for k in ("before", "after"):
-        e = out["ekf"][k]
-        out[k] = {"residual_rms_m_s2": {n: e["innovation_rms"][n] for n in accel}, "nis": e["nis"],
-                  "innovation_rms": e["innovation_rms"], "rejected": e["rejected"]}
-    if od is not None:
-        figs = _ekf_figures(out, od)
-        out = json_safe(out)
-        out["outputs"] = {"json": str(od / "diagnose.json"), "report": str(od / "report.md"), "figures": figs}
-        (od / "diagnose.json").write_text(json.dumps(out, indent=1, allow_nan=False))
-        (od / "report.md").write_text(markdown_ekf_only(out))
-        return out
-    return json_safe(out)
-
-
-def markdown_ekf_only(r: dict) -> str:
-    """The report page of a diagnosis on the EKF alone."""
-    sensors = list(r["before"]["nis"])
-    L = [f"# Residual diagnosis: {Path(r['sources'][0]).name}", "", r["note"] + ". Each candidate in the EKF's "
-         "state, its estimate chi-squared-tested, Bonferroni over the candidates, replicated on each half of the "
-         "window.", "", "## Found", ""]
-    if r["found"]:
-        L += ["| effect | component | regressor | coefficient | sigma | evidence |", "|---|---|---|---:|---:|---|"]
-        for f in r["found"]:
-            for s, c in f["coefficient"].items():
-                L.append(f"| {f['effect']} | {s} | {f['regressor']} | {c['value']:.4e} | {c['sigma']:.2e} | "
-                         f"{f['evidence']} |")
-            if "rotor" in f:
-                ro = f["rotor"]
-                L += ["", f"Internal rotor on `{ro['channel']}`: J_r = {ro['inertia_kg_m2']:.4e} kg m^2 about "
-                      f"[{', '.join(f'{v:+.4f}' for v in ro['axis'])}] (body axes).", ""]
-    else:
-        L.append("Nothing significant.")
-    L += ["", "## Tried (round by round)", "", "| round | effect | chi2 | dof | p |", "|---:|---|---:|---:|---:|"]
-    for i, rnd in enumerate(r["ekf_path"]["tried"], start=1):
-        L += [f"| {i} | {t['effect']} | diverged | | |" if t.get("diverged") else
-              f"| {i} | {t['effect']} | {t['chi2']:.1f} | {t['dof']} | {t['p']:.1e} |" for t in rnd]
-    L += ["", "## Before and after (EKF)", "", "| | " + " | ".join(sensors) + " |", "|---|" + "---:|" * len(sensors)]
-    for k in ("before", "after"):
-        L.append(f"| NIS {k} | " + " | ".join(f"{r[k]['nis'][s]:.2f}" for s in sensors) + " |")
-    for k in ("before", "after"):
-        L.append(f"| innovation rms {k} (m/s^2, rad/s) | " + " | ".join(
-            f"{r[k]['innovation_rms'][s]:.4f}" for s in sensors) + " |")
-    for k in ("before", "after"):
-        L.append(f"| rejected by the gate {k} | " + " | ".join(str(r[k]["rejected"][s]) for s in sensors) + " |")
-    L += ["", "| estimate | before | after |", "|---|---|---|"]
-    for name in r["ekf"]["after"]["final"]:
-        def fmt(e):
-            v = e.get(name)
-            if v is None:
-                return "-"
-            if "value" in v:
-                return ", ".join(f"{a:.4g}" for a in v["value"]) + " (+- " + ", ".join(f"{a:.2g}" for a in v["sigma"]) + ")"
-            return ", ".join(f"{n} {c['value']:.4g} +- {c['sigma']:.2g}" for n, c in v.items())
-        L.append(f"| {name} | {fmt(r['ekf']['before']['final'])} | {fmt(r['ekf']['after']['final'])} |")
-    L += ["", "## Figures", ""] + [f"![{Path(p).stem}]({Path(p).name})" for p in r.get("outputs", {}).get("figures", [])]
-    return "\n".join(L) + "\n"
 
 
 def _ekf_figures(out: dict, od: Path) -> list[str]:
