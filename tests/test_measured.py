@@ -108,21 +108,39 @@ def test_diagnosis_traces_the_residual_to_the_flywheel(tmp_path, log, runs_in_fl
         assert again["nis"] == pytest.approx(r["after"]["nis"])
 
 
-def test_tumbling_report_on_the_final_calibration_set(tmp_path):
-    # Two device-only and two proof-body throws: the report's device offset meets issue 8's
-    # acceptance (repeat within 1 mm, the dataset's estimate within 2 mm); J_r, calibrated on the
-    # proof body, lands between the dataset's stated real-world 1.2e-6 and its calibrate.py 1.69e-6
-    # (within 30 %: both are estimates), and reproduces the proof body's diagonal within 10 %.
-    logs = LOGS + ("final_calibration__proof_body__LOG00122", "final_calibration__proof_body__LOG00124")
-    recs = [streamest.import_csv(MEASURED / f"{log}.csv.gz", "tumbling_body", tmp_path / f"{log}.mcap")["output"]
+def _imported(tmp_path, logs):
+    return [streamest.import_csv(MEASURED / f"{log}.csv.gz", "tumbling_body", tmp_path / f"{log}.mcap")["output"]
             for log in logs]
-    r = streamest.tumbling_report(recs, MEASURED / "truth.toml", tmp_path / "rep")
+
+
+def test_tumbling_report_on_the_final_calibration_set(tmp_path):
+    # Two device-only and two proof-body throws: the device offset meets issue 8's acceptance
+    # (repeat within 1 mm, the dataset's estimate within 2 mm). J_r, calibrated on the proof body
+    # with the batch fit, agrees with the dataset's calibrate.py 1.69e-6 within 5 % (theirs is an
+    # estimate too) and reproduces the proof body's diagonal within 10 %; the EKF's within 30 %.
+    logs = LOGS + ("final_calibration__proof_body__LOG00122", "final_calibration__proof_body__LOG00124")
+    r = streamest.tumbling_report(_imported(tmp_path, logs), MEASURED / "truth.toml", tmp_path / "rep")
     dev = r["configs"]["final_calibration__device_only"]["imu_offset_from_cm_m"]
     truth = tomllib.loads((MEASURED / "truth.toml").read_text())
     ref = truth["calibration"]["final_calibration"]["repo_procedure_estimate"]
     assert max(dev["spread_max_minus_min"]) < 1e-3
     assert np.max(np.abs(-np.array(dev["mean"]) - ref["device_cm_from_imu_m"])) < 2e-3
-    cal = r["calibration"]["final_calibration"]
-    assert abs(cal["flywheel_inertia_kg_m2"] / ref["flywheel_inertia_kg_m2"] - 1) < 0.3, cal["flywheel_inertia_kg_m2"]
-    assert max(abs(e) for e in cal["proof_body_reproduced_diag_error"]) < 0.10, cal["proof_body_reproduced_diag_error"]
+    batch, ekf = r["calibration"]["batch"]["final_calibration"], r["calibration"]["ekf"]["final_calibration"]
+    assert abs(batch["flywheel_inertia_kg_m2"] / ref["flywheel_inertia_kg_m2"] - 1) < 0.05, batch
+    assert max(abs(e) for e in batch["proof_body_reproduced_diag_error"]) < 0.10, batch
+    assert abs(ekf["flywheel_inertia_kg_m2"] / ref["flywheel_inertia_kg_m2"] - 1) < 0.30, ekf
     assert (tmp_path / "rep" / "tumbling_report.md").read_text().startswith("# Tumbling body")
+
+
+def test_object_inertia_of_a_grid_configuration(tmp_path):
+    # Acceptance (issue 8): an object's diagonal within 10 % of truth.toml (the authors: 2-9 %).
+    # The empty grid: calibrated on the prelim set (one device throw the filter follows, the
+    # three proof-body throws), the device removed from its four throws, batch path.
+    logs = ("prelim_calibration__device_only__LOG00097", "prelim_calibration__proof_body__LOG00070_Calibr_NewMotor_1",
+            "prelim_calibration__proof_body__LOG00071_Calibr_NewMotor_2",
+            "prelim_calibration__proof_body__LOG00072_Calibr_NewMotor_3") + tuple(
+        f"prelim_tests__config_empty__LOG{n:05d}" for n in (114, 115, 116, 117))
+    r = streamest.tumbling_report(_imported(tmp_path, logs), MEASURED / "truth.toml")
+    o = r["objects"]["batch"]["prelim_tests__config_empty"]
+    assert max(abs(e) for e in o["diag_error"]) < 0.10, o["diag_error"]
+    assert o["principal_axes_error_deg"] < 5.0, o["principal_axes_error_deg"]

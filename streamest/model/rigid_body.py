@@ -58,3 +58,24 @@ def kinetic_energy(J_kg_m2: np.ndarray, rate_rad_s: np.ndarray) -> np.ndarray:
 def angular_momentum(J_kg_m2: np.ndarray, rate_rad_s: np.ndarray) -> np.ndarray:
     """Body-frame angular momentum J Omega, N m s, for rates of shape (..., 3)."""
     return np.asarray(rate_rad_s, float) @ np.asarray(J_kg_m2, float).T
+
+
+INERTIA_ELEMENTS = ("xx", "yy", "zz", "xy", "xz", "yz")
+
+
+def inertia_from_elements(p: np.ndarray) -> np.ndarray:
+    """The symmetric tensor from its six elements in INERTIA_ELEMENTS order, kg m^2."""
+    a, b, c, d, e, f = np.asarray(p, float)
+    return np.array([[a, d, e], [d, b, f], [e, f, c]])
+
+
+def inertia_regressor(rate_rad_s: np.ndarray, rate_dot_rad_s2: np.ndarray) -> np.ndarray:
+    """A (N, 3, 6) with J Omega' + Omega x (J Omega) = A p, p = J's six elements (Eqs. 2-4 are
+    linear in J: the left side of euler_rate_dot's equation, for least squares over many instants)."""
+    w = np.atleast_2d(np.asarray(rate_rad_s, float))
+    wd = np.atleast_2d(np.asarray(rate_dot_rad_s2, float))
+    out = np.empty((len(w), 3, 6))
+    for j in range(6):
+        E = inertia_from_elements(np.eye(6)[j])
+        out[:, :, j] = wd @ E.T + np.cross(w, w @ E.T)
+    return out

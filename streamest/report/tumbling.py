@@ -32,6 +32,7 @@ from typing import Callable
 import numpy as np
 
 from ..config.builtin import builtin_path
+from ..interval_method.throw_fit import fit_throw
 
 RIGID_MODEL = "filter_tumbling.toml"
 ROTOR = "internal_rotor:flywheel_rad_s"
@@ -55,6 +56,8 @@ class Throw:
     nis: dict
     kept_pass: int = 0  # which pass of replay_iterated was kept
     rejected_fraction: float = 0.0  # of the updates offered, those the gate refused
+    G_batch: np.ndarray | None = None  # J / J_r from the batch path (interval_method/throw_fit.py)
+    G_batch_sigma: np.ndarray | None = None
 
     @property
     def followed(self) -> bool:
@@ -128,35 +131,63 @@ def run_throws(recordings: list[Path], model: Path, say: Callable[[str], None], 
         say(f"{name}: the EKF with the flywheel")
         s, kept = replay_iterated(rec, model, passes)
         f = s["final"]
+        k = np.array(f["rotor_momentum_kg_m2"]["value"])
+        # The batch path, about the rotor axis the EKF found (the diagnosis' k direction).
+        fit = fit_throw(rec, ROTOR.split(":", 1)[1], k) if np.linalg.norm(k) > 0 else None
         out.append(Throw(name, parts[0], parts[1], np.array(f["cm_m"]["value"]), np.array(f["cm_m"]["sigma"]),
                          np.array(f["rotor_momentum_kg_m2"]["value"]), np.array(f["rotor_momentum_kg_m2"]["sigma"]),
                          filter_inertia(f, Recording(rec).body()), s["nis"], kept,
-                         sum(s["rejected"].values()) / max(1, sum(s["rejected"].values()) + sum(s["accepted"].values()))))
+                         sum(s["rejected"].values()) / max(1, sum(s["rejected"].values()) + sum(s["accepted"].values())),
+                         None if fit is None else fit.G, None if fit is None else fit.G_sigma))
     return out
 
 
-def _g(t: Throw) -> np.ndarray:
-    return t.J_filter_kg_m2 / np.linalg.norm(t.k_kg_m2)
+ESTIMATORS = ("batch", "ekf")
+
+
+def _g(t: Throw, est: str = "ekf") -> np.ndarray:
+    """J / J_r of a throw from one estimator: the batch fit's, or the EKF's tensor over |k|."""
+    return t.G_batch if est == "batch" else t.J_filter_kg_m2 / np.linalg.norm(t.k_kg_m2)
+
+
+def _w(t: Throw, est: str) -> np.ndarray:
+    """Per diagonal element, the weight of a throw's G in averages: 1 / sigma^2 for the batch fit
+    (a throw turning mostly about z fixes xx and yy poorly), equal for the EKF."""
+    return 1.0 / np.diag(t.G_batch_sigma) ** 2 if est == "batch" else np.ones(3)
+
+
+def _wmean(tensors: list[np.ndarray], weights: list[np.ndarray]) -> np.ndarray:
+    """Mean of tensors, their diagonals weighted per element (off-diagonals plain)."""
+    J = np.mean(tensors, axis=0)
+    w = np.array(weights)
+    np.fill_diagonal(J, np.sum(w * np.array([np.diag(x) for x in tensors]), axis=0) / w.sum(axis=0))
+    return J
+
+
+def _mean_g(ts: list[Throw], est: str) -> np.ndarray:
+    """The weighted mean of the throws' G."""
+    return _wmean([_g(t, est) for t in ts], [_w(t, est) for t in ts])
 
 
 def object_inertia(j_r: float, total: Throw, g_dev: np.ndarray, c_dev: np.ndarray, m_dev: float,
-                   m_obj: float) -> np.ndarray:
+                   m_obj: float, est: str = "ekf") -> np.ndarray:
     """An attached object's tensor about its own c.m. (IMU-frame axes), by the procedure above."""
     c_tot = total.cm_m
     c_obj = ((m_dev + m_obj) * c_tot - m_dev * c_dev) / m_obj
-    return j_r * (_g(total) - g_dev) - m_dev * pa(c_dev - c_tot) - m_obj * pa(c_obj - c_tot)
+    return j_r * (_g(total, est) - g_dev) - m_dev * pa(c_dev - c_tot) - m_obj * pa(c_obj - c_tot)
 
 
 def calibrate_rotor(proof: list[Throw], g_dev: np.ndarray, c_dev: np.ndarray, m_dev: float, m_pb: float,
-                    J_pb: np.ndarray) -> float:
+                    J_pb: np.ndarray, est: str = "ekf") -> float:
     """J_r (kg m^2) fitted so that the proof-body throws give its known tensor (least squares, diagonal)."""
     num = den = 0.0
     for t in proof:
         c_obj = ((m_dev + m_pb) * t.cm_m - m_dev * c_dev) / m_pb
-        g = np.diag(_g(t) - g_dev)
+        g = np.diag(_g(t, est) - g_dev)
         p = np.diag(m_dev * pa(c_dev - t.cm_m) + m_pb * pa(c_obj - t.cm_m))
-        num += float(g @ (np.diag(J_pb) + p))
-        den += float(g @ g)
+        w = _w(t, est)
+        num += float(np.sum(w * g * (np.diag(J_pb) + p)))
+        den += float(np.sum(w * g * g))
     return num / den
 
 
@@ -165,6 +196,69 @@ def principal_angle_deg(J_est: np.ndarray, J_true: np.ndarray) -> float:
     _, Ve = np.linalg.eigh(J_est)
     _, Vt = np.linalg.eigh(J_true)
     return float(np.degrees(np.max(np.arccos(np.clip(np.abs(np.sum(Ve * Vt, axis=0)), 0.0, 1.0)))))
+
+
+def _inertia(est: str, by_config: dict, scaled: dict, followed: dict, truth: dict, configs: dict) -> tuple[dict, dict]:
+    """One estimator's J_r calibration, whole-body tensors (into configs) and object tensors."""
+    calibration: dict = {}
+    for cal_set in ("final_calibration", "prelim_calibration"):
+        dev = followed.get(f"{cal_set}__device_only", [])
+        proof = followed.get(f"{cal_set}__proof_body", [])
+        if not dev or not proof:
+            continue
+        cal = truth["calibration"][cal_set]
+        m_dev, m_pb, J_pb = cal["device_mass_kg"], cal["proof_body_mass_kg"], np.array(cal["proof_body_inertia_kg_m2"])
+        g_dev = _mean_g(dev, est)
+        c_dev = np.mean([t.cm_m for t in dev], axis=0)
+        j_r = calibrate_rotor(proof, g_dev, c_dev, m_dev, m_pb, J_pb, est)
+        ref = truth["calibration"][cal_set].get("repo_procedure_estimate", {})
+        entry = {"used": [t.log for t in dev + proof],
+                 "not_followed": [t.log for k in (f"{cal_set}__device_only", f"{cal_set}__proof_body")
+                                  for t in by_config.get(k, []) if t not in dev + proof],
+                 "flywheel_inertia_kg_m2": j_r, "device_inertia_kg_m2": (j_r * g_dev).tolist(),
+                 "device_cm_from_imu_m": c_dev.tolist(),
+                 "dataset_estimate": {k: ref.get(k) for k in ("flywheel_inertia_kg_m2", "device_cm_from_imu_m",
+                                                              "device_inertia_kg_m2")}}
+        # The proof body back from its own calibration (a check of the fit, not an independent test).
+        pbs = [object_inertia(j_r, t, g_dev, c_dev, m_dev, m_pb, est) for t in proof]
+        entry["proof_body_reproduced_diag_error"] = (np.diag(_wmean(pbs, [_w(t, est) for t in proof]))
+                                                     / np.diag(J_pb) - 1).tolist()
+        calibration[cal_set] = entry
+    for key, ts in sorted(followed.items()):  # the whole body's tensor, about its c.m., IMU-frame axes
+        c = truth.get("configs", {}).get(key, {})
+        calib = calibration.get(c.get("calibration_set", ""))
+        if calib is None or not ts:
+            continue
+        Js = np.array([calib["flywheel_inertia_kg_m2"] * _g(t, est) for t in ts])
+        configs[key].setdefault("body_inertia_kg_m2", {})[est] = Js.mean(axis=0).tolist()
+        configs[key].setdefault("body_inertia_diag_spread_fraction", {})[est] = (np.ptp([np.diag(J) for J in Js], axis=0)
+                                                                    / np.diag(Js.mean(axis=0))).tolist()
+    prelim = calibration.get("prelim_calibration")
+    objects = {}
+    for key, ts in sorted(by_config.items()):
+        c = truth.get("configs", {}).get(key, {})
+        if "object_inertia_kg_m2" not in c or key.endswith("proof_body") or prelim is None:
+            continue
+        cal = truth["calibration"][c["calibration_set"]]
+        calib = calibration.get(c["calibration_set"])
+        if calib is None:
+            continue
+        dev = followed[f"{c['calibration_set']}__device_only"]
+        g_dev = _mean_g(dev, est)
+        ts = followed[key]
+        if not ts:
+            continue
+        c_dev = np.array(calib["device_cm_from_imu_m"])
+        J_true = np.array(c["object_inertia_kg_m2"])
+        ests = [object_inertia(calib["flywheel_inertia_kg_m2"], t, g_dev, c_dev, cal["device_mass_kg"],
+                               c["object_mass_kg"], est) for t in ts]
+        J_mean = _wmean(ests, [_w(t, est) for t in ts])
+        objects[key] = {"throws": len(ts), "inertia_kg_m2": J_mean.tolist(),
+                        "diag_error": (np.diag(J_mean) / np.diag(J_true) - 1).tolist(),
+                        "diag_error_per_throw": [(np.diag(e) / np.diag(J_true) - 1).tolist() for e in ests],
+                        "principal_axes_error_deg": principal_angle_deg(J_mean, J_true),
+                        "truth_inertia_kg_m2": J_true.tolist()}
+    return calibration, objects
 
 
 def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str | Path | None = None,
@@ -187,7 +281,7 @@ def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str
         by_config.setdefault(f"{t.set}__{t.config}", []).append(t)
     scaled = {k: [t for t in ts if t.scaled] for k, ts in by_config.items()}
     followed = {k: [t for t in ts if t.followed] for k, ts in scaled.items()}
-    out: dict = {"model": str(m), "authors": AUTHORS, "configs": {}, "calibration": {}}
+    out: dict = {"model": str(m), "authors": AUTHORS, "configs": {}, "calibration": {}, "objects": {}}
     for key, ts in sorted(by_config.items()):
         cm = np.array([t.cm_m for t in ts])
         out["configs"][key] = {"throws": [t.log for t in ts], "without_flywheel": [t.log for t in ts if not t.scaled],
@@ -195,54 +289,9 @@ def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str
                                "imu_offset_from_cm_m": {"mean": (-cm.mean(axis=0)).tolist(),
                                                         "spread_max_minus_min": np.ptp(cm, axis=0).tolist()},
                                "nis_mean": float(np.mean([np.mean(list(t.nis.values())) for t in ts]))}
-    for cal_set in ("final_calibration", "prelim_calibration"):
-        dev = followed.get(f"{cal_set}__device_only", [])
-        proof = followed.get(f"{cal_set}__proof_body", [])
-        if not dev or not proof:
-            continue
-        cal = truth["calibration"][cal_set]
-        m_dev, m_pb, J_pb = cal["device_mass_kg"], cal["proof_body_mass_kg"], np.array(cal["proof_body_inertia_kg_m2"])
-        g_dev = np.mean([_g(t) for t in dev], axis=0)
-        c_dev = np.mean([t.cm_m for t in dev], axis=0)
-        j_r = calibrate_rotor(proof, g_dev, c_dev, m_dev, m_pb, J_pb)
-        ref = truth["calibration"][cal_set].get("repo_procedure_estimate", {})
-        entry = {"used": [t.log for t in dev + proof],
-                 "not_followed": [t.log for k in (f"{cal_set}__device_only", f"{cal_set}__proof_body")
-                                  for t in by_config.get(k, []) if t not in dev + proof],
-                 "flywheel_inertia_kg_m2": j_r, "device_inertia_kg_m2": (j_r * g_dev).tolist(),
-                 "device_cm_from_imu_m": c_dev.tolist(),
-                 "dataset_estimate": {k: ref.get(k) for k in ("flywheel_inertia_kg_m2", "device_cm_from_imu_m",
-                                                              "device_inertia_kg_m2")}}
-        # The proof body back from its own calibration (a check of the fit, not an independent test).
-        pbs = [object_inertia(j_r, t, g_dev, c_dev, m_dev, m_pb) for t in proof]
-        entry["proof_body_reproduced_diag_error"] = (np.mean([np.diag(p) for p in pbs], axis=0) / np.diag(J_pb) - 1).tolist()
-        out["calibration"][cal_set] = entry
-    prelim = out["calibration"].get("prelim_calibration")
-    objects = {}
-    for key, ts in sorted(by_config.items()):
-        c = truth.get("configs", {}).get(key, {})
-        if "object_inertia_kg_m2" not in c or key.endswith("proof_body") or prelim is None:
-            continue
-        cal = truth["calibration"][c["calibration_set"]]
-        calib = out["calibration"].get(c["calibration_set"])
-        if calib is None:
-            continue
-        dev = followed[f"{c['calibration_set']}__device_only"]
-        g_dev = np.mean([_g(t) for t in dev], axis=0)
-        ts = scaled[key]
-        if not ts:
-            continue
-        c_dev = np.array(calib["device_cm_from_imu_m"])
-        J_true = np.array(c["object_inertia_kg_m2"])
-        ests = [object_inertia(calib["flywheel_inertia_kg_m2"], t, g_dev, c_dev, cal["device_mass_kg"],
-                               c["object_mass_kg"]) for t in ts]
-        J_mean = np.mean(ests, axis=0)
-        objects[key] = {"throws": len(ts), "inertia_kg_m2": J_mean.tolist(),
-                        "diag_error": (np.diag(J_mean) / np.diag(J_true) - 1).tolist(),
-                        "diag_error_per_throw": [(np.diag(e) / np.diag(J_true) - 1).tolist() for e in ests],
-                        "principal_axes_error_deg": principal_angle_deg(J_mean, J_true),
-                        "truth_inertia_kg_m2": J_true.tolist()}
-    out["objects"] = objects
+    for est in ESTIMATORS:
+        out["calibration"][est], out["objects"][est] = _inertia(est, by_config, scaled, followed, truth, out["configs"])
+
     if od is not None:
         (od / "tumbling_report.json").write_text(json.dumps(out, indent=1))
         (od / "tumbling_report.md").write_text(markdown(out, truth))
@@ -261,24 +310,43 @@ def markdown(r: dict, truth: dict) -> str:
         o = c["imu_offset_from_cm_m"]
         L.append(f"| {k} | {len(c['throws'])} | " + ", ".join(f"{1e3 * v:.2f}" for v in o["mean"]) + " | "
                  + ", ".join(f"{1e3 * v:.2f}" for v in o["spread_max_minus_min"]) + f" | {c['nis_mean']:.2f} |")
-    L += ["", "## Calibration (flywheel inertia, device)", "",
-          "| set | J_r (kg m^2) | dataset's J_r | device c.m. from the IMU (mm) | dataset's | device diag (kg m^2) | dataset's | proof body reproduced (diag error) |",
-          "|---|---:|---:|---|---|---|---|---|"]
-    for k, c in r["calibration"].items():
-        d = c["dataset_estimate"]
-        L.append(f"| {k} | {c['flywheel_inertia_kg_m2']:.3e} | {d['flywheel_inertia_kg_m2']:.3e} | "
-                 + ", ".join(f"{1e3 * v:.2f}" for v in c["device_cm_from_imu_m"]) + " | "
-                 + ", ".join(f"{1e3 * v:.2f}" for v in d["device_cm_from_imu_m"]) + " | "
-                 + ", ".join(f"{v:.3e}" for v in np.diag(c["device_inertia_kg_m2"])) + " | "
-                 + ", ".join(f"{v:.3e}" for v in np.diag(d["device_inertia_kg_m2"])) + " | "
-                 + ", ".join(f"{100 * v:+.1f} %" for v in c["proof_body_reproduced_diag_error"]) + " |")
-    for k, c in r["calibration"].items():
-        if c["not_followed"]:
-            L.append(f"\n{k}: not used (mean NIS above {NIS_GATE} or over {100 * REJECTED_GATE:.0f} % of the updates "
-                     f"gated out): {', '.join(c['not_followed'])}")
+    L += ["", "## The whole body's inertia, per configuration (about its c.m., IMU axes; 1e-6 kg m^2)", "",
+          "Batch: Euler's equations by least squares over the window (interval_method/throw_fit.py); EKF: the "
+          "filter's tensor. Spread: max - min over the throws, of the mean.", "",
+          "| configuration | batch diagonal | spread | EKF diagonal | spread |", "|---|---|---|---|---|"]
+    for k, c in r["configs"].items():
+        if "body_inertia_kg_m2" in c:
+            cells = []
+            for est in ESTIMATORS:
+                J = c["body_inertia_kg_m2"].get(est)
+                cells += ["-", "-"] if J is None else [
+                    ", ".join(f"{1e6 * v:.1f}" for v in np.diag(J)),
+                    ", ".join(f"{100 * v:.0f} %" for v in c["body_inertia_diag_spread_fraction"][est])]
+            L.append(f"| {k} | " + " | ".join(cells) + " |")
+    for est in ESTIMATORS:
+        L += ["", f"## Calibration (flywheel inertia, device): {est}", "",
+              "| set | J_r (kg m^2) | dataset's J_r | device c.m. from the IMU (mm) | dataset's | device diag (kg m^2) | dataset's | proof body reproduced (diag error) |",
+              "|---|---:|---:|---|---|---|---|---|"]
+        for k, c in r["calibration"][est].items():
+            d = c["dataset_estimate"]
+            L.append(f"| {k} | {c['flywheel_inertia_kg_m2']:.3e} | {d['flywheel_inertia_kg_m2']:.3e} | "
+                     + ", ".join(f"{1e3 * v:.2f}" for v in c["device_cm_from_imu_m"]) + " | "
+                     + ", ".join(f"{1e3 * v:.2f}" for v in d["device_cm_from_imu_m"]) + " | "
+                     + ", ".join(f"{v:.3e}" for v in np.diag(c["device_inertia_kg_m2"])) + " | "
+                     + ", ".join(f"{v:.3e}" for v in np.diag(d["device_inertia_kg_m2"])) + " | "
+                     + ", ".join(f"{100 * v:+.1f} %" for v in c["proof_body_reproduced_diag_error"]) + " |")
+        for k, c in r["calibration"][est].items():
+            if c["not_followed"]:
+                L.append(f"\n{k}: not used (mean NIS above {NIS_GATE} or over {100 * REJECTED_GATE:.0f} % of the "
+                         f"updates gated out): {', '.join(c['not_followed'])}")
     L += ["", "## Objects (device removed), against truth.toml", "", f"Beside: {r['authors']}.", "",
-          "| configuration | throws | diag error (xx, yy, zz) | principal axes error (deg) |", "|---|---:|---|---:|"]
-    for k, o in r["objects"].items():
-        L.append(f"| {k} | {o['throws']} | " + ", ".join(f"{100 * v:+.1f} %" for v in o["diag_error"])
-                 + f" | {o['principal_axes_error_deg']:.1f} |")
+          "| configuration | throws | batch: diag error (xx, yy, zz) | principal axes (deg) | EKF: diag error | principal axes (deg) |",
+          "|---|---:|---|---:|---|---:|"]
+    for k in r["objects"]["batch"]:
+        row = [k, str(r["objects"]["batch"][k]["throws"])]
+        for est in ESTIMATORS:
+            o = r["objects"][est].get(k)
+            row += ["-", "-"] if o is None else [", ".join(f"{100 * v:+.1f} %" for v in o["diag_error"]),
+                                                 f"{o['principal_axes_error_deg']:.1f}"]
+        L.append("| " + " | ".join(row) + " |")
     return "\n".join(L) + "\n"
