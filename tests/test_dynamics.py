@@ -107,3 +107,17 @@ def test_nutation_damps_and_slosh_settles(world):
     head, tail = amp[: int(300 * FS)].mean(), amp[-int(300 * FS):].mean()
     decay_s = (3600 - 300) / np.log(head / tail)
     assert decay_s == pytest.approx(world.nutation_damping_time_s, rel=0.05)
+
+
+def test_inertia_regressor_is_eulers_left_side():
+    """A(Omega, Omega') p = J Omega' + Omega x (J Omega) for J's six elements p (the batch throw fit's form)."""
+    import numpy as np
+
+    from streamest.model.rigid_body import inertia_from_elements, inertia_regressor
+
+    rng = np.random.default_rng(5)
+    p = np.array([7.5e-5, 2.2e-5, 8.8e-5, -1.7e-6, 1.1e-6, 6.8e-6])
+    J = inertia_from_elements(p)
+    w, wd = rng.normal(0, 10, (20, 3)), rng.normal(0, 100, (20, 3))
+    lhs = wd @ J.T + np.cross(w, w @ J.T)
+    np.testing.assert_allclose(inertia_regressor(w, wd) @ p, lhs, rtol=1e-12, atol=1e-18)
