@@ -253,8 +253,12 @@ def _inertia(est: str, by_config: dict, scaled: dict, followed: dict, truth: dic
         ests = [object_inertia(calib["flywheel_inertia_kg_m2"], t, g_dev, c_dev, cal["device_mass_kg"],
                                c["object_mass_kg"], est) for t in ts]
         J_mean = _wmean(ests, [_w(t, est) for t in ts])
+        # The batch fit's own sigma of the mean diagonal (white-residual LS: a lower bound); None for the EKF.
+        sig = (calib["flywheel_inertia_kg_m2"] / np.sqrt(np.sum([_w(t, est) for t in ts], axis=0))
+               if est == "batch" else None)
         objects[key] = {"throws": len(ts), "inertia_kg_m2": J_mean.tolist(),
                         "diag_error": (np.diag(J_mean) / np.diag(J_true) - 1).tolist(),
+                        "diag_sigma_fraction_white_lower_bound": None if sig is None else (sig / np.diag(J_true)).tolist(),
                         "diag_error_per_throw": [(np.diag(e) / np.diag(J_true) - 1).tolist() for e in ests],
                         "principal_axes_error_deg": principal_angle_deg(J_mean, J_true),
                         "truth_inertia_kg_m2": J_true.tolist()}
