@@ -261,6 +261,7 @@ def _inertia(est: str, by_config: dict, scaled: dict, followed: dict, truth: dic
                         "diag_sigma_fraction_white_lower_bound": None if sig is None else (sig / np.diag(J_true)).tolist(),
                         "diag_error_per_throw": [(np.diag(e) / np.diag(J_true) - 1).tolist() for e in ests],
                         "principal_axes_error_deg": principal_angle_deg(J_mean, J_true),
+                        "principal_moments_error": (np.linalg.eigvalsh(J_mean) / np.linalg.eigvalsh(J_true) - 1).tolist(),
                         "truth_inertia_kg_m2": J_true.tolist()}
     return calibration, objects
 
