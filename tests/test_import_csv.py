@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gzip
+import os
 import tomllib
 from pathlib import Path
 
@@ -18,7 +19,8 @@ from streamest.telemetry.mcap_io import Recording
 
 ROOT = Path(__file__).resolve().parents[1]
 BODY = ROOT / "config" / "tumbling_body.toml"
-MEASURED = ROOT.parent / "shared" / "measured" / "tumbling-body"
+# The measured logs stay where they are (never copied here); STREAMEST_MEASURED points elsewhere.
+MEASURED = Path(os.environ.get("STREAMEST_MEASURED", ROOT.parent / "shared" / "measured" / "tumbling-body"))
 LSB = 9.81 / 2048
 HEADER = "time_s,gyro_x_rad_s,gyro_y_rad_s,gyro_z_rad_s,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2,flywheel_rad_s,time_us"
 

@@ -5,6 +5,7 @@ Skipped, with the reason, where that folder is absent.
 
 from __future__ import annotations
 
+import os
 import tomllib
 from pathlib import Path
 
@@ -15,7 +16,8 @@ import streamest
 from streamest.diagnosis.model_file import write_model
 
 ROOT = Path(__file__).resolve().parents[1]
-MEASURED = ROOT.parent / "shared" / "measured" / "tumbling-body"
+# The measured logs stay where they are (never copied here); STREAMEST_MEASURED points elsewhere.
+MEASURED = Path(os.environ.get("STREAMEST_MEASURED", ROOT.parent / "shared" / "measured" / "tumbling-body"))
 RIGID = ROOT / "config" / "filter_tumbling.toml"
 pytestmark = pytest.mark.skipif(not MEASURED.is_dir(), reason=f"measured tumbling-body data not found at {MEASURED}")
 LOGS = ("final_calibration__device_only__LOG00119", "final_calibration__device_only__LOG00120")
