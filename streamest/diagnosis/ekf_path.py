@@ -65,6 +65,8 @@ class Test:
     p_value: float
     nis: dict
     posterior: tuple = ()  # (c, C): the block's posterior mean and covariance, prior included
+    consistency: float = np.nan  # mean over the sensors of the NIS with gated updates at the gate (_consistency)
+    log_rms: float = np.nan  # mean over the sensors of ln(innovation rms) (_log_rms)
 
     @property
     def log_p(self) -> float:
@@ -173,6 +175,7 @@ def test_effect(path: str | Path, model: str | Path | None, effect: str, body: B
     nis = dict(zip(list(body.accel_names) + list(body.gyro.names), (st[2] / np.maximum(st[0], 1)).tolist()))
     L = run.model.layout
     final = _test(effect, body, L, run.x, run.P, nis)
+    final.consistency, final.log_rms = _consistency(run), _log_rms(run)
     if afresh_at_s is None:
         return final
     if run.before_afresh is None:
@@ -222,13 +225,28 @@ def _rotor_halves(path, model, effect, body, wd, full: Test, first_window) -> tu
     return first, second
 
 
-def _mean_nis(path, model, body: Body) -> float:
-    """The mean over the sensors of the filter's NIS with this model file (inf if it diverges)."""
+def _consistency(run) -> float:
+    """The mean over the sensors of the NIS of every update offered, a gated one counted at the
+    gate (its own NIS is not kept: a lower bound). The accepted updates' NIS alone would reward a
+    model that gets more of its updates gated out."""
+    st, gate = run.stats, run.model.gate_chi2
+    return float(np.mean((st[2] + gate * st[1]) / np.maximum(st[0] + st[1], 1)))
+
+
+def _log_rms(run) -> float:
+    """The mean over the sensors of ln(rms of the accepted innovations): a lower NIS alone could
+    come from a wider covariance rather than a better fit."""
+    st = run.stats
+    return float(np.mean(np.log(np.sqrt(st[5] / np.maximum(st[0], 1)) + 1e-300)))
+
+
+def _mean_nis(path, model, body: Body) -> tuple[float, float]:
+    """(_consistency, _log_rms) of the filter with this model file ((inf, inf) if it diverges)."""
     try:
-        st = replay(path, model, body).stats
+        run = replay(path, model, body)
     except FloatingPointError:
-        return float("inf")
-    return float(np.mean(st[2] / np.maximum(st[0], 1)))
+        return float("inf"), float("inf")
+    return _consistency(run), _log_rms(run)
 
 
 def _time_span_s(path) -> tuple[float, float]:
@@ -257,7 +275,7 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
             if not pool:
                 break
             # Without housekeeping there is no batch path to confirm a finding: it must also make
-            # the filter more consistent (a lower mean NIS than without it).
+            # the filter fit better (a lower mean NIS, gated updates counted, and lower innovations).
             base_nis = None if housekeeping else _mean_nis(path, current, body)
             tests, diverged = {}, []
             for name in pool:
@@ -287,9 +305,10 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
                          if abs(t.z()[j]) > z_thr and abs(t.value[j]) <= PLAUSIBLE * realistic(n, current)]
                 if not named:
                     continue
-                if base_nis is not None and np.mean(list(t.nis.values())) >= base_nis:
-                    say(f"EKF path: {n} significant (chi2 {t.chi2:.1f}) but the filter is no more consistent with it "
-                        f"(mean NIS {np.mean(list(t.nis.values())):.2f} against {base_nis:.2f})")
+                if base_nis is not None and (t.consistency >= base_nis[0] or t.log_rms >= base_nis[1]):
+                    say(f"EKF path: {n} significant (chi2 {t.chi2:.1f}) but the filter fits no better with it "
+                        f"(mean NIS, gated updates at the gate: {t.consistency:.2f} against {base_nis[0]:.2f}; "
+                        f"innovation rms x {np.exp(t.log_rms - base_nis[1]):.3f})")
                     continue
                 halves = _replicate(path, current, n, body, wd, named, t, (t0, t1))
                 if halves is None:
