@@ -44,7 +44,7 @@ from ..ekf.replay import can_estimate, replay
 from ..model import effects as fx
 from ..telemetry.mcap_io import AUX_TOPIC, Recording
 from .loop import ALPHA, PLAUSIBLE
-from .model_file import declared, rotor_channel, rotor_prior, write_model
+from .model_file import ROTOR, declared, rotor_channel, rotor_prior, write_model
 
 MAX_ROUNDS = 3
 HALF_Z = 1.5  # each half beyond this z: the whole-pass test (Bonferroni) already holds the false alarms
@@ -103,8 +103,7 @@ class EkfLoopResult:
     priors: dict = field(default_factory=dict)  # effect -> prior sigma the model file gives it
 
 
-ROTOR = "internal_rotor:"  # candidate name prefix: an internal rotor whose speed is this auxiliary channel
-ROTOR_AXES = ("x", "y", "z")
+ROTOR_AXES = ("x", "y", "z")  # the components of an internal rotor's k (model_file.ROTOR names the candidate)
 
 
 def is_rotor(effect: str) -> bool:
@@ -240,7 +239,7 @@ def _log_rms(run) -> float:
     return float(np.mean(np.log(np.sqrt(st[5] / np.maximum(st[0], 1)) + 1e-300)))
 
 
-def _mean_nis(path, model, body: Body) -> tuple[float, float]:
+def _fit_quality(path, model, body: Body) -> tuple[float, float]:
     """(_consistency, _log_rms) of the filter with this model file ((inf, inf) if it diverges)."""
     try:
         run = replay(path, model, body)
@@ -276,7 +275,7 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
                 break
             # Without housekeeping there is no batch path to confirm a finding: it must also make
             # the filter fit better (a lower mean NIS, gated updates counted, and lower innovations).
-            base_nis = None if housekeeping else _mean_nis(path, current, body)
+            base_fit = None if housekeeping else _fit_quality(path, current, body)
             tests, diverged = {}, []
             for name in pool:
                 say(f"EKF path, round {rnd + 1}: {name} in the state")
@@ -305,10 +304,10 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
                          if abs(t.z()[j]) > z_thr and abs(t.value[j]) <= PLAUSIBLE * realistic(n, current)]
                 if not named:
                     continue
-                if base_nis is not None and (t.consistency >= base_nis[0] or t.log_rms >= base_nis[1]):
+                if base_fit is not None and (t.consistency >= base_fit[0] or t.log_rms >= base_fit[1]):
                     say(f"EKF path: {n} significant (chi2 {t.chi2:.1f}) but the filter fits no better with it "
-                        f"(mean NIS, gated updates at the gate: {t.consistency:.2f} against {base_nis[0]:.2f}; "
-                        f"innovation rms x {np.exp(t.log_rms - base_nis[1]):.3f})")
+                        f"(mean NIS, gated updates at the gate: {t.consistency:.2f} against {base_fit[0]:.2f}; "
+                        f"innovation rms x {np.exp(t.log_rms - base_fit[1]):.3f})")
                     continue
                 halves = _replicate(path, current, n, body, wd, named, t, (t0, t1))
                 if halves is None:

@@ -55,7 +55,7 @@ class EkfRun:
     pending: Telemetry | None = None  # the previous span's tail, held back until the next span (or finish)
     before_afresh: tuple | None = None  # (x, P) just before replay(afresh_at=...) restarted a block
     noise_var: tuple | None = None  # measured (accel (M,), gyro (3,)) variances of one update (ekf/noise.py)
-    rotor_last: tuple | None = None  # (t_s, h (3)) of the last block, for the rotor's h' across spans
+    rotor_last: tuple | None = None  # (t_s, rotor speed) of the last block, for w' across spans
     window_s: tuple | None = None  # the window filtered (given, or the recording's free flight)
 
 
