@@ -26,6 +26,9 @@ from streamest.model.inertia import principal_axes
 from streamest.telemetry.mcap_io import Recording
 
 
+NO_ROTOR = np.zeros(8)  # the models' internal-rotor input ([h, h', w, w']): Sloshsat has none
+
+
 def filterpy_loop(path: Path, blocks: int) -> float:
     """Seconds per 1/3 s block for filterpy's EKF with the same process and measurement models."""
     from filterpy.kalman import ExtendedKalmanFilter
@@ -55,7 +58,7 @@ def filterpy_loop(path: Path, blocks: int) -> float:
     class Ekf(ExtendedKalmanFilter):
         def predict_x(self, u=0):
             out = np.empty(n)
-            models.propagate(self.x, dt, *idx, Q0, C, pr, out)
+            models.propagate(self.x, dt, *idx, Q0, C, pr, -1, NO_ROTOR, out)
             self.x = out
 
     ekf = Ekf(dim_x=n, dim_z=1)
@@ -63,7 +66,7 @@ def filterpy_loop(path: Path, blocks: int) -> float:
     A = np.empty((3, n))
     t0 = time.perf_counter()
     for b in range(blocks):
-        models.rate_dot_jacobian(ekf.x, *idx, Q0, C, pr, A)
+        models.rate_dot_jacobian(ekf.x, *idx, Q0, C, pr, -1, NO_ROTOR, A)
         F = np.eye(n)
         F[0:3] += A * dt + 0.5 * (A[:, 0:3] * dt) @ (A * dt)
         ekf.F = F
@@ -71,8 +74,8 @@ def filterpy_loop(path: Path, blocks: int) -> float:
         for k in range(body.n_accel):
             def hx(xx, k=k):
                 wd, AA, h = np.empty(3), np.empty((3, n)), np.empty(n)
-                models.rate_dot(xx, *idx, Q0, C, pr, wd)
-                models.rate_dot_jacobian(xx, *idx, Q0, C, pr, AA)
+                models.rate_dot(xx, *idx, Q0, C, pr, -1, NO_ROTOR, wd)
+                models.rate_dot_jacobian(xx, *idx, Q0, C, pr, -1, NO_ROTOR, AA)
                 return models.accel_measurement(xx, k, S, R, body.cm_predicted_m, *ii, wd, AA, h), h
             ekf.update(np.array([a[b, k]]), lambda xx: hx(xx)[1][None, :], lambda xx: np.array([hx(xx)[0]]),
                        R=1e-9)
