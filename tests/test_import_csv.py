@@ -89,7 +89,8 @@ def test_import_round_trip_and_window(tmp_path):
     assert rec.metadata("streamest.import")["sha256"] == res["sha256"]
     given = streamest.import_csv(log, "tumbling_body", tmp_path / "given.mcap", window_s=(0.75, 1.2))
     assert given["free_flight"]["source"] == "given (window_s)"
-    assert Recording(tmp_path / "given.mcap").read().events[0].duration_s == pytest.approx(0.45)
+    window_length_s = Recording(tmp_path / "given.mcap").read().events[0].duration_s  # the event's, not a timing
+    assert window_length_s == pytest.approx(0.45)
 
 
 @pytest.mark.parametrize("edit, message", [
