@@ -256,8 +256,6 @@ def _time_span_s(path) -> tuple[float, float]:
 def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: float = ALPHA,
         say: Callable[[str], None] = lambda _s: None, workdir: str | Path | None = None) -> EkfLoopResult:
     """Rounds of candidate tests on the EKF until nothing significant remains (the model files in workdir)."""
-    from ..ekf.replay import free_flight_window
-
     rec = Recording(path)
     aux = tuple(rec.read_series([AUX_TOPIC])[0][AUX_TOPIC].accel_names) if AUX_TOPIC in rec.topics else ()
     housekeeping = "/mss/housekeeping" in rec.topics
@@ -267,7 +265,7 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
     out = EkfLoopResult()
     current = model
     added: list[str] = []
-    t0, t1 = free_flight_window(rec) or _time_span_s(path)
+    t0, t1 = rec.free_flight_s() or _time_span_s(path)
     try:
         for rnd in range(MAX_ROUNDS):
             pool = candidates(current, body, aux, housekeeping)

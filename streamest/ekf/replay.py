@@ -453,13 +453,6 @@ def measure_noise(rec: Recording, run: EkfRun, window_s: tuple | None) -> tuple[
     return sa ** 2, sg ** 2
 
 
-def free_flight_window(rec: Recording) -> tuple[float, float] | None:
-    """The free-flight window an imported recording carries (metadata streamest.import), s."""
-    imp = rec.metadata("streamest.import") or {}
-    ff = imp.get("free_flight")
-    return (float(ff["start_s"]), float(ff["end_s"]) + 1e-6) if ff else None
-
-
 def _acquire(run: EkfRun, Q0: np.ndarray) -> np.ndarray | None:
     """Restart the inertia (and torque) from Eqs. 9-15 on the acquisition stretch; the rows reset."""
     L, model, acq = run.model.layout, run.model, run.acquisition
@@ -506,7 +499,7 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
     body = body or rec.body()
     model = load_model(body, model_path)
     if window_s is None:
-        window_s = free_flight_window(rec)  # an imported log: only its free flight is rigid-body motion
+        window_s = rec.free_flight_s()  # an imported log: only its free flight is rigid-body motion
     run = None
     end_ns = max((c.end_ns for c in rec.chunks), default=1)
     start_ns = min((c.start_ns for c in rec.chunks), default=0)

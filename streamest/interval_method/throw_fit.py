@@ -40,11 +40,10 @@ class ThrowFit:
 def fit_throw(recording: str | Path, rotor_channel: str, rotor_axis: np.ndarray, lowpass_hz: float = LOWPASS_HZ,
               decimate: int = 4) -> ThrowFit:
     """Least-squares J / J_r (and a constant torque) over the recording's free-flight window."""
-    from ..ekf.replay import free_flight_window
     from ..telemetry.mcap_io import Recording
 
     rec = Recording(recording)
-    window = free_flight_window(rec)
+    window = rec.free_flight_s()
     if window is None:
         raise ValueError(f"{recording}: no free-flight window (an imported log's streamest.import metadata)")
     tel = rec.read(*window)

@@ -354,6 +354,13 @@ class Recording:
         """Names of the metadata records."""
         return list(self._scan.metadata)
 
+    def free_flight_s(self) -> tuple[float, float] | None:
+        """The free-flight window of an imported log (metadata streamest.import), s; None without one.
+
+        The end is nudged past the last frame's time so that [start, end) holds it."""
+        ff = (self.metadata("streamest.import") or {}).get("free_flight")
+        return (float(ff["start_s"]), float(ff["end_s"]) + 1e-6) if ff else None
+
     def body(self):
         """The body description the recording carries (metadata streamest.body)."""
         from ..config.body import body_from_dict
