@@ -39,7 +39,8 @@ def main() -> None:
         print(f"{case:>28}: anything added in {d['anything_added']}/{d['seeds']}, other effects added "
               f"{d['false_additions']}{extra}; worst rms after / clean: EKF "
               f"{d.get('worst_rms_after_over_clean', float('nan')):.3f}, batch "
-              f"{d.get('worst_batch_rms_after_over_clean', float('nan')):.3f}")
+              f"{d.get('worst_batch_rms_after_over_clean', float('nan')):.3f}, torque "
+              f"{d.get('worst_torque_rms_after_over_clean', float('nan')):.3f}")
     lim = next((d["detection_limit"] for d in groups.values() if d.get("detection_limit")), {})
     if lim:
         print("\ndetection limits (median over the clean seeds, the magnitude found 9 times in 10), per sensor:")

@@ -26,7 +26,7 @@ from streamest.model.inertia import principal_axes
 from streamest.telemetry.mcap_io import Recording
 
 
-NO_ROTOR = np.zeros(8)  # the models' internal-rotor input ([h, h', w, w']): Sloshsat has none
+NO_ROTOR = np.zeros(11)  # the models' inputs ([h, h', w, w'] of a rotor, a known torque drift): Sloshsat has none
 
 
 def filterpy_loop(path: Path, blocks: int) -> float:

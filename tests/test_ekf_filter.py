@@ -10,7 +10,7 @@ from streamest.ekf import models
 
 from test_ekf_models import setup
 
-ROTOR = np.zeros(8)  # no internal rotor: [h (3), h' (3), w, w']
+ROTOR = np.zeros(11)  # the models' inputs: no internal rotor ([h (3), h' (3), w, w']), no known torque drift
 
 
 def test_predict_and_updates_match_filterpy(body):

@@ -9,7 +9,7 @@ from streamest.ekf import models
 from streamest.ekf.layout import load_layout
 from streamest.model.inertia import principal_axes
 
-ROTOR = np.zeros(8)  # no internal rotor: [h (3), h' (3), w, w']
+ROTOR = np.zeros(11)  # the models' inputs: no internal rotor ([h (3), h' (3), w, w']), no known torque drift
 
 
 def setup(body):

@@ -79,7 +79,8 @@ def _diagnose(task: Task, path: Path, tmp: Path) -> dict:
     r = api.diagnose(path, tmp / "diagnose", model=task.model)
     out = {"found": [{"path": f["path"], "effect": f["effect"], "sensors": f["sensors"]} for f in r["found"]],
            "before": r["before"], "after": r["after"],
-           "detection_limit": r.get("ekf_path", {}).get("detection_limit", {})}
+           "detection_limit": {**r.get("ekf_path", {}).get("detection_limit", {}),
+                               **{e: {"torque": v} for e, v in r.get("torque_path", {}).get("detection_limit", {}).items()}}}
     effects = _true_effects(task, path)
     if effects is not None:  # scoring only: the estimators never saw it
         out["score"] = score(r, effects)

@@ -16,9 +16,13 @@ own estimate, the prior's information taken out (without_prior), and its z = c_d
 exactly normal under no effect. The threshold is
 Bonferroni-corrected over the candidates of the round (alpha / K); the sensors named are those
 beyond the corrected z over candidates and sensors, within loop.PLAUSIBLE times the realistic
-magnitude. A finding must replicate: replayed on the first and on the second half of the pass
-alone, its strongest sensor keeps its sign beyond HALF_Z in both, and the halves agree within 3
-sigma. Then it joins the model and the next round starts, until nothing passes.
+magnitude. Where several candidates pass, the strongest JOINT_MAX are replayed together and
+ranked by their evidence given each other (each block's marginal of the joint posterior: a tilt,
+K2 and a gyro scale all change the centripetal readings in step, and alone each borrows the
+others' evidence). A finding must replicate on each half of the pass: the named sensors'
+matched-filter z along the whole pass's pattern beyond HALF_Z in both halves, and each half's
+multiple of the whole pass's within a factor HALF_RATIO (_replicate). Then it joins the model and
+the next round starts, until nothing passes.
 
 Each candidate's posterior sigma on the first round is also the pass's detection limit for it:
 (z threshold + 1.28) sigma is the magnitude found nine times in ten.
@@ -50,6 +54,7 @@ MAX_ROUNDS = 3
 HALF_Z = 1.5  # each half beyond this z: the whole-pass test (Bonferroni) already holds the false alarms
 HALF_RATIO = 3.0  # each half's effect within this factor of the whole pass's
 POWER_Z = 1.2816  # one-sided 90 % quantile: a coefficient (z_crit + POWER_Z) sigma is found 9 times in 10
+JOINT_MAX = 3  # the strongest significant candidates of a round, tested given each other
 
 
 @dataclass
@@ -295,11 +300,23 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
                                "max_abs_z": float(np.max(np.abs(t.z())))} for n, t in tests.items()]
                              + [{"effect": n, "diverged": True} for n in diverged])
             best = None
-            for n, t in sorted(tests.items(), key=lambda kv: kv[1].log_p):
+            order = sorted(tests.items(), key=lambda kv: kv[1].log_p)
+            significant = [n for n, t in order if t.p_value < p_thr and _named(t, z_thr, realistic(n, current))]
+            if len(significant) > 1:
+                # Confounded effects (a spin-plane tilt, K2 and a gyro scale all change the
+                # centripetal readings in step) are taken by their evidence given each other.
+                given = joint_tests(path, current, significant[:JOINT_MAX], body, wd)
+                if given is not None:
+                    for d in out.tried[-1]:
+                        if d["effect"] in given:
+                            g = given[d["effect"]]
+                            d["given_the_others"] = {"chi2": g.chi2, "p": g.p_value, "with": significant[:JOINT_MAX]}
+                    rank = {n: g.log_p for n, g in given.items()}
+                    order = sorted(order, key=lambda kv: (rank.get(kv[0], 0.0), kv[1].log_p))
+            for n, t in order:
                 if t.p_value >= p_thr:
-                    break
-                named = [j for j in range(t.dof)
-                         if abs(t.z()[j]) > z_thr and abs(t.value[j]) <= PLAUSIBLE * realistic(n, current)]
+                    continue
+                named = _named(t, z_thr, realistic(n, current))
                 if not named:
                     continue
                 if base_fit is not None and (t.consistency >= base_fit[0] or t.log_rms >= base_fit[1]):
@@ -335,6 +352,24 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
         if tmp is not None:
             tmp.cleanup()
     return out
+
+
+def _named(t: Test, z_thr: float, realistic_magnitude: float) -> list[int]:
+    """The sensors beyond the corrected z whose coefficient is plausible for the effect."""
+    return [j for j in range(t.dof) if abs(t.z()[j]) > z_thr and abs(t.value[j]) <= PLAUSIBLE * realistic_magnitude]
+
+
+def joint_tests(path: str | Path, model: str | Path | None, effects: list[str], body: Body,
+                workdir: Path) -> dict[str, Test] | None:
+    """One replay with all `effects` in the state: each one's test given the others (its block's
+    marginal of the joint posterior, a Wald test with the others free). None if that filter diverges."""
+    m = write_model(model, list(effects), workdir / "joint.toml")
+    try:
+        run = replay(path, m, body)
+    except FloatingPointError:
+        return None
+    L = run.model.layout
+    return {e: _test(e, body, L, run.x, run.P, {}) for e in effects}
 
 
 def _replicate(path, model, effect, body, wd, named, full: Test, span) -> dict | None:

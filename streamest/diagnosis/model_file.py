@@ -42,11 +42,13 @@ def _set_list(text: str, key: str, values: list[str]) -> str:
     return text if n else text.replace("[state]\n", f"[state]\n{new}\n", 1)
 
 
-def write_model(base: str | Path | None, effects: list[str], out: Path, priors: dict[str, float] | None = None) -> Path:
+def write_model(base: str | Path | None, effects: list[str], out: Path, priors: dict[str, float] | None = None,
+                known_torque: dict[str, float] | None = None) -> Path:
     """The model file `base` (None: the built-in) with `effects` added: accel effects to
     accel_terms, gyro effects to gyro_terms, each with the layout's default prior (10x the
     registry's realistic magnitude) unless `priors` gives its sigma; an internal rotor
-    (internal_rotor:<channel>) as the state block rotor_momentum_kg_m2 and a [rotor] table."""
+    (internal_rotor:<channel>) as the state block rotor_momentum_kg_m2 and a [rotor] table;
+    torque effects with their coefficients (`known_torque`) to a [known_torque] table."""
     src = Path(base) if base is not None else builtin_path("filter.toml")
     text = src.read_text()
     st = tomllib.loads(text)["state"]
@@ -73,5 +75,16 @@ def write_model(base: str | Path | None, effects: list[str], out: Path, priors: 
         if not re.search(rf"(?m)^{ROTOR_BLOCK}\s*=", text.split("[initial_sigma]", 1)[-1]):
             text = text.replace("[initial_sigma]", f"[initial_sigma]\n{ROTOR_BLOCK} = {ROTOR_PRIOR_KG_M2:.3e}", 1)
         text += f'\n[rotor]  # added by streamest diagnose: h = k w, k = rotor_momentum_kg_m2 in the state\nchannel = "{rotors[0]}"\n'
-    out.write_text(f"# Written by streamest diagnose from {src.name}: added {', '.join(effects) or 'nothing'}.\n" + text)
+    if known_torque:
+        have = tomllib.loads(text).get("known_torque", {})
+        clash = sorted(set(have) & set(known_torque))
+        if clash:
+            raise ValueError(f"{src}: [known_torque] already has {', '.join(clash)}")
+        lines = "".join(f"{k} = {float(v):.6e}  # {fx.get(k).unit}\n" for k, v in known_torque.items())
+        if "known_torque" in tomllib.loads(text):
+            text = re.sub(r"(?m)^\[known_torque\][^\n]*\n", lambda m: m.group(0) + lines, text, count=1)
+        else:
+            text += f"\n[known_torque]  # added by streamest diagnose: torque laws found, the EKF's torque drifts by them\n{lines}"
+    added = [*effects, *(known_torque or {})]
+    out.write_text(f"# Written by streamest diagnose from {src.name}: added {', '.join(added) or 'nothing'}.\n" + text)
     return out

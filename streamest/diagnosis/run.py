@@ -14,11 +14,34 @@ import numpy as np
 from ..config.body import Body
 from ..ekf.replay import can_estimate
 from ..interval_method.run import database
+from ..interval_method.spin_torque import law_summary
 from ..report.batch_report import json_safe
 from ..telemetry.mcap_io import Recording
 from ..model import effects as fx
-from . import ekf_path, loop
+from . import ekf_path, loop, torque_path
 from .model_file import write_model
+
+
+def _batch_refit(r: loop.LoopResult, body: Body, added: list[str]) -> tuple:
+    """The batch fit with the added effects it can carry, and why it cannot carry the others.
+
+    Effects join one at a time. Adding a regressor to a converged least-squares fit cannot raise
+    its residual, so one that does means the fit did not converge with it: a gyro scale
+    (extra_gyro) reached coefficients of -1782 where the EKF found 1e-2. Such an effect is left
+    out of the batch fit, and the report says so."""
+    current, carried, not_carried = r.refit(body, []), [], {}
+    for e in added:
+        try:
+            f = r.refit(body, carried + [e])
+        except ValueError as exc:
+            not_carried[e] = f"the batch fit failed with it: {exc}"
+            continue
+        if f.residual_std_m_s2 <= current.residual_std_m_s2 * (1 + 1e-9):
+            current, carried = f, carried + [e]
+        else:
+            not_carried[e] = (f"the batch fit with it did not converge (residual std x "
+                              f"{f.residual_std_m_s2 / current.residual_std_m_s2:.3g}): the interval means cannot carry it")
+    return current, not_carried
 
 
 def _ekf_summary(path, model) -> dict:
@@ -69,6 +92,15 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
         "after": {"residual_rms_m_s2": dict(zip(names, r.after.residual_std_per_accel_m_s2.tolist())),
                   "residual_std_m_s2": r.after.residual_std_m_s2},
     }
+    say("the loop on the torque about the spin axis")
+    from ..ekf.layout import load_model
+
+    tr = torque_path.run(_passes, db, body, alpha, tuple(n for n, _v in load_model(body, model).known_torque))
+    out["before"]["torque_residual_rms_N_m"] = tr.before.residual_rms_N_m
+    out["after"]["torque_residual_rms_N_m"] = tr.after.residual_rms_N_m
+    out["torque_path"] = {"found": tr.found, "tried": tr.tried, "before": law_summary(tr.before),
+                          "after": law_summary(tr.after), "leak_onset_s": tr.leak_onset_s,
+                          "detection_limit": torque_path.detection_limits(tr, alpha)}
     rec = Recording(paths[0])
     truth = (rec.metadata("streamest.simulation") or {}).get("effects", {}) if rec.has_truth else None
     batch = {}
@@ -84,6 +116,9 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
         od.mkdir(parents=True, exist_ok=True)
     out["batch_path"] = {"found": list(batch.values())}
     priors: dict = {}
+    # The torque path's registry findings stand on the held-out intervals: neither estimator's
+    # residuals can confirm a torque law (both free the torque), so there is no second opinion.
+    torque_found = [dict(f, path="batch-torque") for f in tr.found if not f["effect"].startswith("unregistered:")]
     if not ekf:  # the batch path alone: its registry findings are the result
         out["found"] = [d for d in batch.values() if not d["effect"].startswith("unregistered:")]
     else:
@@ -120,6 +155,11 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
                                "why": "no registry effect has this regressor: nothing the estimators can add; "
                                       "a lead for a new effect, or the batch model's own misfit"}
                               for e, d in batch.items() if e.startswith("unregistered:")]
+    out["found"] += torque_found
+    out.setdefault("indications", []).extend(
+        {"effect": f["effect"], "sensor": f["sensor"], "regressor": f["regressor"], "coefficient": f["coefficient"],
+         "evidence": f["evidence"], "why": "no registry torque effect has this regressor: a lead for a new effect"}
+        for f in tr.found if f["effect"].startswith("unregistered:"))
     if truth is not None:
         out["truth_effects"] = truth
         for d in out["found"]:
@@ -132,15 +172,21 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
                     c["z_truth"] = (c["value"] - t["value"]) / c["sigma"]
     added = [d["effect"] for d in out["found"] if can_estimate(d["effect"], body)]
     out["ekf_model_effects"] = added
+    # A torque effect joins the model as a known torque law ([known_torque]), not as a state.
+    known = {d["effect"]: d["coefficient"][torque_path.SENSOR]["value"] for d in out["found"]
+             if d["path"] == "batch-torque"}
+    out["model_known_torque"] = known
     # The batch path re-run with the effects added (and nothing else): its residuals after.
     try:
-        final = r.refit(body, added)
+        final, not_carried = _batch_refit(r, body, added)
         out["after"]["residual_rms_m_s2"] = dict(zip(names, final.residual_std_per_accel_m_s2.tolist()))
         out["after"]["residual_std_m_s2"] = final.residual_std_m_s2
+        if not_carried:
+            out["after"]["batch_not_carried"] = not_carried
     except ValueError as exc:
         out["after"]["batch_refit_failed"] = str(exc)
     with tempfile.TemporaryDirectory() as tmp:
-        model_out = write_model(model, added, (od if od is not None else Path(tmp)) / "model.toml", priors)
+        model_out = write_model(model, added, (od if od is not None else Path(tmp)) / "model.toml", priors, known)
         if od is not None:
             out["model_file"] = str(model_out)
         if ekf:
@@ -150,9 +196,9 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
                 out[k]["nis"] = out["ekf"][k]["nis"]
                 out[k]["innovation_rms_m_s2"] = {n: out["ekf"][k]["innovation_rms"][n] for n in names}
             if od is None:
-                out["ekf"]["after"]["model"] = "the base model with: " + (", ".join(added) or "nothing")
+                out["ekf"]["after"]["model"] = "the base model with: " + (", ".join([*added, *known]) or "nothing")
     if od is not None:
-        figs = _figures(r, names, od) + _ekf_figures(out, od)
+        figs = _figures(r, names, od) + _ekf_figures(out, od) + _torque_figures(tr, od)
         out = json_safe(out)
         out["outputs"] = {"json": str(od / "diagnose.json"), "report": str(od / "report.md"), "figures": figs}
         (od / "diagnose.json").write_text(json.dumps(out, indent=1, allow_nan=False))
@@ -186,6 +232,27 @@ def _ekf_figures(out: dict, od: Path) -> list[str]:
         ax.set_title(f"{f['effect']}: found on {f['sensor']}", fontsize=8)
         ax.legend(fontsize=6)
         paths.append(_save(fig, od / f"fig_ekf_{f['effect'].replace(':', '_')}.png"))
+    return paths
+
+
+def _torque_figures(tr: torque_path.TorqueResult, od: Path) -> list[str]:
+    """Per torque finding, the spin-axis torque's residual per interval against its regressor, before and after."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for f in tr.found:
+        x = tr.pool[f["candidate"]].values
+        fig, ax = plt.subplots(figsize=(5.0, 3.2))
+        ax.plot(x, tr.before.residual_N_m * 1e6, "o", ms=3, label="before (constant and leak per bar)")
+        ax.plot(x, tr.after.residual_N_m * 1e6, "o", ms=3, label="after")
+        ax.set_xlabel(f["regressor"], fontsize=7)
+        ax.set_ylabel("spin-axis torque residual per interval (1e-6 N m)", fontsize=7)
+        ax.set_title(f"{f['effect']}", fontsize=8)
+        ax.legend(fontsize=6)
+        paths.append(_save(fig, od / f"fig_torque_{f['candidate']}.png"))
     return paths
 
 
@@ -236,7 +303,9 @@ def markdown(r: dict) -> str:
          f"{r['intervals']} batch intervals. Batch path: candidates F-tested in the joint Eq. 20 fit, Bonferroni "
          "over the candidates, replicated on even and odd intervals. EKF path: each registry effect the EKF can "
          "carry put in its state, its estimate chi-squared-tested, Bonferroni over the candidates, replicated on "
-         "each half of the pass. A batch finding counts where the EKF confirms it.", "", "## Found", ""]
+         "each half of the pass. A batch finding counts where the EKF confirms it. Torque path: the torque about "
+         "the spin axis per interval against the torque law (constant and leak per bar), candidates F-tested, "
+         "Bonferroni, replicated on even and odd intervals.", "", "## Found", ""]
     if r["found"]:
         L += ["| path | effect | sensor | regressor | coefficient | sigma | evidence |", "|---|---|---|---|---:|---:|---|"]
         for f in r["found"]:
@@ -266,9 +335,18 @@ def markdown(r: dict) -> str:
           "|---|" + "---:|" * len(r["before"]["residual_rms_m_s2"])]
     for k in ("before", "after"):
         L.append(f"| {k} | " + " | ".join(f"{v * 1e6:.2f}" for v in r[k]["residual_rms_m_s2"].values()) + " |")
+    if "torque_path" in r:
+        tp = r["torque_path"]
+        L += ["", "## Torque about the spin axis (per interval, N m)", "",
+              "| | residual rms | chi2 per dof |", "|---|---:|---:|"]
+        L += [f"| {k} | {tp[k]['torque_residual_rms_N_m']:.3e} | {tp[k]['chi2_per_dof']:.2f} |" for k in ("before", "after")]
+        if tp.get("detection_limit"):
+            L += ["", "Found nine times in ten at: " + ", ".join(
+                f"{e} {v:.1e} {fx.get(e).unit}" for e, v in tp["detection_limit"].items()) + "."]
     if "ekf" in r:
+        added = [*r["ekf_model_effects"], *(f"{k} (known torque)" for k in r.get("model_known_torque", {}))]
         L += ["", "## EKF with the model file", "", f"Model file: `{Path(r['model_file']).name}` (added: "
-              f"{', '.join(r['ekf_model_effects']) or 'nothing'}).", "",
+              f"{', '.join(added) or 'nothing'}).", "",
               "| | " + " | ".join(r["ekf"]["before"]["nis"]) + " |", "|---|" + "---:|" * len(r["ekf"]["before"]["nis"])]
         for k in ("before", "after"):
             L.append(f"| NIS {k} | " + " | ".join(f"{v:.3f}" for v in r["ekf"][k]["nis"].values()) + " |")

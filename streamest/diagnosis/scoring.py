@@ -35,10 +35,11 @@ def rms_over_clean(after: dict, clean: dict) -> dict:
     clean data (`clean`: the same seed's clean diagnosis' "before"): EKF innovations and batch intervals."""
     out = {}
     for key, label in (("innovation_rms_m_s2", "rms_after_over_clean"),
-                       ("residual_rms_m_s2", "batch_rms_after_over_clean")):
+                       ("residual_rms_m_s2", "batch_rms_after_over_clean"),
+                       ("torque_residual_rms_N_m", "torque_rms_after_over_clean")):
         a = after.get(key)
         if a is not None and key in clean:
-            out[label] = max(a[k] / clean[key][k] for k in a)
+            out[label] = (a / clean[key] if np.isscalar(a) else max(a[k] / clean[key][k] for k in a))
     return out
 
 
@@ -53,7 +54,7 @@ def rates(results: list[dict]) -> dict:
         for name in rs[0]["score"]["found"]:
             d[f"found.{name}"] = sum(r["score"]["found"][name] for r in rs) / len(rs)
             d[f"within_3_sigma.{name}"] = sum(r["score"]["within_3_sigma"][name] for r in rs) / len(rs)
-        for key in ("rms_after_over_clean", "batch_rms_after_over_clean"):
+        for key in ("rms_after_over_clean", "batch_rms_after_over_clean", "torque_rms_after_over_clean"):
             ratios = [r["score"][key] for r in rs if key in r["score"]]
             if ratios:
                 d[f"worst_{key}"] = float(max(ratios))

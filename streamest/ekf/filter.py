@@ -36,14 +36,15 @@ def transition_rows(A, dt, i_rate):
 
 
 @njit(cache=True)
-def predict(x, P, dt, q_var, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, A):
+def predict(x, P, dt, q_var, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, A):
     """x <- f(x), P <- F P F^T + Q (in place); A is scratch (3, n), E (the rate rows of F - I) on return.
 
-    rotor = [h, h', w, w'] of an internal rotor over the step (zeros: none; models.rotor_momentum)."""
+    inputs = [h, h', w, w'] of an internal rotor over the step (zeros: none; models.rotor_momentum)
+    and the torque's known drift, N m/s (models.propagate)."""
     n = x.shape[0]
-    models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, A)
+    models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, A)
     xn = np.empty(n)
-    models.propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, xn)
+    models.propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, xn)
     x[:] = xn
     # F = I + E with E nonzero only in the three rate rows: F P F^T = P + E P + (E P)^T + E P E^T.
     # E to second order, E = A dt + (A_rr dt)(A dt)/2, still in the rate rows only.
@@ -125,7 +126,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
              freeze,
              S, R, G, cm_prior, i_rate, i_tau, i_damp, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
              Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, emit, out_t, out_x, out_sig, out_stats, stats,
-             st_xp, st_Pp, st_xf, st_Pf, st_D, P_tilt, i_quad, i_tilt, i_gscale, rotor, i_rot):
+             st_xp, st_Pp, st_xf, st_Pf, st_D, P_tilt, i_quad, i_tilt, i_gscale, inputs, i_rot):
     """Filter the frames of a span; returns (frames done, samples written, t of the last frame).
 
     For the smoother, when st_xf has rows: per frame the predicted state and covariance (st_xp,
@@ -144,8 +145,9 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
     (models.accel_measurement_terms), the gyro scale at i_gscale (reading G Omega + k_a Omega_a).
     An output sample (out_t, out_x, out_sig, out_stats) is written after each block where emit is
     true (the caller marks them by absolute block number, so the output does not depend on how
-    the stream was cut into spans). rotor (N, 8): an internal rotor over the interval that ends at
+    the stream was cut into spans). inputs (N, 11): an internal rotor over the interval that ends at
     each frame, [h, h', w, w'] (models.rotor_momentum; with its k in the state at i_rot, h = k w),
+    then the torque's known drift (3, N m/s; models.propagate),
     zeros without one. Returns frames done = -1 - f when the state stops being
     finite at frame f.
     """
@@ -169,7 +171,7 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             step = gap / steps
             qs = q_var + q_boost * boost[f]
             for _ in range(steps):
-                predict(x, P, step, qs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor[f], A)
+                predict(x, P, step, qs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs[f], A)
                 if store:  # Phi <- (I + E) Phi, E (predict's A on return) in the rate rows only
                     D[:] = D + A + np.ascontiguousarray(A[:, i_rate:i_rate + 3]) @ D
         if store:
@@ -199,8 +201,8 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
             ok, nis = update_scalar(x, P, h, zp, gyro[f, a], r_gyro[a], gate if stats[3, k] < MAX_REJECTED else 1e300,
                                     boost_gain if (boost[f] > 0 or freeze[f] > 0) else None)
             _count(stats, k, ok, nis, (gyro[f, a] - zp) ** 2)
-        models.rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor[f], wd)
-        models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor[f], A)
+        models.rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs[f], wd)
+        models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs[f], A)
         for k in range(M):
             if not accel_ok[f, k]:
                 stats[4, k] += 1  # withheld: saturated, missing, switch-on, manoeuvre

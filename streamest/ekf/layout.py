@@ -118,6 +118,9 @@ class FilterModel:
     switch_on_s: float = 500.0  # accelerometers withheld this long after a switch-on or a pass's first frame
     noise_from_data: bool = False  # measurement noise measured on the replay window (ekf/noise.py), not the body's
     rotor: Rotor | None = None
+    # Torque effects of the registry with known coefficients ([known_torque]: name = value, in the
+    # effect's unit), e.g. what the diagnosis found: the torque state drifts by them (ekf/replay.py).
+    known_torque: tuple[tuple[str, float], ...] = ()
 
 
 def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
@@ -136,10 +139,26 @@ def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
                       tuple(_per_element(acq, "axes_sigma_rad", 3)) if acq.has("axes_sigma_rad") else (3e-3, 3e-3, 0.15),
                       meas.float("switch_on_s", SWITCH_ON_S, min=0.0),
                       meas.str("noise", "body", choices=("body", "from_data")) == "from_data",
-                      _rotor(t, layout))
+                      _rotor(t, layout), _known_torque(t, layout))
     for tb in (man, meas, acq, t):
         tb.finish()
     return out
+
+
+def _known_torque(t: Table, layout: StateLayout) -> tuple[tuple[str, float], ...]:
+    from ..model import effects as fx
+
+    kt = t.table("known_torque", {})
+    out = []
+    for name in kt.data:
+        if name not in fx.REGISTRY or fx.get(name).target != "torque":
+            known = [e.name for e in fx.REGISTRY.values() if e.target == "torque"]
+            raise kt.error(name, f"not a torque effect of the registry; known: {', '.join(known)}")
+        out.append((name, kt.float(name)))
+    if out and not layout.has("torque_N_m"):
+        raise kt.error(out[0][0], "a known torque drift needs torque_N_m in the state's blocks")
+    kt.finish()
+    return tuple(out)
 
 
 def _rotor(t: Table, layout: StateLayout) -> Rotor | None:

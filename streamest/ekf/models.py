@@ -114,20 +114,20 @@ def state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios):
 
 
 @njit(cache=True, inline="always")
-def rotor_momentum(x, i_rot, rotor):
-    """An internal rotor's h and h' (tank axes): rotor = [h (3), h' (3), w, w'] gives h directly,
+def rotor_momentum(x, i_rot, inputs):
+    """An internal rotor's h and h' (tank axes): inputs = [h (3), h' (3), w, w', ...] gives h directly,
     or, with the state's k (kg m^2, J_r times the axis) at i_rot, h = k w and h' = k w'."""
-    h = rotor[:3].copy()
-    hd = rotor[3:6].copy()
+    h = inputs[:3].copy()
+    hd = inputs[3:6].copy()
     if i_rot >= 0:
         for i in range(3):
-            h[i] += x[i_rot + i] * rotor[6]
-            hd[i] += x[i_rot + i] * rotor[7]
+            h[i] += x[i_rot + i] * inputs[6]
+            hd[i] += x[i_rot + i] * inputs[7]
     return h, hd
 
 
 @njit(cache=True)
-def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, out):
+def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, out):
     """Omega' of the state x: Euler's equations with the external torque, the liquid's
     nutation damping -k Q diag(A, B, 0) Q^T Omega (as the simulator models it) and an internal
     rotor's momentum (rotor_momentum; zeros: none)."""
@@ -138,12 +138,12 @@ def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_r
     w = x[i_rate:i_rate + 3]
     if i_damp >= 0:
         tau -= x[i_damp] * mv3(M, w)
-    h, hd = rotor_momentum(x, i_rot, rotor)
+    h, hd = rotor_momentum(x, i_rot, inputs)
     euler_rate_dot(J, Ji, w, tau, h, hd, out)
 
 
 @njit(cache=True)
-def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, A):
+def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, A):
     """A (3, n) = d Omega'/d x, analytic in every parameter (Omega, tau, k, the inertia ratios and
     axes, a rotor's k); a rotor's momentum h enters d Omega'/d Omega through Omega x (J Omega + h),
     and d Omega'/d k_rotor = -J^-1 (w' I + w [Omega x])."""
@@ -154,7 +154,7 @@ def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ra
     J, Ji, M = state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios)
     w = x[i_rate:i_rate + 3]
     L = mv3(J, w)
-    h_rot, _hd = rotor_momentum(x, i_rot, rotor)
+    h_rot, _hd = rotor_momentum(x, i_rot, inputs)
     for i in range(3):
         L[i] += h_rot[i]
     Wx = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
@@ -171,7 +171,7 @@ def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ra
             if i_tau >= 0:
                 A[i, i_tau + j] = Ji[i, j]
     if i_rot >= 0:
-        Rk = rotor[7] * np.eye(3) + rotor[6] * Wx
+        Rk = inputs[7] * np.eye(3) + inputs[6] * Wx
         Dk3 = -mm3(Ji, Rk)
         for i in range(3):
             for j in range(3):
@@ -189,7 +189,7 @@ def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ra
     rotation(theta, Rm)
     Q = mm3(Q0, Rm)
     wd = np.empty(3)
-    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, wd)
+    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, wd)
     kd = x[i_damp] if i_damp >= 0 else 0.0
     if i_ratio >= 0:
         for a in range(2):
@@ -250,9 +250,10 @@ def right_jacobian(theta, out):
 
 
 @njit(cache=True)
-def propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, x_out):
+def propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, x_out):
     """One step of the process model: classical Runge-Kutta for Omega, the other blocks (and the
-    rotor's h, h' over the step) held.
+    rotor's h, h' over the step) held, except the torque, which drifts by a known rate
+    inputs[8:11] (N m/s, a torque effect the model file declares: ekf/replay.known_torque_rate).
 
     RK4, not the midpoint rule: the midpoint rule's frequency error (w dt)^2 / 12 is 4.5e-4 of
     the nutation frequency at 0.6 rad/s with 1/3 s steps, and the inertia ratios come from that
@@ -264,18 +265,21 @@ def propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios
     k3 = np.empty(3)
     k4 = np.empty(3)
     xs = x.copy()
-    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, k1)
+    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, k1)
     for i in range(3):
         xs[i_rate + i] = x[i_rate + i] + 0.5 * dt * k1[i]
-    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, k2)
+    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, k2)
     for i in range(3):
         xs[i_rate + i] = x[i_rate + i] + 0.5 * dt * k2[i]
-    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, k3)
+    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, k3)
     for i in range(3):
         xs[i_rate + i] = x[i_rate + i] + dt * k3[i]
-    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, rotor, k4)
+    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, k4)
     for i in range(3):
         x_out[i_rate + i] = x[i_rate + i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    if i_tau >= 0:  # a known drift is additive: the Jacobian (rate_dot_jacobian) is unchanged
+        for i in range(3):
+            x_out[i_tau + i] += dt * inputs[8 + i]
 
 
 @njit(cache=True)

@@ -21,6 +21,7 @@ from ..model.sensor_output import lowpass_group_delay_s, lowpass_noise_gain
 from ..preprocess import convert, dips, rates
 from ..telemetry.frames import Telemetry
 from ..telemetry.mcap_io import Recording
+from ..preprocess.leak_onset import leak_onset_s
 from ..preprocess.pipeline import RESTART_GAP_S
 from . import acquisition
 from . import filter as kf
@@ -56,6 +57,8 @@ class EkfRun:
     before_afresh: tuple | None = None  # (x, P) just before replay(afresh_at=...) restarted a block
     noise_var: tuple | None = None  # measured (accel (M,), gyro (3,)) variances of one update (ekf/noise.py)
     rotor_last: tuple | None = None  # (t_s, rotor speed) of the last block, for w' across spans
+    leak_onset_s: float = np.nan  # when the leak began (preprocess/leak_onset.py); nan: not yet known
+    known_torque_last_s: float = np.nan  # the last block's time, for the known torque drift across spans
     window_s: tuple | None = None  # the window filtered (given, or the recording's free flight)
 
 
@@ -341,6 +344,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
     if L.has("torque_N_m"):
         boost_gain[L.slices["torque_N_m"]] = 1.0
     rotor_in = _rotor_input(run, tel, f, starts, t, restarted)
+    rotor_in[:, 8:11] = known_torque_rate(run, tel, t)
     a0 = body.accelerometers[0]
     white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)
     r_accel = white ** 2 / nb
@@ -403,15 +407,42 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
     run.frames += len(f)
 
 
+def known_torque_rate(run: EkfRun, tel: Telemetry, t_blk: np.ndarray) -> np.ndarray:
+    """(blocks, 3) N m/s, tank axes: the drift of the model file's known torques ([known_torque]) over
+    the interval ending at each block, value times the registry regressor's change (model.effects).
+
+    The torque state stays the whole external torque (the truth check compares it as such); the
+    known part of its change is no longer left to the random walk.
+    """
+    out = np.zeros((len(t_blk), 3))
+    if not run.model.known_torque or not len(t_blk):
+        return out
+    if np.isnan(run.leak_onset_s):
+        hk = tel.housekeeping
+        run.leak_onset_s = leak_onset_s(tel.events, float(hk.hpt_bar[0]) if len(hk) else np.nan, float(t_blk[0]))
+    run.leak_onset_s = min([run.leak_onset_s] + [e.t_s for e in tel.events if e.kind == "tank_open"])
+    t_prev = np.r_[t_blk[0] if np.isnan(run.known_torque_last_s) else run.known_torque_last_s, t_blk[:-1]]
+    dt = t_blk - t_prev
+
+    def value(tt: np.ndarray) -> np.ndarray:
+        ctx = fx.EffectContext(time_since_leak_s=tt - run.leak_onset_s)
+        return sum(v * fx.get(name).regressor(ctx) for name, v in run.model.known_torque)
+
+    out[:] = np.where((dt > 0)[:, None], (value(t_blk) - value(t_prev)) / np.where(dt > 0, dt, 1.0)[:, None], 0.0)
+    run.known_torque_last_s = float(t_blk[-1])
+    return out
+
+
 def _rotor_input(run: EkfRun, tel: Telemetry, f, starts: np.ndarray, t_blk: np.ndarray, restarted: bool) -> np.ndarray:
-    """(blocks, 8): an internal rotor over the interval ending at each block, [h, h', w, w'] (models.rotor_momentum).
+    """(blocks, 11): an internal rotor over the interval ending at each block, [h, h', w, w'] (models.rotor_momentum),
+    and zeros for the known torque drift (known_torque_rate fills columns 8-10).
 
     w is the block mean of the rotor's speed channel (interpolated to the frame times), held at
     the interval's mean, and w' its change from the previous block over the interval, so that the
     prediction between two blocks exchanges exactly the momentum the rotor took. A rotor given in
     the model file (J_r, axis) fills h and h'; one in the state (rotor_momentum_kg_m2 = k) w, w'.
     """
-    out = np.zeros((len(t_blk), 8))
+    out = np.zeros((len(t_blk), 11))
     rotor = run.model.rotor
     if rotor is None:
         return out

@@ -63,3 +63,12 @@ def fit_with(effects: list[str], db: list[IntervalData], sols: list, body: Body)
     if not extra and not extra_gyro:
         return base
     return global_fit.fit(db, body, extra=extra or None, extra_gyro=extra_gyro or None)
+
+
+def torque_column(effect: str, st, leak_onset_s: float) -> np.ndarray:
+    """A registry torque effect's regressor about each interval's spin axis (J,): the effect's
+    torque vector per unit coefficient (model.effects), at the interval's middle, along the axis."""
+    from ..model import effects as fx
+
+    ctx = fx.EffectContext(time_since_leak_s=st.t_mid_s - leak_onset_s)
+    return np.einsum("jk,jk->j", np.asarray(fx.get(effect).regressor(ctx), float), st.spin_axis)

@@ -12,7 +12,8 @@ import numpy as np
 from ..config.body import Body
 from ..model.error_model import TERM_KEYS
 from ..telemetry.mcap_io import Recording
-from . import global_fit, gyro_check, inertia, leak
+from . import global_fit, gyro_check, inertia, leak, spin_torque
+from .effect_regressors import torque_column
 from .calibrate import calibrate
 from .database import IntervalData, PassData, build
 
@@ -94,6 +95,10 @@ def model_effects(cal, db: list[IntervalData], body: Body, effects: list[str]) -
     f0 = global_fit.fit(ivs, body)
     f = er.fit_with(usable, ivs, sols, body)
     out["residual_std_m_s2"] = {"without": f0.residual_std_m_s2, "with": f.residual_std_m_s2}
+    if f.residual_std_m_s2 > f0.residual_std_m_s2 * (1 + 1e-9):
+        # More regressors cannot raise a converged least-squares residual: this fit did not converge.
+        out["note"] = ("the joint fit with the declared effects did not converge (residual std x "
+                       f"{f.residual_std_m_s2 / f0.residual_std_m_s2:.3g}); its coefficients are not estimates")
     out["residual_std_per_accel_m_s2"] = {"without": dict(zip(body.accel_names, f0.residual_std_per_accel_m_s2.tolist())),
                                           "with": dict(zip(body.accel_names, f.residual_std_per_accel_m_s2.tolist()))}
     for e in usable:
@@ -118,13 +123,14 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
     passes, db, body = database(paths, body, say)
     say(f"{len(db)} intervals; calibrating (Eq. 18, Eq. 20)")
     cal = calibrate(db, body)
-    declared_effects = []
+    declared_effects, known_torque = [], []
     if model is not None:
-        from ..ekf.layout import load_layout
+        from ..ekf.layout import load_model
         from ..model.effects import REGISTRY
 
-        lay = load_layout(body, model)  # the same validation as the EKF's: one reader of model files
-        declared_effects = [t for t in (*lay.accel_terms, *lay.state_terms) if t in REGISTRY]
+        fm = load_model(body, model)  # the same validation as the EKF's: one reader of model files
+        declared_effects = [t for t in (*fm.layout.accel_terms, *fm.layout.state_terms) if t in REGISTRY]
+        known_torque = [n for n, _v in fm.known_torque]
     names = body.accel_names
     iterated = np.array([s.iterated for s in cal.solutions])
 
@@ -169,6 +175,15 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
                     item["jump"] = leak.jump_at_opening(db, cal.fit, body, e.t_s, pd.source)
                 item["torque"] = leak.torque_at_opening(db, J_best, e.t_s, pd.source)
                 leak_out["tank_openings"].append(item)
+    # The torque about the spin axis per interval against the torque law: the leak's torque per bar,
+    # and the torque effects the model file declares ([known_torque]), each re-estimated here.
+    st = spin_torque.spin_torques(db, body.preflight_inertia_kg_m2, body.sample_rate_hz)
+    cols = spin_torque.base_columns(db)
+    onset = spin_torque.leak_onset(passes, db)
+    for name in known_torque:
+        cols[name] = torque_column(name, st, onset)
+    leak_out["spin_torque_law"] = {**spin_torque.law_summary(spin_torque.fit_law(st, cols)), "leak_onset_s": onset,
+                                   "declared": list(known_torque), "frame": "about each interval's spin axis"}
     gyro = _gyro_checks(passes, {iv.index: sol for iv, sol in zip(db, cal.solutions)})
 
     # The spread the noise alone would leave: an interval mean of white noise (the 30 Hz output

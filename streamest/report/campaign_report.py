@@ -31,12 +31,12 @@ def _md_replay(name: str, g: dict) -> list[str]:
 
 def _md_diagnose(groups: dict) -> list[str]:
     lines = ["| case | seeds | anything added | other effects added | found (right sensor) | within 3 sigma | "
-             "worst rms after / clean (EKF, batch) |", "|---|---:|---:|---:|---|---|---|"]
+             "worst rms after / clean (EKF, batch, torque) |", "|---|---:|---:|---:|---|---|---|"]
     for case, d in groups.items():
         found = ", ".join(f"{k.split('.', 1)[1]} {v * 100:.0f} %" for k, v in d.items() if k.startswith("found."))
         within = ", ".join(f"{v * 100:.0f} %" for k, v in d.items() if k.startswith("within_3_sigma."))
-        ratio = ", ".join(f"{d[k]:.3f}" for k in ("worst_rms_after_over_clean", "worst_batch_rms_after_over_clean")
-                          if k in d)
+        ratio = ", ".join(f"{d[k]:.3f}" for k in ("worst_rms_after_over_clean", "worst_batch_rms_after_over_clean",
+                                                  "worst_torque_rms_after_over_clean") if k in d)
         lines.append(f"| {case} | {d['seeds']} | {d['anything_added']} | {d['false_additions']} | {found or '-'} | "
                      f"{within or '-'} | {ratio or '-'} |")
     return lines + [""]

@@ -1,0 +1,213 @@
+"""The closed loop on the torque: the torque about the spin axis per interval, tested against the
+torque law the model has, for a law it lacks (a leak torque growing with time, one varying with
+the spin or the temperature).
+
+Neither estimator's accelerometer or gyro residual shows such an effect: the batch path frees the
+torque per interval, the EKF carries it as a random walk, and both follow it. What shows it is the
+torques they estimate. Per interval, tau_j = s^T J Omega'_mean about the spin axis s
+(interval_method/spin_torque.py, with the rate fit's standard error), fitted by weighted least
+squares to the base law (a constant and the leak's torque per bar of HPT), and each candidate
+regressor added in turn:
+
+    F = (RSS_0 - RSS_1) / (RSS_1 / dof_1)   on (1, dof_1)
+
+Bonferroni over the candidates (alpha / K); the best significant one must replicate out of
+sample, on the even and on the odd intervals alone (its coefficient's sign kept and beyond
+loop.HALF_T standard errors in both), is added, and the next round starts, until nothing passes.
+The registry's torque effects are candidates with the registry's regressor about the spin axis;
+the others (time, spin, temperature, HPT squared, time since a firing) are indications.
+
+Candidates can be confounded: on a pass where HPT falls linearly after the opening, HPT^2 and the
+time since the opening fit equally well (F 1788 and 1792 on one seed). The leader is tested given
+each of the next two; where it is not significant given a rival, the data cannot tell them apart,
+and a registry effect among them (which the estimators can add) is taken, with the others named
+in `confounded_with`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+from scipy.optimize import brentq
+
+from ..config.body import Body
+from ..interval_method.database import IntervalData, PassData
+from ..interval_method.effect_regressors import torque_column
+from ..interval_method.spin_torque import (SpinTorques, TorqueLaw, base_columns, fit_law, leak_onset,
+                                           spin_torques)
+from ..model import effects as fx
+from .loop import ALPHA, HALF_T, PLAUSIBLE
+
+MAX_ROUNDS = 3
+JOINT_MAX = 3  # the leader and up to two rivals, tested given each other
+SENSOR = "torque"  # what a torque finding names in place of a sensor
+
+
+@dataclass(frozen=True)
+class TorqueCandidate:
+    """A regressor of the spin-axis torque: its name, description, registry effect (or None), values (J,)."""
+
+    name: str
+    regressor: str
+    effect: str | None
+    values: np.ndarray
+
+
+@dataclass
+class TorqueResult:
+    """The torque loop: before and after, what was found, every round's tests."""
+
+    before: TorqueLaw
+    after: TorqueLaw
+    found: list[dict] = field(default_factory=list)
+    tried: list[dict] = field(default_factory=list)
+    intervals: int = 0
+    leak_onset_s: float = np.inf
+    pool: dict = field(default_factory=dict)  # candidate name -> TorqueCandidate (regressors over the intervals)
+
+
+def build(db: list[IntervalData], st: SpinTorques, leak_onset: float) -> dict[str, TorqueCandidate]:
+    """Every candidate's regressor over the intervals (constant ones dropped)."""
+    spin = np.array([np.linalg.norm(iv.fit.mean_rate()) for iv in db])
+    tb = np.array([iv.box_temperature_degC for iv in db])
+    hpt = np.array([iv.hpt_bar for iv in db])
+    since = np.array([iv.since_firing_s for iv in db])
+    specs = [TorqueCandidate(e.name, e.regressor_name + " (about the spin axis)", e.name,
+                             torque_column(e.name, st, leak_onset))
+             for e in fx.REGISTRY.values() if e.target == "torque"]
+    specs += [
+        TorqueCandidate("time", "time since the first interval, h", None, (st.t_mid_s - st.t_mid_s[0]) / 3600.0),
+        TorqueCandidate("spin_rate", "|Omega|, rad/s", None, spin),
+        TorqueCandidate("spin_squared", "|Omega|^2, (rad/s)^2", None, spin ** 2),
+        TorqueCandidate("box_temperature", "T_b - mean, degC", None, tb - tb.mean()),
+        TorqueCandidate("hpt_squared", "HPT^2, bar^2 (a leak not proportional to pressure)", None, hpt ** 2),
+        TorqueCandidate("hpt_rate", "dHPT/dt, bar/s (a torque with the leak's flow)", None,
+                        np.array([iv.hpt_rate_bar_s for iv in db])),
+        TorqueCandidate("after_firing", "exp(-(time since the latest firing) / 600 s)", None,
+                        np.exp(-np.nan_to_num(since, nan=np.inf) / 600.0)),  # no firing before: 0
+    ]
+    return {c.name: c for c in specs if np.all(np.isfinite(c.values)) and np.ptp(c.values) > 0}
+
+
+def _test(st: SpinTorques, cols: dict, cand: TorqueCandidate, current: TorqueLaw) -> tuple[float, float, TorqueLaw]:
+    f = fit_law(st, {**cols, cand.name: cand.values})
+    if f.dof >= current.dof:  # collinear with the law already there
+        return 0.0, 1.0, f
+    F = (current.rss - f.rss) / (f.rss / max(f.dof, 1))
+    return float(F), float(stats.f.sf(F, current.dof - f.dof, max(f.dof, 1))) if F > 0 else 1.0, f
+
+
+def _halves(st: SpinTorques, cols: dict, cand: TorqueCandidate) -> dict[str, tuple[float, float]]:
+    out = {}
+    n = len(st.torque_N_m)
+    for key, rows in (("even", np.arange(0, n, 2)), ("odd", np.arange(1, n, 2))):
+        f = fit_law(st, {**cols, cand.name: cand.values}, rows)
+        if f.dof < 1:
+            return {}
+        out[key] = (float(f.coefficients[-1]), float(f.stderr[-1]))
+    return out
+
+
+def run(passes: list[PassData], db: list[IntervalData], body: Body, alpha: float = ALPHA,
+        declared: tuple[str, ...] = ()) -> TorqueResult:
+    """The loop over the intervals' spin-axis torques; `declared`: torque effects the model already has."""
+    st = spin_torques(db, body.preflight_inertia_kg_m2, body.sample_rate_hz)
+    t_on = leak_onset(passes, db)
+    pool = build(db, st, t_on)
+    cols = base_columns(db)
+    for name in declared:
+        if name in pool:
+            cols[name] = pool.pop(name).values
+    current = fit_law(st, cols)
+    res = TorqueResult(current, current, intervals=len(db), leak_onset_s=t_on, pool=pool)
+    for _round in range(MAX_ROUNDS):
+        left = {k: c for k, c in pool.items() if k not in cols}
+        if not left:
+            break
+        thr = alpha / len(pool)
+        tried, best = {}, []
+        for k, c in left.items():
+            F, p, f = _test(st, cols, c, current)
+            tried[k] = {"F": F, "p": p, "coefficient": float(f.coefficients[-1]), "sigma": float(f.stderr[-1])}
+            if p < thr:
+                best.append((F, k, f))
+        res.tried.append(tried)
+        chosen = None
+        best = _untie(st, cols, sorted(best, reverse=True), pool, current, thr, tried)
+        for F, k, f in best:
+            c = pool[k]
+            value, sigma = float(f.coefficients[-1]), float(f.stderr[-1])
+            if c.effect is not None and abs(value) > PLAUSIBLE * abs(fx.get(c.effect).default):
+                tried[k]["implausible"] = True
+                continue
+            halves = _halves(st, cols, c)
+            ok = bool(halves) and all(np.sign(v) == np.sign(value) and abs(v) > HALF_T * s for v, s in halves.values())
+            tried[k]["replicated"] = ok
+            if ok:
+                chosen = (k, F, tried[k]["p"], f, value, sigma, halves)
+                break
+        if chosen is None:
+            break
+        k, F, p, f, value, sigma, halves = chosen
+        c = pool[k]
+        res.found.append({
+            "candidate": k, "effect": c.effect or f"unregistered:{k}", "sensor": SENSOR, "sensors": [SENSOR],
+            "regressor": c.regressor,
+            "coefficient": {SENSOR: {"value": value, "sigma": sigma, "t": value / sigma}},
+            "unit": (fx.get(c.effect).unit if c.effect else f"N m per unit of {c.regressor}"),
+            "F": F, "p_value": p, "threshold_p": thr, "halves_t": {h: v / s for h, (v, s) in halves.items()},
+            "rss_drop_fraction": float(1 - f.rss / current.rss),
+            "evidence": (f"spin-axis torque per interval ({len(db)} intervals): F = {F:.1f}, p = {p:.1e} < {thr:.1e} "
+                         f"(alpha / candidates); torque residual rms {current.residual_rms_N_m:.2e} -> "
+                         f"{f.residual_rms_N_m:.2e} N m; replicated on even and odd intervals (t "
+                         + ", ".join(f"{h} {v / s:+.1f}" for h, (v, s) in halves.items()) + ")"),
+        })
+        if tried[k].get("confounded_with"):
+            res.found[-1]["confounded_with"] = tried[k]["confounded_with"]
+            res.found[-1]["evidence"] += ("; the data cannot tell it from " + ", ".join(tried[k]["confounded_with"])
+                                          + " (neither significant given the other): the registry effect is taken")
+        cols[k] = c.values
+        current = f
+    res.after = current
+    return res
+
+
+def _untie(st: SpinTorques, cols: dict, ranked: list, pool: dict, current: TorqueLaw, thr: float,
+           tried: dict) -> list:
+    """The ranking with the leader's confounded rivals resolved: a rival is confounded when the
+    leader is not significant given it (the joint fit's F for dropping the leader). Among the
+    leader and its confounded rivals a registry effect (which the estimators can add) goes first;
+    the others are named beside it (confounded_with)."""
+    if len(ranked) < 2:
+        return ranked
+    lead = ranked[0][1]
+    tied = []
+    for _F, k, _f in ranked[1:JOINT_MAX]:
+        both = fit_law(st, {**cols, lead: pool[lead].values, k: pool[k].values})
+        without_lead = fit_law(st, {**cols, k: pool[k].values})
+        F = (without_lead.rss - both.rss) / (both.rss / max(both.dof, 1))
+        if not (F > 0 and stats.f.sf(F, 1, max(both.dof, 1)) < thr):
+            tied.append(k)
+    if not tied:
+        return ranked
+    group = [lead, *tied]
+    first = next((k for k in group if pool[k].effect is not None), lead)
+    tried[first]["confounded_with"] = [k for k in group if k != first]
+    return sorted(ranked, key=lambda r: r[1] != first)
+
+
+def detection_limits(res: TorqueResult, alpha: float = ALPHA, power: float = 0.9) -> dict[str, float]:
+    """Per registry torque effect tested in the first round: the coefficient found `power` of the
+    time, from its first-round standard error sigma. Found means beyond the Bonferroni z on the
+    whole pass and beyond HALF_T on each half (sigma sqrt 2 there), taken as independent:
+    Phi(z - z_thr) Phi(z / sqrt 2 - HALF_T)^2 = power, solved for z; the limit is z sigma."""
+    first = res.tried[0] if res.tried else {}
+    z_thr = stats.norm.isf(alpha / max(len(first), 1) / 2)
+
+    def miss(z: float) -> float:
+        return stats.norm.cdf(z - z_thr) * stats.norm.cdf(z / np.sqrt(2.0) - HALF_T) ** 2 - power
+
+    z = brentq(miss, 0.0, z_thr + 20.0)
+    return {k: float(z * v["sigma"]) for k, v in first.items() if "sigma" in v and k in fx.REGISTRY}
