@@ -103,3 +103,18 @@ def test_state_dependent_effects_are_estimated(tmp_path, spec, block_sensor):
     if e.name == "gyro_scale":
         others = [k for k in range(t.dof) if k != j]
         assert np.all(np.abs(t.z()[others]) < 4), t.z()
+
+
+@pytest.mark.slow
+def test_confounded_candidates_are_ranked_given_each_other(tmp_path):
+    # A gyro scale error on the spin axis (GY, 1e-2: twice its limit) also looks like a tilt of the
+    # spin-plane sensors: alone, both are significant. Given each other (one filter with both),
+    # the tilt is explained (p 0.8 on seed 2) and the gyro scale is not (p ~1e-6).
+    from streamest.telemetry.mcap_io import Recording
+
+    path = tmp_path / "gs.mcap"
+    streamest.simulate("pass", path, seed=2, effects=["gyro_scale:GY=1e-2"])
+    given = ekf_path.joint_tests(path, None, ["accel_misalignment", "gyro_scale"], Recording(path).body(), tmp_path)
+    assert given["gyro_scale"].p_value < 1e-4, given["gyro_scale"].chi2
+    assert given["accel_misalignment"].p_value > 0.05, given["accel_misalignment"].chi2
+    assert given["gyro_scale"].log_p < given["accel_misalignment"].log_p
