@@ -63,15 +63,13 @@ class LoopResult:
     interval_times_s: list = field(default_factory=list)
     intervals_used: list = field(default_factory=list)  # (IntervalData, Eq. 18 solution) of the fits
 
-    def refit(self, body: Body, effects: list[str]) -> global_fit.GlobalFit:
-        """The joint fit over this loop's intervals with these registry effects' regressors (and no others)."""
-        from ..interval_method.effect_regressors import regressors
+    def refit(self, body: Body, effects: list[str]) -> tuple[global_fit.GlobalFit, dict[str, str]]:
+        """The joint fit over this loop's intervals with the registry effects it can carry (and no
+        others), and why it leaves out the rest (effect_regressors.fit_carried)."""
+        from ..interval_method.effect_regressors import fit_carried
 
-        ivs = [c[0] for c in self.intervals_used]
-        sols = [c[1] for c in self.intervals_used]
-        base = self.before
-        extra, extra_gyro = regressors(effects, ivs, sols, body, base)
-        return _fit(ivs, body, extra, extra_gyro)
+        return fit_carried(effects, [c[0] for c in self.intervals_used], [c[1] for c in self.intervals_used], body,
+                           self.before)
 
 
 def _rss(f: global_fit.GlobalFit) -> tuple[float, int, int]:

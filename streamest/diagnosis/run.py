@@ -22,28 +22,6 @@ from . import ekf_path, loop, torque_path
 from .model_file import write_model
 
 
-def _batch_refit(r: loop.LoopResult, body: Body, added: list[str]) -> tuple:
-    """The batch fit with the added effects it can carry, and why it cannot carry the others.
-
-    Effects join one at a time. Adding a regressor to a converged least-squares fit cannot raise
-    its residual, so one that does means the fit did not converge with it: a gyro scale
-    (extra_gyro) reached coefficients of -1782 where the EKF found 1e-2. Such an effect is left
-    out of the batch fit, and the report says so."""
-    current, carried, not_carried = r.refit(body, []), [], {}
-    for e in added:
-        try:
-            f = r.refit(body, carried + [e])
-        except ValueError as exc:
-            not_carried[e] = f"the batch fit failed with it: {exc}"
-            continue
-        if f.residual_std_m_s2 <= current.residual_std_m_s2 * (1 + 1e-9):
-            current, carried = f, carried + [e]
-        else:
-            not_carried[e] = (f"the batch fit with it did not converge (residual std x "
-                              f"{f.residual_std_m_s2 / current.residual_std_m_s2:.3g}): the interval means cannot carry it")
-    return current, not_carried
-
-
 def _ekf_summary(path, model) -> dict:
     from ..ekf.output import summary
     from ..ekf.replay import replay
@@ -178,7 +156,7 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
     out["model_known_torque"] = known
     # The batch path re-run with the effects added (and nothing else): its residuals after.
     try:
-        final, not_carried = _batch_refit(r, body, added)
+        final, not_carried = r.refit(body, added)
         out["after"]["residual_rms_m_s2"] = dict(zip(names, final.residual_std_per_accel_m_s2.tolist()))
         out["after"]["residual_std_m_s2"] = final.residual_std_m_s2
         if not_carried:

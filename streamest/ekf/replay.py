@@ -343,8 +343,8 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
     boost_gain[L.slices["rate_rad_s"]] = 1.0
     if L.has("torque_N_m"):
         boost_gain[L.slices["torque_N_m"]] = 1.0
-    rotor_in = _rotor_input(run, tel, f, starts, t, restarted)
-    rotor_in[:, 8:11] = known_torque_rate(run, tel, t)
+    inputs = _rotor_input(run, tel, f, starts, t, restarted)
+    inputs[:, 8:11] = known_torque_rate(run, tel, t)
     a0 = body.accelerometers[0]
     white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)
     r_accel = white ** 2 / nb
@@ -391,7 +391,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
             p.axes, body.preflight_major_moment_kg_m2, prior_ratios, r_accel, r_gyro,
             model.gate_chi2, run.t_last, emit[sl], out_t, out_x, out_sig, out_stats, run.stats, *st,
             fx.tilt_directions(body.stack("direction")), L.term_index("reading_squared"),
-            L.term_index("cross_axis_force"), L.term_index("rate"), rotor_in[sl], L.index("rotor_momentum_kg_m2"))
+            L.term_index("cross_axis_force"), L.term_index("rate"), inputs[sl], L.index("rotor_momentum_kg_m2"))
         if done < 0:
             raise FloatingPointError(f"the EKF state diverged at t = {t[i0 - 1 - done]:.2f} s (frame block {-1 - done} "
                                      f"of the span starting at {t[0]:.1f} s); the model file's tuning does not fit this pass")

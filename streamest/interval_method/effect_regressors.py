@@ -56,13 +56,32 @@ def regressors(effects: list[str], db: list[IntervalData], sols: list, body: Bod
     return extra, extra_gyro
 
 
-def fit_with(effects: list[str], db: list[IntervalData], sols: list, body: Body) -> global_fit.GlobalFit:
-    """The joint Eq. 20 fit with the declared effects' regressors added (state from the fit without them)."""
-    base = global_fit.fit(db, body)
-    extra, extra_gyro = regressors(effects, db, sols, body, base)
-    if not extra and not extra_gyro:
-        return base
-    return global_fit.fit(db, body, extra=extra or None, extra_gyro=extra_gyro or None)
+def fit_carried(effects: list[str], db: list[IntervalData], sols: list, body: Body,
+                base: global_fit.GlobalFit | None = None) -> tuple[global_fit.GlobalFit, dict[str, str]]:
+    """The joint Eq. 20 fit with the declared effects it can carry (state from the fit without
+    them), and why it leaves out the others.
+
+    Effects join one at a time. Adding a regressor to a converged least-squares fit cannot raise
+    its residual, so one that does means the fit did not converge with it: a gyro scale
+    (extra_gyro) reached coefficients of -1782 on interval means where the EKF found 1e-2.
+    """
+    base = base if base is not None else global_fit.fit(db, body)
+    current, carried, not_carried = base, [], {}
+    for name in effects:
+        if name not in BUILDERS:
+            continue
+        try:
+            extra, extra_gyro = regressors(carried + [name], db, sols, body, base)
+            f = global_fit.fit(db, body, extra=extra or None, extra_gyro=extra_gyro or None)
+        except ValueError as exc:
+            not_carried[name] = f"the batch fit failed with it: {exc}"
+            continue
+        if f.residual_std_m_s2 <= current.residual_std_m_s2 * (1 + 1e-9):
+            current, carried = f, carried + [name]
+        else:
+            not_carried[name] = (f"the batch fit with it did not converge (residual std x "
+                                 f"{f.residual_std_m_s2 / current.residual_std_m_s2:.3g}): the interval means cannot carry it")
+    return current, not_carried
 
 
 def torque_column(effect: str, st, leak_onset_s: float) -> np.ndarray:

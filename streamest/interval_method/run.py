@@ -93,15 +93,13 @@ def model_effects(cal, db: list[IntervalData], body: Body, effects: list[str]) -
         return out
     ivs, sols = [c[0] for c in chosen], [c[1] for c in chosen]
     f0 = global_fit.fit(ivs, body)
-    f = er.fit_with(usable, ivs, sols, body)
+    f, not_carried = er.fit_carried(usable, ivs, sols, body, f0)
     out["residual_std_m_s2"] = {"without": f0.residual_std_m_s2, "with": f.residual_std_m_s2}
-    if f.residual_std_m_s2 > f0.residual_std_m_s2 * (1 + 1e-9):
-        # More regressors cannot raise a converged least-squares residual: this fit did not converge.
-        out["note"] = ("the joint fit with the declared effects did not converge (residual std x "
-                       f"{f.residual_std_m_s2 / f0.residual_std_m_s2:.3g}); its coefficients are not estimates")
+    if not_carried:
+        out["not_carried"] = not_carried
     out["residual_std_per_accel_m_s2"] = {"without": dict(zip(body.accel_names, f0.residual_std_per_accel_m_s2.tolist())),
                                           "with": dict(zip(body.accel_names, f.residual_std_per_accel_m_s2.tolist()))}
-    for e in usable:
+    for e in (e for e in usable if e not in not_carried):
         if e in f.gyro_keys:
             j, names = f.gyro_keys.index(e), list(body.gyro.names)
             c, se = f.gyro_coefficients[j], f.gyro_stderr[j]
