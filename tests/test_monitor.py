@@ -4,6 +4,7 @@ a killed monitor's recording, the --json summary, the web page and the Foxglove 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -200,7 +201,11 @@ def test_ctrl_c_ends_the_pass_with_its_summary_and_a_complete_recording(steady_l
         subprocess.run(_cli("play", str(steady_long), "--link", f"udpout:127.0.0.1:{port}", "--speed", "100",
                             "--end", "30", "--quiet"), check=True, timeout=120)
         mon.send_signal(signal.SIGINT)
-        out, err = mon.communicate(timeout=60)
+        try:
+            out, err = mon.communicate(timeout=180)
+        except subprocess.TimeoutExpired:
+            # Name the machine's load: in the full fresh-CI run this has waited past 60 s.
+            pytest.fail(f"the monitor did not end within 180 s of Ctrl-C; load average {os.getloadavg()}")
     finally:
         mon.kill()
     assert mon.returncode == 0, err
