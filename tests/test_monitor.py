@@ -194,8 +194,11 @@ def test_cli_json_summary_has_replays_keys_and_link_stats(steady_long, tmp_path)
 def test_ctrl_c_ends_the_pass_with_its_summary_and_a_complete_recording(steady_long, tmp_path):
     port = free_port()
     live = tmp_path / "live.mcap"
+    # A shell's background job (nohup ... &) starts with SIGINT ignored, and a child inherits that:
+    # Ctrl-C must reach the monitor as it would at a terminal.
     mon = subprocess.Popen(_cli("monitor", "--link", f"udpin:127.0.0.1:{port}", "-o", str(live), "--json"),
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         assert "listening on" in mon.stderr.readline()
         subprocess.run(_cli("play", str(steady_long), "--link", f"udpout:127.0.0.1:{port}", "--speed", "100",
@@ -204,7 +207,6 @@ def test_ctrl_c_ends_the_pass_with_its_summary_and_a_complete_recording(steady_l
         try:
             out, err = mon.communicate(timeout=180)
         except subprocess.TimeoutExpired:
-            # Name the machine's load: in the full fresh-CI run this has waited past 60 s.
             pytest.fail(f"the monitor did not end within 180 s of Ctrl-C; load average {os.getloadavg()}")
     finally:
         mon.kill()
