@@ -103,6 +103,10 @@ def compare(actual, expected, rtol: float, atol: float, path: str = "") -> list[
     elif isinstance(expected, list) and isinstance(actual, list):
         if len(expected) != len(actual):
             out.append(f"{path[:-1]}: {len(expected)} items expected, got {len(actual)}")
+        if path.endswith("singular_values.") and expected:
+            # An SVD is backward stable: each singular value's round-off is relative to the largest
+            # (Eq. 18's smallest is 3e-7 of it; another LAPACK build moved it by 1e-5 of itself).
+            atol = max(atol, rtol * max(abs(float(e)) for e in expected))
         for i, (a, e) in enumerate(zip(actual, expected)):
             out += compare(a, e, rtol, atol, f"{path}{i}.")
     elif isinstance(expected, (int, float)) and isinstance(actual, (int, float)) and not isinstance(expected, bool):

@@ -118,3 +118,23 @@ def test_confounded_candidates_are_ranked_given_each_other(tmp_path):
     assert given["gyro_scale"].p_value < 1e-4, given["gyro_scale"].chi2
     assert given["accel_misalignment"].p_value > 0.05, given["accel_misalignment"].chi2
     assert given["gyro_scale"].log_p < given["accel_misalignment"].log_p
+
+
+@pytest.mark.slow
+def test_once_per_revolution_heating_found_on_the_ekf_path(tmp_path):
+    # A sun heating at 1e-5 m/s^2 on every sensor on a 3 h pass (limit ~4e-6 per sensor there):
+    # the interval means average it out, the EKF regresses it on the revolution phase from the
+    # dips and the gyros. Found on all six, within 3 sigma of the truth; not its quadrature
+    # partner; the model file is the EKF's, and the batch path says it has no interval regressor.
+    path = tmp_path / "sun.mcap"
+    streamest.simulate("pass", path, hours=3.0, seed=3, effects=["accel_sun_heating=1e-5"])
+    r = streamest.diagnose(path, tmp_path / "dg")
+    assert [(f["effect"], f["path"]) for f in r["found"]] == [("accel_sun_heating", "ekf")], r["found"]
+    c = r["found"][0]["coefficient"]
+    assert sorted(r["found"][0]["sensors"]) == sorted(c) and len(c) == 6
+    assert all(abs(v["z_truth"]) < 3 for v in c.values()), c
+    rms0, rms1 = r["before"]["innovation_rms_m_s2"], r["after"]["innovation_rms_m_s2"]
+    assert all(rms1[k] <= rms0[k] for k in rms0), (rms0, rms1)
+    assert "accel_sun_heating" in declared(r["model_file"])
+    b = streamest.batch(path, model=r["model_file"])
+    assert b["model_effects"]["without_interval_regressor"] == ["accel_sun_heating"]

@@ -132,6 +132,28 @@ def test_time_varying_leak_torque(tmp_path_factory, world):
     assert slope(dw[:, 1], expected[:, 1]) == pytest.approx(1.0, abs=0.03)
 
 
+@pytest.mark.parametrize("effect, harmonic", [("accel_sun_heating", np.cos), ("accel_sun_heating_lagged", np.sin)])
+def test_sun_heating_is_once_per_revolution_at_each_sensors_side(tmp_path_factory, baseline, body, world, effect,
+                                                                   harmonic):
+    # The bias follows the sun's azimuth in the spin plane (from the truth attitude) less the
+    # azimuth of the sensor's side of the box (atan2(x, z) of its position, worked out here).
+    from streamest.model.attitude import rotate_to_body
+
+    amp = 1e-3  # m/s^2
+    tel, truth, _ = run(tmp_path_factory, "steady", f"{effect}={amp}")
+    st = truth["/truth/state"]
+    i = np.searchsorted(tel.frames.t_ns, st.t_ns)
+    d = accel_delta_m_s2(tel, baseline[0], body.stack("counts_to_m_s2"))[i]
+    s = rotate_to_body(st.attitude_wxyz, world.sun_direction_inertial)
+    sun = np.arctan2(s[:, 0], s[:, 2])
+    r = body.stack("position_m")
+    side = np.arctan2(r[:, 0], r[:, 2])
+    assert np.ptp(np.unwrap(sun)) > 2 * np.pi  # more than a revolution in 300 s
+    # 2 %: the 3 Hz low-pass's delay (0.07 s, 0.5 deg of phase at the steady spin), SF4 and the ADC.
+    for j in range(body.n_accel):
+        assert slope(d[:, j], amp * harmonic(sun - side[j])) == pytest.approx(1.0, abs=0.02)
+
+
 def test_effect_specs_and_listing():
     from streamest.model import effects as fx
 

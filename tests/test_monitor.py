@@ -213,7 +213,8 @@ def test_ctrl_c_ends_the_pass_with_its_summary_and_a_complete_recording(steady_l
     assert mon.returncode == 0, err
     res = json.loads(out)
     rec = Recording(live)
-    assert rec.complete and 0 < res["frames"] == len(rec.read().frames) <= 900
+    n = len(rec.read().frames)
+    assert rec.complete and 0 < res["frames"] == n <= 900, (res["frames"], n, res.get("link"))
 
 
 def test_killed_monitor_loses_at_most_about_a_second(steady_long, tmp_path):

@@ -106,3 +106,54 @@ def test_causal_dip_deficit_is_the_dip_without_the_drift_and_streams():
         d, hist = causal_deficit(t[a:a + 1000], v[a:a + 1000], hist)
         parts.append(d)
     np.testing.assert_allclose(np.concatenate(parts), whole, atol=1e-9)  # running sums: round-off only
+
+
+def test_sun_azimuth_from_dips_and_gyros_follows_the_truth_and_streams(pass_recording, body, world):
+    # The revolution phase that once-per-revolution effects are regressed on, from telemetry
+    # alone, against the truth attitude: 0.03 rad rms allows for the 3 Hz housekeeping's timing
+    # of each dip's edges (0.33 s at 0.13-0.30 rad/s: up to 0.05 rad per edge) and the nutation.
+    from streamest.model.attitude import sun_azimuth_rad
+    from streamest.preprocess import revolution_phase as rp
+
+    rec = Recording(pass_recording)
+    tel, st = rec.read(), rec.read_truth()["/truth/state"]
+    hk, f = tel.housekeeping, tel.frames
+    deficit, _ = dips.causal_deficit(hk.t_s, hk.bus_voltage_V)
+    w_y = (f.gyro_rad_s.astype(float) @ np.linalg.pinv(body.gyro.axes).T)[:, 1]
+    whole = rp.causal_sun_azimuth(f.t_s, w_y, hk.t_s, deficit, rp.PhaseTracker())
+    truth = np.interp(f.t_s, st.t_s, np.unwrap(sun_azimuth_rad(st.attitude_wxyz, world.sun_direction_inertial)))
+    err = np.angle(np.exp(1j * (whole - truth)))
+    known = np.isfinite(whole)
+    inside = f.t_s <= st.t_s[-1]  # the truth is sampled at 1 Hz
+    period_s = 2 * np.pi / 0.13
+    first = f.t_s[known][0]
+    assert first < 1.2 * period_s  # from the first dip's end on
+    assert known[f.t_s > first].mean() > 0.99
+    assert np.sqrt(np.mean(err[known & inside] ** 2)) < 0.03 and np.abs(err[known & inside]).max() < 0.15
+    # The 8 s gap at 5000 s loses the gyro angle: unknown until the next dip.
+    after_gap = (f.t_s > 5008.0) & (f.t_s < 5010.0)
+    assert after_gap.any() and not known[after_gap].any()
+    # Span by span with the tracker carried: the same numbers (it never looks ahead).
+    tr, parts = rp.PhaseTracker(), []
+    for a in np.arange(0.0, f.t_s[-1] + 1, 47.0):
+        sel, sh = (f.t_s >= a) & (f.t_s < a + 47.0), (hk.t_s >= a) & (hk.t_s < a + 47.0)
+        parts.append(rp.causal_sun_azimuth(f.t_s[sel], w_y[sel], hk.t_s[sh], deficit[sh], tr))
+    np.testing.assert_allclose(np.concatenate(parts), whole, atol=1e-9, equal_nan=True)
+
+
+def test_a_valve_dip_between_sun_dips_is_not_taken_as_the_phase():
+    # Sun dips every 2 pi / 0.2 s, and one 2 s valve dip a third of a turn after one of them.
+    from streamest.preprocess import revolution_phase as rp
+
+    w = 0.2
+    period = 2 * np.pi / w
+    t = np.arange(0, 1200, 1 / 3)
+    alpha = np.pi - w * t  # the sun at -Z (pi) at t = 0, k period
+    deficit = np.where(np.cos(alpha) < -0.5, 1.2, 0.0)
+    valve = 3.4 * period + 0.33 * period
+    deficit[(t >= valve) & (t < valve + 2.0)] += 1.5
+    az = rp.causal_sun_azimuth(t, np.full(len(t), w), t, deficit, rp.PhaseTracker())
+    ok = np.isfinite(az)
+    err = np.angle(np.exp(1j * (az - alpha)))
+    assert ok[t > 1.5 * period].all()
+    assert np.abs(err[ok]).max() < 0.1

@@ -18,7 +18,7 @@ from ..model import effects as fx
 from ..model import error_model
 from ..model.inertia import principal_axes
 from ..model.sensor_output import lowpass_group_delay_s, lowpass_noise_gain
-from ..preprocess import convert, dips, rates
+from ..preprocess import convert, dips, rates, revolution_phase
 from ..telemetry.frames import Telemetry
 from ..telemetry.mcap_io import Recording
 from ..preprocess.leak_onset import leak_onset_s
@@ -43,6 +43,7 @@ class EkfRun:
     trace_sig: list = field(default_factory=list)
     hk_last: np.ndarray | None = None  # [T (M), T_b, HPT, V, dip, dT/dt (M)] of the latest housekeeping sample
     dip_history: tuple | None = None  # the bus-voltage tail that the causal dip baseline needs
+    hk_prev: tuple | None = None  # (t_s, row) of the latest housekeeping sample, for the interpolation
     temperature_history: tuple | None = None  # the temperature tail that the causal dT/dt needs
     frames: int = 0
     switch_on_s: float = np.nan  # the latest MSS switch-on (accelerometers withheld for SWITCH_ON_S)
@@ -57,6 +58,7 @@ class EkfRun:
     before_afresh: tuple | None = None  # (x, P) just before replay(afresh_at=...) restarted a block
     noise_var: tuple | None = None  # measured (accel (M,), gyro (3,)) variances of one update (ekf/noise.py)
     rotor_last: tuple | None = None  # (t_s, rotor speed) of the last block, for w' across spans
+    phase: revolution_phase.PhaseTracker = field(default_factory=revolution_phase.PhaseTracker)  # the sun's azimuth
     leak_onset_s: float = np.nan  # when the leak began (preprocess/leak_onset.py); nan: not yet known
     known_torque_last_s: float = np.nan  # the last block's time, for the known torque drift across spans
     window_s: tuple | None = None  # the window filtered (given, or the recording's free flight)
@@ -75,8 +77,10 @@ def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) 
     return x, np.diag(L.initial_sigma ** 2)
 
 
-def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int) -> np.ndarray:
-    """(N, M, K) regressors of the linear terms from housekeeping rows [T (M), T_b, HPT, V, dip, dT/dt (M)] (N, 2M + 4).
+def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int, positions_m: np.ndarray,
+                sun_azimuth: Callable[[], np.ndarray] | None = None) -> np.ndarray:
+    """(N, M, K) regressors of the linear terms from housekeeping rows [T (M), T_b, HPT, V, dip, dT/dt (M)] (N, 2M + 4),
+    and the sun's azimuth (N,) from revolution_phase where an effect asks for it.
 
     Eq. 20's terms come from model.error_model, effects from their registry entry, the dip shift
     from preprocess.dips (its causal deficit): one definition each.
@@ -87,7 +91,8 @@ def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int) -> np.ndarray:
     # reading or the specific force (a_p^2, misalignment) is refused here, not given zeros.
     ctx = fx.EffectContext(accel_temperature_degC=T, accel_temperature_rate_degC_s=rows[:, m + 4:2 * m + 4],
                            box_temperature_degC=Tb, hpt_bar=hpt, bus_voltage_V=V,
-                           bus_voltage_nominal_V=NOMINAL_BUS_V)
+                           bus_voltage_nominal_V=NOMINAL_BUS_V, positions_m=positions_m,
+                           **({} if sun_azimuth is None else {"sun_azimuth_rad": sun_azimuth}))
     cols = []
     for term in terms:
         if term in error_model.TERM_KEYS:
@@ -112,7 +117,7 @@ def can_estimate(term: str, body: Body) -> bool:
     if term in fx.REGISTRY and fx.get(term).state_regressor:
         return True
     try:
-        _regressors((term,), np.zeros((1, 2 * m + 4)), m)
+        _regressors((term,), np.zeros((1, 2 * m + 4)), m, body.stack("position_m"), lambda: np.zeros(1))
     except (ValueError, KeyError):
         return False
     return True
@@ -218,17 +223,19 @@ def run_span(run: EkfRun, tel: Telemetry, final: bool = False) -> None:
     # The held-back tail's first counts complete the last frames' accelerometer pairs, unless a
     # new pass starts there.
     held = run.pending.frames if run.pending is not None else None
-    lookahead = None
+    lookahead = hk_ahead = None
     if held is not None and len(held) and len(t_all) and held.t_ns[0] - t_all[-1] <= RESTART_GAP_S * 1e9:
         lookahead = held.accel_counts[:_lag_frames(run.body)]
+        hk_ahead = run.pending.housekeeping
     cuts = np.flatnonzero(np.diff(t_all) > RESTART_GAP_S * 1e9) + 1 if len(t_all) > 1 else []
     if len(cuts):
         # Events before the first frame go with the first piece, those after the last with the last.
         edges = [None] + [int(t_all[i]) for i in cuts] + [None]
         for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
-            _run_piece(run, tel.between(a, b), lookahead if k == len(edges) - 2 else None)
+            last = k == len(edges) - 2
+            _run_piece(run, tel.between(a, b), lookahead if last else None, hk_ahead if last else None)
     else:
-        _run_piece(run, tel, lookahead)
+        _run_piece(run, tel, lookahead, hk_ahead)
 
 
 def finish(run: EkfRun) -> None:
@@ -237,7 +244,7 @@ def finish(run: EkfRun) -> None:
         run_span(run, Telemetry.concat([], run.body.accel_names), final=True)
 
 
-def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None) -> None:
+def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None, hk_ahead=None) -> None:
     body, model, L = run.body, run.model, run.model.layout
     f, hk = tel.frames, tel.housekeeping
     # Duplicated or out-of-order frames (at or before the last one filtered) are dropped and counted.
@@ -262,6 +269,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
                                                             run.temperature_history)
         hk_rows = np.column_stack([hk.accel_temperature_degC, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V,
                                    deficit, slope]).astype(float)
+        hk_t, hk_all = _hk_samples(run, hk, hk_rows, hk_ahead)
     else:
         hk_rows = np.zeros((0, 2 * m + 4))
     idx = np.searchsorted(hk.t_ns, f.t_ns, side="right") - 1 if len(hk) else np.full(len(t), -1)
@@ -315,13 +323,23 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
     g_ok = cnt_g >= max(1, nb // 2)
     t = np.add.reduceat(t, starts) / (ends - starts)
     rows = rows[starts]
+    if len(hk):
+        # The regressors at each block's middle, interpolated between the housekeeping samples
+        # (the next one from the held-back tail). Held from the block's first sample, the dip
+        # shift came 0.15 s late: at 0.6 rad/s its late edges left a once-per-revolution residual
+        # of 1-2e-6 m/s^2 (docs/method.md, the sun heating). All columns alike, so that the dips
+        # in V - nominal keep the dip term's timing.
+        rows = np.column_stack([np.interp(t, hk_t, hk_all[:, k]) for k in range(hk_all.shape[1])])
     freeze = switching_on[starts].astype(float)
     run.firings += [(e.t_s, e.duration_s) for e in tel.events if e.kind == "thruster"]
     run.firings = [(te, de) for te, de in run.firings if te + de + model.settle_s > t[0] - 1.0]
     ev_t = np.array([te for te, _ in run.firings])
     ev_d = np.array([de for _, de in run.firings])
     terms = L.accel_terms
-    X = _regressors(terms, rows, m)
+    X = _regressors(terms, rows, m, body.stack("position_m"),
+                    lambda: revolution_phase.causal_sun_azimuth(t, g @ np.linalg.pinv(body.gyro.axes).T[:, 1],
+                                                                hk.t_s if len(hk) else np.zeros(0),
+                                                                deficit if len(hk) else np.zeros(0), run.phase))
     boost = np.zeros(len(t))
     for te, de in zip(ev_t, ev_d):
         boost[(t >= te - 1.0) & (t < te + de + model.settle_s)] = 1.0
@@ -405,6 +423,25 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None)
                               "consider": (boost[sl] > 0) | (freeze[sl] > 0)})
         reset = None
     run.frames += len(f)
+
+
+def _hk_samples(run: EkfRun, hk, hk_rows: np.ndarray, hk_ahead) -> tuple[np.ndarray, np.ndarray]:
+    """(t_s, rows) to interpolate the housekeeping on: the previous piece's last sample, these, and
+    the next one (its deficit and dT/dt from the histories these leave, as the next span will
+    compute them)."""
+    t, rows = hk.t_s, hk_rows
+    near = 2.0  # s: samples further apart are not interpolated across (a gap)
+    if run.hk_prev is not None and t[0] - run.hk_prev[0] < near:
+        t, rows = np.r_[run.hk_prev[0], t], np.vstack([run.hk_prev[1], rows])
+    run.hk_prev = (float(hk.t_s[-1]), hk_rows[-1])
+    if hk_ahead is not None and len(hk_ahead) and hk_ahead.t_s[0] - t[-1] < near:
+        a = hk_ahead.take(np.arange(len(hk_ahead)) < 1)
+        d, _ = dips.causal_deficit(a.t_s, a.bus_voltage_V, run.dip_history)
+        slope, _ = rates.causal_slope(a.t_s, a.accel_temperature_degC, d, run.temperature_history)
+        row = np.column_stack([a.accel_temperature_degC, a.box_temperature_degC, a.hpt_bar, a.bus_voltage_V,
+                               d, slope]).astype(float)
+        t, rows = np.r_[t, a.t_s], np.vstack([rows, row])
+    return t, rows
 
 
 def known_torque_rate(run: EkfRun, tel: Telemetry, t_blk: np.ndarray) -> np.ndarray:

@@ -258,6 +258,20 @@ class RecordingSink(Sink):
         self.rec.close()
 
 
+DRAIN_S = 1.0  # at Ctrl-C, datagrams already in the socket's buffer are read for up to this long
+
+
+def _drain(mon: Monitor) -> None:
+    """Read what has already arrived before finishing: after Ctrl-C just after a burst (a fast
+    replay), the datagrams still in the socket's buffer are data the host has, and are filtered."""
+    end = time.monotonic() + DRAIN_S
+    try:
+        while time.monotonic() < end and mon.step(0.0) > 0:
+            pass
+    except KeyboardInterrupt:  # a second Ctrl-C: finish with what was read
+        pass
+
+
 def run_loop(mon: Monitor, *, exit_after_idle_s: float | None = None, stop: Callable[[], bool] | None = None) -> dict:
     """Run until idle for exit_after_idle_s after the first packet, stop() says so, or Ctrl-C; the final summary."""
     try:
@@ -270,8 +284,8 @@ def run_loop(mon: Monitor, *, exit_after_idle_s: float | None = None, stop: Call
                     ref = mon.last_packet if mon.last_packet is not None else mon.started
                     if time.monotonic() - ref > exit_after_idle_s:
                         break
-        except KeyboardInterrupt:  # the operator ends the pass: filter what is held, summarise, close
-            pass
+        except KeyboardInterrupt:  # the operator ends the pass: filter what has arrived, summarise, close
+            _drain(mon)
         return mon.finish()
     finally:
         mon.close()

@@ -52,3 +52,9 @@ def rotate_to_body(q: np.ndarray, v_inertial: np.ndarray) -> np.ndarray:
     return np.stack([r00 * v[0] + r10 * v[1] + r20 * v[2],
                      r01 * v[0] + r11 * v[1] + r21 * v[2],
                      r02 * v[0] + r12 * v[1] + r22 * v[2]], axis=-1)
+
+
+def sun_azimuth_rad(q: np.ndarray, sun_inertial: np.ndarray) -> np.ndarray:
+    """The sun's azimuth about tank Y (N,), rad: atan2(s_x, s_z) of its body-frame direction s (pi: facing -Z)."""
+    s = rotate_to_body(q, sun_inertial)
+    return np.arctan2(s[:, 0], s[:, 2])

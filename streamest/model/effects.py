@@ -122,6 +122,35 @@ register(Effect(
     default_sensor="X3",
     regressor_name="specific force across the sensitive axis", state_regressor="cross_axis_force"))
 
+def sensor_azimuth_rad(positions_m: np.ndarray) -> np.ndarray:
+    """Each sensor's azimuth about tank Y (M,), rad: atan2(x, z) of its position, the side of the box it is on."""
+    r = np.asarray(positions_m, float)
+    return np.arctan2(r[:, 0], r[:, 2])
+
+
+def _sun_phase(c: EffectContext) -> np.ndarray:
+    """The sun's azimuth less each sensor's (N, M), rad; nan where the azimuth is not known yet."""
+    return np.asarray(c.sun_azimuth_rad, float)[:, None] - sensor_azimuth_rad(c.positions_m)[None, :]
+
+
+# Once-per-revolution effects: the first harmonic of the sun's azimuth in the spin plane (the
+# revolution phase, preprocess/revolution_phase.py), relative to the side of the box each sensor
+# is on. A heating seen through a thermal lag has both parts. Where the phase is not known yet
+# the regressor is 0: no information, rather than a wrong one.
+register(Effect(
+    "accel_sun_heating", "accel", "m/s^2", 5.0e-6,
+    "a once-per-revolution bias, largest when the sun's azimuth in the spin plane is the sensor's "
+    "(sun heating of its side of the box, not seen by its thermistor)",
+    lambda c: np.nan_to_num(np.cos(_sun_phase(c)), nan=0.0),
+    regressor_name="cos(sun azimuth - sensor azimuth)"))
+
+register(Effect(
+    "accel_sun_heating_lagged", "accel", "m/s^2", 5.0e-6,
+    "a once-per-revolution bias in quadrature with accel_sun_heating: largest a quarter turn away "
+    "from the sun facing the sensor's side (a heating seen through a thermal lag)",
+    lambda c: np.nan_to_num(np.sin(_sun_phase(c)), nan=0.0),
+    regressor_name="sin(sun azimuth - sensor azimuth)"))
+
 register(Effect(
     "gyro_scale", "gyro", "1", 1.0e-3,
     "gyro scale-factor error: each affected gyro reads (1 + k) times its rate",

@@ -20,6 +20,7 @@ from ..config.tables import ConfigError
 from ..model import effects as fx
 from ..model import kinematics
 from ..model.error_model import TERM_KEYS
+from ..model.attitude import sun_azimuth_rad
 from ..model.inertia import principal_axes
 from ..telemetry.frames import Event, Series
 from ..telemetry.mcap_io import RecordingWriter
@@ -229,7 +230,8 @@ class Simulator:
             accel_nominal_m_s2=a_n, directions=self.S, accel_temperature_degC=T,
             accel_temperature_rate_degC_s=T_dot, box_temperature_degC=T_b, bus_voltage_V=V,
             bus_voltage_nominal_V=w.power["nominal_V"], hpt_bar=hpt, rate_rad_s=rate,
-            time_since_leak_s=t - self.leak_onset_s,
+            time_since_leak_s=t - self.leak_onset_s, positions_m=self.R,
+            sun_azimuth_rad=lambda: sun_azimuth_rad(q, w.sun_direction_inertial),
             specific_force_m_s2=lambda: kinematics.specific_force(self.R, cm, rate, rate_dot, sigma0, cm_dot,
                                                                   cm_ddot))
         a_err = self.accels.in_flight_error(a_n, T, T_b, hpt, fx.apply(self.effects, "accel", ctx, b.accel_names))
