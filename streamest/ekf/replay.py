@@ -267,8 +267,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
         # fitted alongside), for the thermal-lag effect
         slope, run.temperature_history = rates.causal_slope(hk.t_s, hk.accel_temperature_degC, deficit,
                                                             run.temperature_history)
-        hk_rows = np.column_stack([hk.accel_temperature_degC, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V,
-                                   deficit, slope]).astype(float)
+        hk_rows = _hk_row(hk, deficit, slope)
         hk_t, hk_all = _hk_samples(run, hk, hk_rows, hk_ahead)
     else:
         hk_rows = np.zeros((0, 2 * m + 4))
@@ -425,6 +424,12 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
     run.frames += len(f)
 
 
+def _hk_row(hk, deficit: np.ndarray, slope: np.ndarray) -> np.ndarray:
+    """Housekeeping rows [T (M), T_b, HPT, V, dip, dT/dt (M)] (N, 2M + 4)."""
+    return np.column_stack([hk.accel_temperature_degC, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V,
+                            deficit, slope]).astype(float)
+
+
 def _hk_samples(run: EkfRun, hk, hk_rows: np.ndarray, hk_ahead) -> tuple[np.ndarray, np.ndarray]:
     """(t_s, rows) to interpolate the housekeeping on: the previous piece's last sample, these, and
     the next one (its deficit and dT/dt from the histories these leave, as the next span will
@@ -438,9 +443,7 @@ def _hk_samples(run: EkfRun, hk, hk_rows: np.ndarray, hk_ahead) -> tuple[np.ndar
         a = hk_ahead.take(np.arange(len(hk_ahead)) < 1)
         d, _ = dips.causal_deficit(a.t_s, a.bus_voltage_V, run.dip_history)
         slope, _ = rates.causal_slope(a.t_s, a.accel_temperature_degC, d, run.temperature_history)
-        row = np.column_stack([a.accel_temperature_degC, a.box_temperature_degC, a.hpt_bar, a.bus_voltage_V,
-                               d, slope]).astype(float)
-        t, rows = np.r_[t, a.t_s], np.vstack([rows, row])
+        t, rows = np.r_[t, a.t_s], np.vstack([rows, _hk_row(a, d, slope)])
     return t, rows
 
 
