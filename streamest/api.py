@@ -5,6 +5,7 @@ Each CLI subcommand is a thin layer over one function here, with the same option
 
 from __future__ import annotations
 
+import math
 import tempfile
 from pathlib import Path
 from typing import Callable, Iterable
@@ -12,6 +13,7 @@ from typing import Callable, Iterable
 from .config.body import load_body
 from .config.builtin import scenario_names
 from .model import effects as fx
+from .outputs import check_dir, check_file
 from .report.pass_summary import format_summary, summarise
 from .sim.scenario import load_scenario
 from .sim.simulator import SimulationResult, Simulator
@@ -29,21 +31,33 @@ DEMO_EFFECTS = ("accel_thermal_lag", "accel_misalignment:Y1=2e-3")
 def simulate(scenario: str | Path = "steady", output: str | Path | None = None, *, hours: float | None = None,
              seed: int | None = None, effects: Iterable[str | fx.EffectSpec] = (),
              body: str | Path | None = None, world: str | Path | None = None,
-             progress: Callable[[float], None] | None = None) -> SimulationResult:
+             progress: Callable[[float], None] | None = None, force: bool = False,
+             allow_extreme: bool = False) -> SimulationResult:
     """Simulate a scenario (built-in name or TOML path) and record it as MCAP at `output`.
 
-    `effects` are extra effects as "NAME[:SENSOR][=VALUE]" strings (see `list_effects()`);
+    `effects` are extra effects as "NAME[:SENSOR][=VALUE]" strings (see `list_effects()`); a
+    value beyond the effect's plausible magnitude is refused unless `allow_extreme`.
     `body`/`world` override the built-in config/sloshsat.toml and config/sloshsat_sim.toml.
+    An existing `output` is replaced only with `force`, and only once the new one is complete.
     """
+    _check_hours(hours)
     sc = load_scenario(scenario)
     if hours is not None:
         sc = sc.truncated(hours)
     b = load_body(body) if body is not None else None
     w = load_world(world if world is not None else sc.world_path, body=b)
-    specs = [e if isinstance(e, fx.EffectSpec) else fx.parse_spec(e) for e in effects]
+    specs = [fx.check_spec(e, allow_extreme) if isinstance(e, fx.EffectSpec) else fx.parse_spec(e, allow_extreme)
+             for e in effects]
     if output is None:
         output = Path(f"{sc.name}.mcap")
-    return Simulator(sc, w, specs, seed=seed).run(output, progress=progress)
+    sim = Simulator(sc, w, specs, seed=seed)  # checks the effects' sensors, before the output
+    check_file(output, inputs=[p for p in (scenario, body, world) if p is not None and Path(p).exists()], force=force)
+    return sim.run(output, progress=progress)
+
+
+def _check_hours(hours: float | None) -> None:
+    if hours is not None and not (math.isfinite(hours) and hours > 0):
+        raise ValueError(f"hours: {hours} is not a positive, finite number of hours")
 
 
 def info(path: str | Path) -> dict:
@@ -69,7 +83,7 @@ def summarise_recording(path: str | Path) -> dict:
 
 def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
           body: str | Path | None = None, model: str | Path | None = None,
-          progress: Callable[[str], None] | None = None) -> dict:
+          progress: Callable[[str], None] | None = None, force: bool = False) -> dict:
     """The paper's batch calibration over one or more recordings; writes the report when output_dir is given.
 
     model: a model file (the EKF's format, e.g. what diagnose writes): its registry effects join
@@ -83,6 +97,8 @@ def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path 
     paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
     if not paths:
         raise ValueError("batch needs at least one recording")
+    if output_dir is not None:
+        check_dir(output_dir, owned=("batch.json", "report.txt"), inputs=_inputs(paths, body, model), force=force)
     result = json_safe(_batch(paths, load_body(body) if body is not None else None, progress=progress, model=model))
     if output_dir is not None:
         result["outputs"] = write(result, output_dir)
@@ -90,7 +106,8 @@ def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path 
 
 
 def import_csv(log: str | Path, body: str | Path, output: str | Path | None = None, *,
-               window_s: tuple[float, float] | None = None, column_map: str | Path | None = None) -> dict:
+               window_s: tuple[float, float] | None = None, column_map: str | Path | None = None,
+               force: bool = False) -> dict:
     """Import a CSV IMU log (plain or gzip) as a recording, by the body file's `[import.csv]` column map.
 
     The free-flight window is detected (`[import.free_flight]`) unless `window_s` = (start, end),
@@ -102,11 +119,13 @@ def import_csv(log: str | Path, body: str | Path, output: str | Path | None = No
     if output is None:
         name = Path(log).name
         output = Path(name[:-len(".csv.gz")] if name.endswith(".csv.gz") else Path(name).stem).with_suffix(".mcap")
+    check_file(output, inputs=_inputs([log], body, column_map), force=force)
     return _import(log, body, output, window_s=window_s, column_map=column_map)
 
 
 def tumbling_report(recordings: Iterable[str | Path], truth: str | Path, output_dir: str | Path | None = None, *,
-                    model: str | Path | None = None, progress: Callable[[str], None] | None = None) -> dict:
+                    model: str | Path | None = None, progress: Callable[[str], None] | None = None,
+                    force: bool = False) -> dict:
     """Offsets, whole-body and object inertia over imported tumbling-body logs, against truth.toml.
 
     Each recording (named <set>__<config>__<LOG>.mcap, as the dataset's files) goes through the
@@ -115,12 +134,16 @@ def tumbling_report(recordings: Iterable[str | Path], truth: str | Path, output_
     """
     from .report.tumbling import report
 
+    recordings = list(recordings)
+    if output_dir is not None:
+        check_dir(output_dir, owned=("tumbling_report.json", "tumbling_report.md"),
+                  inputs=_inputs(recordings, truth, model), force=force)
     return report([Path(r) for r in recordings], truth, output_dir, model, progress or (lambda _s: None))
 
 
 def replay(recording: str | Path, output: str | Path | None = None, *, model: str | Path | None = None,
            body: str | Path | None = None, smooth: bool = False,
-           progress: Callable[[float], None] | None = None) -> dict:
+           progress: Callable[[float], None] | None = None, force: bool = False) -> dict:
     """Run the streaming EKF causally over a recording; write the /estimate/ recording when output is given.
 
     Returns frames, rejected, withheld, nis, final.<state> = {value, sigma}, not_yet_observed, and
@@ -131,6 +154,8 @@ def replay(recording: str | Path, output: str | Path | None = None, *, model: st
     from .ekf.replay import replay as _replay
     from .report.batch_report import json_safe
 
+    if output is not None:
+        check_file(output, inputs=_inputs([recording], body, model), force=force)
     run = _replay(recording, model, load_body(body) if body is not None else None, progress=progress, smooth=smooth)
     result = summary(run, Recording(recording))
     if output is not None:
@@ -140,7 +165,7 @@ def replay(recording: str | Path, output: str | Path | None = None, *, model: st
 
 def compare(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
             body: str | Path | None = None, model: str | Path | None = None,
-            progress: Callable[[str], None] | None = None) -> dict:
+            progress: Callable[[str], None] | None = None, force: bool = False) -> dict:
     """EKF, RTS smoother and batch on the same recordings, interval by interval; the report when output_dir is given.
 
     Returns intervals[] (per parameter: batch, ekf, smoother {value, sigma}, z_ekf_batch,
@@ -153,6 +178,8 @@ def compare(recordings: str | Path | Iterable[str | Path], output_dir: str | Pat
     paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
     if not paths:
         raise ValueError("compare needs at least one recording")
+    if output_dir is not None:
+        check_dir(output_dir, owned=("compare.json", "report.md"), inputs=_inputs(paths, body, model), force=force)
     r = _compare(paths, load_body(body) if body is not None else None, model, progress=progress)
     if output_dir is not None:
         return write(r, output_dir)
@@ -163,7 +190,7 @@ def compare(recordings: str | Path | Iterable[str | Path], output_dir: str | Pat
 
 def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
              body: str | Path | None = None, model: str | Path | None = None, ekf: bool = True,
-             progress: Callable[[str], None] | None = None) -> dict:
+             progress: Callable[[str], None] | None = None, force: bool = False) -> dict:
     """Trace residuals to effects the model lacks, add them, report before and after.
 
     Two paths: the batch intervals' joint Eq. 20 fit (F-tests) and the EKF with each candidate
@@ -178,6 +205,9 @@ def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Pa
     paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
     if not paths:
         raise ValueError("diagnose needs at least one recording")
+    if output_dir is not None:
+        check_dir(output_dir, owned=("diagnose.json", "report.md", "model.toml"), inputs=_inputs(paths, body, model),
+                  force=force)
     return _diagnose(paths, output_dir, load_body(body) if body is not None else None, model, progress=progress,
                      ekf=ekf)
 
@@ -194,6 +224,7 @@ def campaign(spec: str | Path, output_dir: str | Path, *, engine: str = "local",
     """
     from .campaigns import campaign as _campaign
 
+    check_dir(output_dir, inputs=[spec], force=True)  # a folder with results is resumed, not refused
     return _campaign(spec, output_dir, engine, workers, address, progress)
 
 
@@ -225,7 +256,8 @@ def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = Non
             body: str | Path | None = None, model: str | Path | None = None, config: str | Path | None = None,
             signing_key: str | Path | bytes | None = None, exit_after_idle_s: float | None = None,
             web_port: int | None = None, foxglove_port: int | None = None, view: Callable[[dict], None] | None = None,
-            stop: Callable[[], bool] | None = None, ready: Callable[[dict], None] | None = None) -> dict:
+            stop: Callable[[], bool] | None = None, ready: Callable[[dict], None] | None = None,
+            force: bool = False) -> dict:
     """Consume a live MAVLink link, run the EKF causally, record to `output` (MCAP) and serve the views.
 
     Returns the same summary as `replay()` (without truth) plus link.* statistics (received,
@@ -235,11 +267,18 @@ def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = Non
     with a snapshot about twice a second.
     """
     from .ekf.layout import load_model
+    from .telemetry.mavlink.link import check_link, check_port
     from .live.session import Monitor, RecordingSink, run_loop
     from .live.settings import load_settings
     from .live.views import SnapshotSink
     from .report.batch_report import json_safe
 
+    if output is not None:  # with force, the old file is replaced only by a recording with telemetry in it
+        check_file(output, inputs=_inputs([], body, model, config), force=force)
+    check_link(link)
+    for port in (web_port, foxglove_port):
+        if port is not None:
+            check_port(port)
     b = load_body(body)
     settings = load_settings(config)
     sinks: list = []
@@ -262,24 +301,27 @@ def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = Non
     if ready is not None:
         ready(served)
     res = run_loop(mon, exit_after_idle_s=exit_after_idle_s, stop=stop)
-    if output is not None:
+    if output is not None and any(getattr(s, "recorded", False) for s in sinks):
         res["output"] = str(output)
     return json_safe(res)
 
 
 def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, seed: int | None = None,
-         progress: Callable[[float], None] | None = None, echo: Callable[[str], None] | None = print) -> dict:
+         progress: Callable[[float], None] | None = None, echo: Callable[[str], None] | None = print,
+         force: bool = False) -> dict:
     """The main job on the built-in default: simulate a pass, summarise it, batch-calibrate it, run the
     EKF and smoother over it, compare recursive against batch, diagnose the same pass with
     effects no estimator declares, run a small campaign (the EKF's consistency over seeds), and
     play part of the pass over a loopback MAVLink link into the live monitor.
     """
+    _check_hours(hours)
     out = Path(output_dir) if output_dir is not None else Path(tempfile.mkdtemp(prefix="streamest-demo-"))
+    check_dir(out, owned=(f"{DEMO_SCENARIO}.mcap",), force=force)
     out.mkdir(parents=True, exist_ok=True)
     say = echo or (lambda _s: None)
     path = out / f"{DEMO_SCENARIO}.mcap"
     say(f"[1/8] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
-    sim = simulate(DEMO_SCENARIO, path, hours=hours, seed=seed, progress=progress)
+    sim = simulate(DEMO_SCENARIO, path, hours=hours, seed=seed, progress=progress, force=True)
     s = sim.summary()
     say(f"      {s['frames']} frames in {s['wall_s']:.1f} s wall ({s['realtime_factor']:.0f}x real time), "
         f"{s['firings']} thruster firings")
@@ -291,12 +333,12 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
     from .report.batch_report import headline
 
     def batch_step() -> dict:
-        bres = batch(path, out / "batch")
+        bres = batch(path, out / "batch", force=True)
         say(headline(bres))
         return bres
 
     def replay_step() -> dict:
-        eres = replay(path, out / "estimates.mcap", smooth=True)
+        eres = replay(path, out / "estimates.mcap", smooth=True, force=True)
         f = eres["final"]
         ir = f.get("inertia_ratios", {})
         say(f"      {eres['frames']} frames; A/C = {ir['A_over_C']['value']:.4f} +- {ir['A_over_C']['sigma']:.4f}, "
@@ -313,7 +355,7 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
         return eres
 
     def compare_step() -> dict:
-        cres = compare(path, out / "compare")
+        cres = compare(path, out / "compare", force=True)
         c = cres["consistency"]
         say(f"      {c['pairs']} interval/parameter pairs: EKF within 3 combined sigma of the batch for "
             f"{c['fraction_within_3sigma'] * 100:.1f} %, smoother {c['smoother_fraction_within_3sigma'] * 100:.1f} %; "
@@ -323,8 +365,8 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
     fx_path = out / f"{DEMO_SCENARIO}_undeclared.mcap"
 
     def diagnose_step() -> dict:
-        simulate(DEMO_SCENARIO, fx_path, hours=hours, seed=seed, effects=list(DEMO_EFFECTS))
-        dres = diagnose(fx_path, out / "diagnose")
+        simulate(DEMO_SCENARIO, fx_path, hours=hours, seed=seed, effects=list(DEMO_EFFECTS), force=True)
+        dres = diagnose(fx_path, out / "diagnose", force=True)
         for f in dres["found"]:
             for sensor, c in f["coefficient"].items():
                 say(f"      found ({f['path']} path) {f['effect']} on {sensor}: {c['value']:.3e} +- {c['sigma']:.1e} "
@@ -366,7 +408,7 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
 
         ref = ekf_summary(ekf_replay(path, window_s=live_window))
         a, b = live_window
-        clean, _ = loopback(path, [{"start_s": a, "end_s": b}], {"output": out / "live.mcap"})
+        clean, _ = loopback(path, [{"start_s": a, "end_s": b}], {"output": out / "live.mcap", "force": True})
         diff = max(abs(x - y) for x, y in zip(flat_final(clean["final"]), flat_final(ref["final"])))
         say(f"      loss-free: {clean['frames']} frames, estimates equal replay's within {diff:.1e}; processing latency p50 "
             f"{clean['link']['latency'].get('p50_ms', float('nan')):.1f} ms, p99 {clean['link']['latency'].get('p99_ms', float('nan')):.1f} ms")
@@ -396,6 +438,11 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
     lres = _demo_step("live", say, live_step)
     return {"simulation": s, "info": inf, "summary": summ, "batch": bres, "replay": eres, "compare": cres,
             "diagnose": dres, "campaign": kres, "live": lres, "output_dir": str(out)}
+
+
+def _inputs(paths: Iterable[str | Path], *others: str | Path | None) -> list[Path]:
+    """The files a command reads (recordings, body, model, ...): no output may be one of them."""
+    return [Path(p) for p in [*paths, *others] if p is not None and Path(p).exists()]
 
 
 def _demo_step(label: str, say: Callable[[str], None], step: Callable[[], dict]) -> dict:

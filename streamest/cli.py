@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 
 import numpy as np
 import sys
@@ -14,10 +15,66 @@ from typing import Callable, Sequence
 
 from . import __version__, api
 from .config.tables import ConfigError
+from .outputs import undetermined_as_dash
 from .telemetry.info import format_info
 from .telemetry.mcap_io import RecordingError, RecoveryWarning
 
 EXPECTED_ERRORS = (ConfigError, RecordingError, FileNotFoundError, ValueError)
+
+
+def _finite(text: str) -> float:
+    """An argparse type: a finite number (NaN and inf are refused where they are parsed)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return v
+
+
+def _positive(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    v = _finite(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not > 0")
+    return v
+
+
+def _whole(lo: int, hi: int | None, meaning: str) -> Callable[[str], int]:
+    """An argparse type: a whole number in [lo, hi]; `meaning` says what the range is."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if v < lo or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"{v} is out of range ({meaning})")
+        return v
+    return parse
+
+
+_port = _whole(0, 65535, "0-65535; 0 picks a free port")
+_workers = _whole(1, None, "give at least 1 worker")
+
+
+def _os_error(exc: OSError) -> str:
+    """An OS error in one line: the file or address, and the reason, without a traceback."""
+    where = exc.filename if getattr(exc, "filename", None) else None
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return f"{where}: {reason}" if where else reason
+
+
+_WARNED: set[str] = set()
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Python warnings as the CLI's own one-line warnings (no source lines), each said once."""
+    text = f"warning: {message}"
+    if text not in _WARNED:
+        _WARNED.add(text)
+        print(text, file=sys.stderr if file is None else file)
 
 
 def _progress(enabled: bool, label: str) -> Callable[[float], None] | None:
@@ -41,7 +98,7 @@ def _print_json(data: object) -> None:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """streamest demo."""
-    res = api.demo(args.output, hours=args.hours, seed=args.seed,
+    res = api.demo(args.output, hours=args.hours, seed=args.seed, force=args.force,
                    progress=_progress(not args.json, "simulating"), echo=None if args.json else print)
     if args.json:
         _print_json(res)
@@ -57,11 +114,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         if args.json:
             _print_json(effects)
             return 0
-        print(f"{'name':<26} {'target':<7} {'default':>9}  {'unit':<14} {'sensor':<7} description")
+        print(f"{'name':<26} {'target':<7} {'default':>9} {'plausible':>9}  {'unit':<14} {'sensor':<7} description")
         for e in effects:
-            print(f"{e['name']:<26} {e['target']:<7} {e['default']:>9.3g}  {e['unit']:<14} "
+            print(f"{e['name']:<26} {e['target']:<7} {e['default']:>9.3g} {e['plausible_max']:>9.3g}  {e['unit']:<14} "
                   f"{e['default_sensor']:<7} {e['description']}")
-        print("\nuse: --effect NAME[:SENSOR][=VALUE]  (VALUE in the unit shown; omitted -> the default)")
+        print("\nuse: --effect NAME[:SENSOR][=VALUE]  (VALUE in the unit shown; omitted -> the default; |VALUE| above "
+              "'plausible' needs --allow-extreme)")
         return 0
     if args.list_scenarios:
         print("\n".join(api.scenarios()))
@@ -69,7 +127,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if not args.output:
         raise ValueError("simulate needs -o/--output FILE.mcap")
     res = api.simulate(args.scenario, args.output, hours=args.hours, seed=args.seed, effects=args.effect,
-                       body=args.body, world=args.world, progress=_progress(not args.json, "simulating"))
+                       body=args.body, world=args.world, progress=_progress(not args.json, "simulating"),
+                       force=args.force, allow_extreme=args.allow_extreme)
     s = res.summary()
     if args.json:
         _print_json(s)
@@ -101,7 +160,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
     say = _say(args)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RecoveryWarning)
-        res = api.batch(args.files, args.output, body=args.body, model=args.model, progress=say)
+        res = api.batch(args.files, args.output, body=args.body, model=args.model, progress=say, force=args.force)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     if args.json:
@@ -109,7 +168,11 @@ def cmd_batch(args: argparse.Namespace) -> int:
     else:
         from .report.batch_report import tables
 
-        print(tables(res), end="")
+        try:
+            text = tables(res)
+        except (TypeError, ValueError):  # a null (undetermined) number: as a dash
+            text = tables(undetermined_as_dash(res))
+        print(text, end="")
         if args.output:
             print(f"report, figures and batch.json in {args.output}")
     return 0
@@ -117,11 +180,12 @@ def cmd_batch(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     """streamest replay."""
-    res = api.replay(args.file, args.output, model=args.model, body=args.body, smooth=args.smooth,
+    res = api.replay(args.file, args.output, model=args.model, body=args.body, smooth=args.smooth, force=args.force,
                      progress=_progress(not (args.json or args.quiet), "filtering"))
     if args.json:
         _print_json(res)
         return 0
+    res = undetermined_as_dash(res)  # a value the data did not determine (null) prints as a dash
     print(f"{args.file}: {res['frames']} frames filtered, {res['duplicates_dropped']} duplicates dropped")
     print("  rejected by the gate: " + ", ".join(f"{k} {v}" for k, v in res["rejected"].items()))
     print("  withheld (saturated, switch-on, manoeuvres): " + ", ".join(f"{k} {v}" for k, v in res["withheld"].items()))
@@ -154,6 +218,7 @@ def _estimator_options(p: argparse.ArgumentParser, model_help: str) -> None:
     p.add_argument("--body", help="body TOML (default: the body each recording carries)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress messages")
+    p.add_argument("--force", action="store_true", help="replace the results of an earlier run in the folder")
 
 
 def _say(args: argparse.Namespace):
@@ -163,10 +228,12 @@ def _say(args: argparse.Namespace):
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """streamest compare."""
-    res = api.compare(args.files, args.output, body=args.body, model=args.model, progress=_say(args))
+    res = api.compare(args.files, args.output, body=args.body, model=args.model, progress=_say(args),
+                      force=args.force)
     if args.json:
         _print_json(res)
         return 0
+    res = undetermined_as_dash(res)  # a value the data did not determine (null) prints as a dash
     c = res["consistency"]
     print(f"{len(res['intervals'])} intervals, {c['pairs']} interval/parameter pairs: EKF within 3 combined sigma of "
           f"the batch for {c['within_3sigma']} ({c['fraction_within_3sigma'] * 100:.1f} %), smoother "
@@ -182,17 +249,21 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_diagnose(args: argparse.Namespace) -> int:
     """streamest diagnose."""
     res = api.diagnose(args.files, args.output, body=args.body, model=args.model, ekf=not args.batch_only,
-                       progress=_say(args))
+                       progress=_say(args), force=args.force)
     if args.json:
         _print_json(res)
         return 0
+    res = undetermined_as_dash(res)  # a value the data did not determine (null) prints as a dash
     print(f"{res['intervals']} intervals; found {len(res['found'])} effect(s)")
+    if res.get("note"):
+        print(f"  {res['note']}")
     for f in res["found"]:
         for s, c in f["coefficient"].items():
             print(f"  [{f['path']}] {f['effect']} on {s}: {c['value']:.4e} +- {c['sigma']:.2e} ({f['regressor']})")
         print(f"    {f['evidence']}")
+    what = "batch residual rms" if res["intervals"] else "EKF innovation rms"
     for k in ("before", "after"):
-        print(f"  batch residual rms {k:<6} " + " ".join(
+        print(f"  {what} {k:<6} " + " ".join(
             f"{n} {v * 1e6:.2f}" for n, v in res[k]["residual_rms_m_s2"].items()) + "  (1e-6 m/s^2)")
     for k in ("before", "after"):
         if "nis" in res[k]:
@@ -231,6 +302,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if args.json:
         _print_json(res)
         return 0
+    res = undetermined_as_dash(res)  # a value the data did not determine (null) prints as a dash
     t = res["tasks"]
     print(f"{res['campaign']}: {t['total']} tasks, {t['computed']} computed, {t['reused']} reused, {t['failed']} failed"
           + (f"; {res['tasks_per_min']:.1f} tasks/min" if res["tasks_per_min"] else ""))
@@ -257,6 +329,7 @@ def cmd_play(args: argparse.Namespace) -> int:
     if args.json:
         _print_json(res)
         return 0
+    res = undetermined_as_dash(res)  # a value the data did not determine (null) prints as a dash
     imp = ", ".join(f"{k} {res[k]}" for k in ("lost", "duplicated", "reordered", "corrupted", "truncated", "unsigned",
                                                "forged") if res[k])
     print(f"{args.file}: {res['frames']} frames in {res['packets']} packets to {args.link} in {res['wall_s']:.1f} s"
@@ -271,15 +344,19 @@ def _window(text: str | None) -> tuple[float, float] | None:
         a, b = (float(v) for v in text.split(":"))
     except ValueError:
         raise ValueError(f"--window {text!r}: give START:END in seconds, e.g. 1.0:1.65") from None
+    if not (math.isfinite(a) and math.isfinite(b)) or b <= a:
+        raise ValueError(f"--window {text!r}: START and END must be finite, START before END")
     return a, b
 
 
 def cmd_import_csv(args: argparse.Namespace) -> int:
     """streamest import-csv."""
-    res = api.import_csv(args.file, args.body, args.output, window_s=_window(args.window), column_map=args.map)
+    res = api.import_csv(args.file, args.body, args.output, window_s=_window(args.window), column_map=args.map,
+                         force=args.force)
     if args.json:
         _print_json(res)
         return 0
+    res = undetermined_as_dash(res)  # a value the data did not determine (null) prints as a dash
     ff = res["free_flight"]
     print(f"{args.file}: {res['rows']} frames at {res['sample_rate_hz']:.1f} Hz, aux {', '.join(res['aux']) or 'none'}"
           f" -> {res['output']}")
@@ -292,7 +369,7 @@ def cmd_import_csv(args: argparse.Namespace) -> int:
 
 def cmd_tumbling_report(args: argparse.Namespace) -> int:
     """streamest tumbling-report."""
-    res = api.tumbling_report(args.files, args.truth, args.output, model=args.model,
+    res = api.tumbling_report(args.files, args.truth, args.output, model=args.model, force=args.force,
                               progress=None if args.json else (lambda s: print(s, file=sys.stderr)))
     if args.json:
         _print_json(res)
@@ -317,10 +394,11 @@ def cmd_monitor(args: argparse.Namespace) -> int:
 
     res = api.monitor(args.link, args.output, body=args.body, model=args.model, config=args.config,
                       signing_key=args.signing_key, exit_after_idle_s=args.exit_after_idle,
-                      web_port=args.web, foxglove_port=args.foxglove, view=view, ready=flushed)
+                      web_port=args.web, foxglove_port=args.foxglove, view=view, ready=flushed, force=args.force)
     if args.json:
         _print_json(res)
         return 0
+    res = undetermined_as_dash(res)  # a value the data did not determine (null) prints as a dash
     lk = res["link"]
     print(f"{res.get('frames', 0)} frames filtered; link: received {lk['received']}, lost {lk['lost']}, duplicates "
           f"{lk['duplicates']}, reordered {lk['reordered']}, bad crc {lk['bad_crc']}, bad signature {lk['bad_signature']}"
@@ -361,14 +439,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="the main job on the built-in default: simulate a pass and summarise it")
     d.add_argument("-o", "--output", help="output folder (default: a new temporary folder)")
-    d.add_argument("--hours", type=float, default=api.DEMO_HOURS, help="hours of telemetry (default %(default)s)")
+    d.add_argument("--hours", type=_positive, default=api.DEMO_HOURS, help="hours of telemetry (default %(default)s)")
+    d.add_argument("--force", action="store_true", help="run into a folder that holds an earlier demo's outputs")
     d.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
     d.add_argument("--json", action="store_true", help="print the results as JSON")
     d.set_defaults(func=cmd_demo)
 
     s = sub.add_parser("simulate", help="simulate a scenario and record it as MCAP")
     s.add_argument("--scenario", default="steady", help="built-in scenario name or TOML path (default %(default)s)")
-    s.add_argument("--hours", type=float, help="limit to this many hours of telemetry")
+    s.add_argument("--hours", type=_positive, help="limit to this many hours of telemetry")
     s.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
     s.add_argument("--effect", action="append", default=[], metavar="NAME[:SENSOR][=VALUE]",
                    help="switch on an extra effect (repeatable); see --list-effects")
@@ -377,6 +456,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--list-effects", action="store_true", help="print the extra effects and exit")
     s.add_argument("--list-scenarios", action="store_true", help="print the built-in scenarios and exit")
     s.add_argument("-o", "--output", help="output FILE.mcap")
+    s.add_argument("--force", action="store_true", help="replace an existing output (the old one stays until the new one is complete)")
+    s.add_argument("--allow-extreme", action="store_true",
+                   help="accept effect values beyond their plausible magnitude (stress tests; see --list-effects)")
     s.add_argument("--json", action="store_true", help="print the summary as JSON")
     s.set_defaults(func=cmd_simulate)
 
@@ -387,6 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
     bt.add_argument("--model", help="model file whose registry effects join the Eq. 20 fit (e.g. diagnose's model.toml)")
     bt.add_argument("--json", action="store_true", help="print the results as JSON")
     bt.add_argument("--quiet", action="store_true", help="no progress messages")
+    bt.add_argument("--force", action="store_true", help="replace the results of an earlier run in the folder")
     bt.set_defaults(func=cmd_batch)
 
     rp = sub.add_parser("replay", help="run the streaming EKF over a recording (and the RTS smoother with --smooth)")
@@ -397,6 +480,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--json", action="store_true", help="print the summary as JSON")
     rp.add_argument("--smooth", action="store_true", help="add the RTS smoother (topics /smoothed/...; about 2x the time)")
     rp.add_argument("--quiet", action="store_true", help="no progress bar")
+    rp.add_argument("--force", action="store_true", help="replace an existing output (the old one stays until the new one is complete)")
     rp.set_defaults(func=cmd_replay)
 
     cp = sub.add_parser("compare", help="EKF, smoother and batch on the same recordings: one comparison report")
@@ -418,7 +502,7 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("-o", "--output", required=True, help="campaign folder (results/, summary.json, report.md); "
                                                           "rerun into the same folder to resume")
     ca.add_argument("--engine", default="local", help="local (process pool, default) or dask")
-    ca.add_argument("--workers", type=int, help="worker processes (default: all cores)")
+    ca.add_argument("--workers", type=_workers, help="worker processes (default: all cores)")
     ca.add_argument("--address", help="join the running Dask scheduler at this address (tcp://host:8786)")
     ca.add_argument("--json", action="store_true", help="print the summary as JSON")
     ca.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -427,13 +511,13 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("play", help="play a recording over a MAVLink link like a downlink (optionally impaired)")
     pl.add_argument("file", help="a recording, PASS.mcap (its truth is never sent)")
     pl.add_argument("--link", default="udpout:127.0.0.1:14550", help="where to send (default %(default)s)")
-    pl.add_argument("--speed", type=float, default=1.0, help="x real time (default %(default)s)")
+    pl.add_argument("--speed", type=_positive, default=1.0, help="x real time (default %(default)s)")
     pl.add_argument("--impair", help="loss=0.05,dup=0.01,reorder=0.02,delay=0.1,corrupt=0.01,truncate=0.01"
                                      "[,unsigned=..,forged=..] (fractions of packets; delay in s)")
     pl.add_argument("--signing-key", help="sign with this MAVLink 2 key (32 bytes, 64 hex digits or a passphrase)")
     pl.add_argument("--seed", type=int, default=0, help="seed of the impairments (default %(default)s)")
-    pl.add_argument("--start", type=float, help="start at this recording time, s")
-    pl.add_argument("--end", type=float, help="stop at this recording time, s")
+    pl.add_argument("--start", type=_finite, help="start at this recording time, s")
+    pl.add_argument("--end", type=_finite, help="stop at this recording time, s")
     pl.add_argument("--json", action="store_true", help="print what was sent as JSON")
     pl.add_argument("--quiet", action="store_true", help="no progress bar")
     pl.set_defaults(func=cmd_play)
@@ -441,13 +525,15 @@ def build_parser() -> argparse.ArgumentParser:
     mo = sub.add_parser("monitor", help="run the EKF on a live MAVLink link: terminal view, web page, Foxglove, MCAP")
     mo.add_argument("--link", default="udpin:127.0.0.1:14550", help="where to listen (default %(default)s)")
     mo.add_argument("-o", "--output", help="record telemetry and estimates to LIVE.mcap as they arrive")
+    mo.add_argument("--force", action="store_true", help="replace an existing LIVE.mcap (only once telemetry "
+                                                         "has arrived; until then it is written beside it)")
     mo.add_argument("--body", help="body TOML (default: the built-in config/sloshsat.toml)")
     mo.add_argument("--model", help="EKF model file (default: the built-in config/filter.toml)")
     mo.add_argument("--config", help="monitor settings TOML (default: the built-in config/monitor.toml)")
     mo.add_argument("--signing-key", help="accept only packets signed with this MAVLink 2 key")
-    mo.add_argument("--web", type=int, metavar="PORT", help="serve the live page on http://127.0.0.1:PORT (0: any free port)")
-    mo.add_argument("--foxglove", type=int, metavar="PORT", help="serve Foxglove's WebSocket protocol on 127.0.0.1:PORT")
-    mo.add_argument("--exit-after-idle", type=float, metavar="S", help="end after S seconds without packets")
+    mo.add_argument("--web", type=_port, metavar="PORT", help="serve the live page on http://127.0.0.1:PORT (0: any free port)")
+    mo.add_argument("--foxglove", type=_port, metavar="PORT", help="serve Foxglove's WebSocket protocol on 127.0.0.1:PORT")
+    mo.add_argument("--exit-after-idle", type=_positive, metavar="S", help="end after S seconds without packets")
     mo.add_argument("--json", action="store_true", help="print the final summary (replay's, plus link.*) as JSON")
     mo.add_argument("--quiet", action="store_true", help="no terminal view")
     mo.set_defaults(func=cmd_monitor)
@@ -459,6 +545,7 @@ def build_parser() -> argparse.ArgumentParser:
     ic.add_argument("--map", help="a TOML with the [import.csv] table, instead of the body's")
     ic.add_argument("--window", metavar="START:END", help="the free-flight window, s from the first row (default: detected)")
     ic.add_argument("--json", action="store_true", help="print the import metadata as JSON")
+    ic.add_argument("--force", action="store_true", help="replace an existing output (the old one stays until the new one is complete)")
     ic.set_defaults(func=cmd_import_csv)
 
     tr = sub.add_parser("tumbling-report", help="IMU offsets, body and object inertia over imported tumbling-body logs")
@@ -467,6 +554,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("-o", "--output", help="write tumbling_report.md and .json here")
     tr.add_argument("--model", help="the rigid model file (default: the built-in config/filter_tumbling.toml)")
     tr.add_argument("--json", action="store_true", help="print the result as JSON")
+    tr.add_argument("--force", action="store_true", help="replace the report of an earlier run in the folder")
     tr.set_defaults(func=cmd_tumbling_report)
 
     rg = sub.add_parser("regress", help="replay the recorded passes in replay/ and compare with their expected results")
@@ -484,14 +572,22 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `streamest` console script."""
     args = build_parser().parse_args(argv)
+    shown = warnings.showwarning
+    warnings.showwarning = _one_line_warning
+    _WARNED.clear()  # once per command
     try:
         return args.func(args)
     except EXPECTED_ERRORS as exc:
         print(f"streamest {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a read-only disk, a port in use, a refused connection: the reason, not a traceback
+        print(f"streamest {args.command}: error: {_os_error(exc)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"streamest {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        warnings.showwarning = shown
 
 
 if __name__ == "__main__":

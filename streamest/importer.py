@@ -80,7 +80,7 @@ def import_csv(log: str | Path, body: str | Path, output: str | Path, *,
     start_ns = int(round(flight["start_s"] * 1e9))
     event = Event(start_ns, "free_flight", "free_flight", flight["end_s"] - flight["start_s"],
                   text=f"{flight['source']}: {flight['start_s']:.6f} to {flight['end_s']:.6f} s")
-    with RecordingWriter(output, packet_s=b.packet_s, flush_interval_s=float("inf")) as w:
+    with RecordingWriter(output, packet_s=b.packet_s, flush_interval_s=float("inf"), atomic=True) as w:
         w.add_metadata("streamest.body", b.to_dict())
         w.add_metadata("streamest.import", log.info)
         streams = {"/mss/frames": log.frames}

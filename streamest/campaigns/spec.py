@@ -37,6 +37,7 @@ from ..config.tables import ConfigError, Table
 from ..model import effects as fx
 
 RUNS = ("replay", "batch", "diagnose")
+TABLES = ("campaign", "cases", "settings")
 
 
 @dataclass(frozen=True)
@@ -166,6 +167,9 @@ def load(spec: str | Path) -> Campaign:
     spec = Path(spec)
     root = Table.load(spec)
     base = spec.resolve().parent
+    for k in root.data:
+        if k not in TABLES:
+            raise root.error(k, f"unknown table (a spec has {', '.join(f'[{t}]' for t in TABLES)})")
     c = root.table("campaign")
     name = c.str("name", spec.stem)
     run = c.str("run", choices=RUNS)
@@ -174,6 +178,8 @@ def load(spec: str | Path) -> Campaign:
     if c.has("recordings"):
         if c.has("scenarios"):
             raise c.error("recordings", "give scenarios or recordings, not both")
+        if root.has("cases"):
+            raise root.error("cases", "cases are effects to simulate: they apply to scenarios, not to recordings")
         paths: list[Path] = []
         for pattern in c.strings("recordings"):
             full = pattern if Path(pattern).is_absolute() else str(base / pattern)

@@ -39,6 +39,12 @@ class Table:
             raise ConfigError(f"{file}: file not found") from None
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{file}: not valid TOML: {exc}") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"{file}: not UTF-8 text (byte {exc.start}), so not TOML") from None
+        except IsADirectoryError:
+            raise ConfigError(f"{file}: is a folder, not a TOML file") from None
+        except OSError as exc:
+            raise ConfigError(f"{file}: cannot be read ({exc.strerror or exc})") from None
         return cls(data, str(file))
 
     # -- helpers -----------------------------------------------------------------------------

@@ -7,13 +7,13 @@ candidates are the registry's state effects and an internal rotor on each auxili
 
 from __future__ import annotations
 
-import json
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..config.body import Body
+from ..outputs import write_report
 from ..report.batch_report import json_safe
 from ..telemetry.mcap_io import Recording
 from . import ekf_path, loop
@@ -33,8 +33,11 @@ def _estimates(path: str, model) -> dict:
             "model": str(model) if model else "built-in", "window_s": s.get("window_s")}
 
 
+NO_HOUSEKEEPING = "no housekeeping in this recording: no batch intervals; the EKF path alone"
+
+
 def diagnose_ekf_only(path: str, output_dir: str | Path | None, body: Body | None, model, say,
-                      alpha: float = loop.ALPHA) -> dict:
+                      alpha: float = loop.ALPHA, note: str = NO_HOUSEKEEPING) -> dict:
     """The loop on the EKF alone (a log without housekeeping): candidates, the model file, before/after."""
     rec = Recording(path)
     body = body or rec.body()
@@ -45,7 +48,7 @@ def diagnose_ekf_only(path: str, output_dir: str | Path | None, body: Body | Non
         say("the loop on the EKF: each candidate effect in its state")
         er = ekf_path.run(path, body, model, alpha, say, Path(tmp) / "ekf")
     out: dict = {"sources": [path], "intervals": 0, "paths": ["ekf"],
-                 "note": "no housekeeping in this recording: no batch intervals; the EKF path alone",
+                 "note": note,
                  "found": [], "ekf_path": {"tried": er.tried, "detection_limit": er.detection_limit,
                                            "realistic_magnitude": {e: ekf_path.realistic(e, model)
                                                                    for e in er.detection_limit}}}
@@ -73,12 +76,9 @@ def diagnose_ekf_only(path: str, output_dir: str | Path | None, body: Body | Non
         out[k] = {"residual_rms_m_s2": {n: e["innovation_rms"][n] for n in accel}, "nis": e["nis"],
                   "innovation_rms": e["innovation_rms"], "rejected": e["rejected"]}
     if od is not None:
-        figs = _ekf_figures(out, od)
-        out = json_safe(out)
-        out["outputs"] = {"json": str(od / "diagnose.json"), "report": str(od / "report.md"), "figures": figs}
-        (od / "diagnose.json").write_text(json.dumps(out, indent=1, allow_nan=False))
-        (od / "report.md").write_text(markdown_ekf_only(out))
-        return out
+        raw = out
+        return write_report(od, json_safe(out), "diagnose.json", {"report.md": markdown_ekf_only},
+                            lambda: _ekf_figures(raw, od))
     return json_safe(out)
 
 

@@ -3,7 +3,6 @@ with that file, scored against the truth where the recording carries it, and the
 
 from __future__ import annotations
 
-import json
 import tempfile
 from dataclasses import asdict
 from pathlib import Path
@@ -13,11 +12,12 @@ import numpy as np
 
 from ..config.body import Body
 from ..ekf.replay import can_estimate
-from ..interval_method.run import database
+from ..interval_method.run import NoIntervalsError, database
 from ..interval_method.spin_torque import law_summary
 from ..report.batch_report import json_safe
 from ..telemetry.mcap_io import Recording
 from ..model import effects as fx
+from ..outputs import write_report
 from . import ekf_path, loop, torque_path
 from .model_file import write_model
 
@@ -59,7 +59,17 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
         from .ekf_only import diagnose_ekf_only
 
         return diagnose_ekf_only(paths[0], output_dir, body, model, say, alpha)
-    _passes, db, body = database(paths, body, say)
+    try:
+        _passes, db, body = database(paths, body, say)
+    except NoIntervalsError as exc:
+        # A pass too short for the paper's intervals still has its EKF path (if the EKF was asked for).
+        if not ekf or len(paths) > 1:
+            raise
+        from .ekf_only import diagnose_ekf_only
+
+        say(f"{exc}; the EKF path alone")
+        return diagnose_ekf_only(paths[0], output_dir, body, model, say, alpha,
+                                 note=f"{exc}: no batch intervals; the EKF path alone")
     say(f"{len(db)} intervals; the loop on the batch residuals")
     r = loop.run(db, body, alpha)
     names = body.accel_names
@@ -176,12 +186,9 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
             if od is None:
                 out["ekf"]["after"]["model"] = "the base model with: " + (", ".join([*added, *known]) or "nothing")
     if od is not None:
-        figs = _figures(r, names, od) + _ekf_figures(out, od) + _torque_figures(tr, od)
-        out = json_safe(out)
-        out["outputs"] = {"json": str(od / "diagnose.json"), "report": str(od / "report.md"), "figures": figs}
-        (od / "diagnose.json").write_text(json.dumps(out, indent=1, allow_nan=False))
-        (od / "report.md").write_text(markdown(out))
-        return out
+        raw = out
+        return write_report(od, json_safe(out), "diagnose.json", {"report.md": markdown},
+                            lambda: _figures(r, names, od) + _ekf_figures(raw, od) + _torque_figures(tr, od))
     return json_safe(out)
 
 

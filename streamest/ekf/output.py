@@ -54,7 +54,7 @@ def write_estimates(run, path: str | Path) -> Path:
     X = np.concatenate(run.trace_x) if run.trace_x else np.zeros((0, n))
     SG = np.concatenate(run.trace_sig) if run.trace_sig else np.zeros((0, n))
     st = np.concatenate(run.trace_stats) if run.trace_stats else np.zeros((0, 3, 0))
-    with RecordingWriter(path) as w:
+    with RecordingWriter(path, atomic=True) as w:
         write_metadata(run.body, run.model, w)
         for topic, s in trace_series(run, t, X, SG, st).items():
             w.write_messages(w.packets(topic, s, packet_ns=1))

@@ -16,6 +16,7 @@ from . import global_fit, gyro_check, inertia, leak, spin_torque
 from .effect_regressors import torque_column
 from .calibrate import calibrate
 from .database import IntervalData, PassData, build
+from .intervals import MIN_S, TARGET_CYCLES
 
 GROUP_GAP_S = 1.0  # intervals tiled from one quiet segment touch; a larger gap starts a new group
 
@@ -76,9 +77,19 @@ def database(paths: list[str | Path], body: Body | None, say: Callable[[str], No
             passes.append(pd)
             db.extend(pd.intervals)
     if not db:
-        raise ValueError(f"{', '.join(map(str, paths))}: no usable near-steady interval (every part of the "
-                         "data is a manoeuvre, slosh, switch-on, a gap, or too slow a spin)")
+        why: dict[str, float] = {}
+        for pd in passes:
+            for k, v in pd.excluded_s.items():
+                why[k] = why.get(k, 0.0) + v
+        detail = ", ".join(f"{k.replace('_', ' ')} {v:.0f} s" for k, v in why.items() if v > 0)
+        raise NoIntervalsError(f"{', '.join(map(str, paths))}: no usable near-steady interval (an interval "
+                               f"needs {MIN_S:.0f} s and {TARGET_CYCLES} nutation periods of quiet data; left out: "
+                               f"{detail or 'everything'})")
     return passes, db, body
+
+
+class NoIntervalsError(ValueError):
+    """No part of the recordings qualifies as a near-steady interval (the message says why)."""
 
 
 def model_effects(cal, db: list[IntervalData], body: Body, effects: list[str]) -> dict:

@@ -22,7 +22,10 @@ class FoxgloveSink(Sink):
             raise ValueError("--foxglove needs the foxglove-sdk package: pip install foxglove-sdk") from None
         self._fg = foxglove
         self.context = foxglove.Context()
-        self.server = foxglove.start_server(name="streamest monitor", host=host, port=port, context=self.context)
+        try:
+            self.server = foxglove.start_server(name="streamest monitor", host=host, port=port, context=self.context)
+        except RuntimeError as exc:  # the SDK reports a port in use as RuntimeError("FoxgloveError: ...")
+            raise ValueError(f"--foxglove {port}: cannot serve on {host}:{port} ({exc})") from None
         self.url = f"ws://{host}:{self.server.port}"
         self._channels: dict = {}
         self._status = foxglove.Channel("/link/status", context=self.context)  # JSON, any dict

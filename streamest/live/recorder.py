@@ -1,6 +1,10 @@
 """The live recording: the telemetry as passed to the estimator, and the estimates, written to
 MCAP incrementally; a chunk is closed at least every `flush_s` of wall time, so a monitor killed
-at any moment loses about that much, and the reader recovers the rest of the file."""
+at any moment loses about that much, and the reader recovers the rest of the file.
+
+A file already at the path (replaced on purpose, with --force) is never truncated: the recording
+goes to NAME.partial.mcap beside it and replaces it only when closed with telemetry in it; a
+monitor killed before that leaves both."""
 
 from __future__ import annotations
 
@@ -17,7 +21,7 @@ class LiveRecorder:
 
     def __init__(self, path: str | Path, flush_s: float = 0.5) -> None:
         self.path = Path(path)
-        self.w = RecordingWriter(self.path, flush_interval_s=flush_s)
+        self.w = RecordingWriter(self.path, flush_interval_s=flush_s, atomic=self.path.exists())
         self.flush_s = flush_s
         self._dirty_since: float | None = None
         self._meta = False
@@ -50,6 +54,14 @@ class LiveRecorder:
             self.w.flush()
             self._dirty_since = None
 
+    @property
+    def recorded(self) -> bool:
+        """Whether telemetry has been written (metadata goes with the first telemetry)."""
+        return self._meta
+
     def close(self) -> None:
-        """Summary and footer."""
-        self.w.close()
+        """Summary and footer; a replacing recording that received nothing is dropped, keeping the old file."""
+        if self._meta or self.w.writing_path == self.path:
+            self.w.close()
+        else:
+            self.w.abandon()

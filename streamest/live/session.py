@@ -257,6 +257,11 @@ class RecordingSink(Sink):
     def close(self, mon: Monitor) -> None:
         self.rec.close()
 
+    @property
+    def recorded(self) -> bool:
+        """Whether any telemetry reached the recording (else an existing file was left as it was)."""
+        return self.rec.recorded
+
 
 DRAIN_S = 1.0  # at Ctrl-C, datagrams already in the socket's buffer are read for up to this long
 

@@ -65,7 +65,10 @@ class WebSink(Sink):
                 self.end_headers()
                 self.wfile.write(body)
 
-        self.server = ThreadingHTTPServer((host, port), Handler)
+        try:
+            self.server = ThreadingHTTPServer((host, port), Handler)
+        except OSError as exc:
+            raise ValueError(f"--web {port}: cannot serve on {host}:{port} ({exc.strerror or exc})") from None
         self.server.daemon_threads = True
         self.url = f"http://{host}:{self.server.server_address[1]}/"
         self._thread = threading.Thread(target=self.server.serve_forever, name="streamest-web", daemon=True)

@@ -13,6 +13,7 @@ diagnosis proposes it from residuals. Adding an effect is one `register(Effect(.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -58,6 +59,14 @@ class Effect:
     # (ekf/models.py): "reading_squared", "cross_axis_force" or "rate"; None when the regressor
     # comes from telemetry alone. tests/test_ekf_models.py checks that the two agree.
     state_regressor: str | None = None
+    # The largest |value| the simulator takes without allow_extreme (same unit); None: 1000 times
+    # the realistic default, the rule for effects whose model has no sharper validity bound.
+    plausible: float | None = None
+
+    @property
+    def plausible_max(self) -> float:
+        """The largest plausible |value|: beyond it a value is refused unless allow_extreme is given."""
+        return self.plausible if self.plausible is not None else 1000.0 * abs(self.default)
 
 
 REGISTRY: dict[str, Effect] = {}
@@ -119,7 +128,7 @@ register(Effect(
     "accel_misalignment", "accel", "rad", 2.0e-3,
     "the sensitive axis tilted by a small angle toward the spin-plane axis (see tilt_directions)",
     lambda c: np.einsum("nmk,mk->nm", c.specific_force_m_s2, tilt_directions(c.directions)),
-    default_sensor="X3",
+    default_sensor="X3", plausible=0.05,  # the small-angle model: within 0.1 % up to 50 mrad
     regressor_name="specific force across the sensitive axis", state_regressor="cross_axis_force"))
 
 def sensor_azimuth_rad(positions_m: np.ndarray) -> np.ndarray:
@@ -154,7 +163,7 @@ register(Effect(
 register(Effect(
     "gyro_scale", "gyro", "1", 1.0e-3,
     "gyro scale-factor error: each affected gyro reads (1 + k) times its rate",
-    lambda c: c.rate_rad_s,
+    lambda c: c.rate_rad_s, plausible=0.1,  # 10 %: a gyro this far off is broken, not miscalibrated
     regressor_name="rate", state_regressor="rate"))
 
 register(Effect(
@@ -185,7 +194,19 @@ class EffectSpec:
                 "unit": e.unit, "target": e.target, "description": e.description}
 
 
-def parse_spec(text: str) -> EffectSpec:
+def check_spec(spec: EffectSpec, allow_extreme: bool = False) -> EffectSpec:
+    """Refuse a NaN or infinite value, and one beyond the effect's plausible magnitude unless allow_extreme."""
+    e = get(spec.name)
+    where = f"effect {spec.name}" + (f":{spec.sensor}" if spec.sensor else "")
+    if not math.isfinite(spec.value):
+        raise ValueError(f"{where}={spec.value}: not a finite number")
+    if abs(spec.value) > e.plausible_max and not allow_extreme:
+        raise ValueError(f"{where}={spec.value:g} {e.unit}: beyond the plausible magnitude {e.plausible_max:g} "
+                         f"(realistic {e.default:g}); pass --allow-extreme to simulate it anyway")
+    return spec
+
+
+def parse_spec(text: str, allow_extreme: bool = False) -> EffectSpec:
     """Parse NAME[:SENSOR][=VALUE]; a missing VALUE takes the effect's documented default."""
     name_part, _, value_part = text.partition("=")
     name, _, sensor = name_part.partition(":")
@@ -200,7 +221,7 @@ def parse_spec(text: str) -> EffectSpec:
             raise ValueError(f"effect {name!r}: value {value_part!r} is not a number") from None
     else:
         value = effect.default
-    return EffectSpec(name, value, sensor.strip() or None)
+    return check_spec(EffectSpec(name, value, sensor.strip() or None), allow_extreme)
 
 
 def sensor_mask(spec: EffectSpec, accel_names: list[str] | tuple[str, ...]) -> np.ndarray:
@@ -237,5 +258,5 @@ def listing() -> list[dict]:
     """Name, target, unit, default and description of every registered effect."""
     return [{"name": e.name, "target": e.target, "unit": e.unit, "default": e.default,
              "default_sensor": e.default_sensor or ("all" if e.per_sensor else "body"),
-             "description": e.description, "regressor": e.regressor_name}
+             "description": e.description, "regressor": e.regressor_name, "plausible_max": e.plausible_max}
             for e in sorted(REGISTRY.values(), key=lambda e: e.name)]

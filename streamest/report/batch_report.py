@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -249,9 +248,10 @@ def json_safe(x):
 
 def write(r: dict, out_dir: str | Path) -> dict:
     """Write batch.json, report.txt and the figures into out_dir; returns their paths."""
+    from ..outputs import write_report
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "batch.json").write_text(json.dumps(json_safe(r), indent=1, allow_nan=False))
-    (out / "report.txt").write_text(tables(r))
-    figs = figures(r, out)
-    return {"json": str(out / "batch.json"), "report": str(out / "report.txt"), "figures": [str(p) for p in figs]}
+    res = write_report(out, json_safe(r), "batch.json", {"report.txt": tables},
+                       lambda: [str(p) for p in figures(r, out)])
+    return res["outputs"]

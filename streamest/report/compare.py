@@ -14,7 +14,6 @@ bound on the sigma of the difference: |z| > 3 is a real disagreement.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -372,13 +371,12 @@ def figures(r: dict, out: Path, params: list[Param]) -> list[Path]:
 
 def write(r: dict, out_dir: str | Path) -> dict:
     """compare.json, report.md and the figures in out_dir; returns the result without its traces."""
+    from ..outputs import write_report
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     any_run = next(iter(r["_traces"].values()))
-    figs = figures(r, out, parameters(tuple(any_run.body.accel_names)))
     res = json_safe({k: v for k, v in r.items() if k != "_traces"})
-    res["outputs"] = {"json": str(out / "compare.json"), "report": str(out / "report.md"),
-                      "figures": [str(p) for p in figs]}
-    (out / "compare.json").write_text(json.dumps(res, indent=1, allow_nan=False))
-    (out / "report.md").write_text(markdown(res, [str(p) for p in figs]))
-    return res
+    return write_report(out, res, "compare.json",
+                        {"report.md": lambda d: markdown(d, d["outputs"]["figures"])},
+                        lambda: [str(p) for p in figures(r, out, parameters(tuple(any_run.body.accel_names)))])

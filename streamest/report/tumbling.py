@@ -23,8 +23,6 @@ follow, and is not used to calibrate.
 
 from __future__ import annotations
 
-import json
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -32,6 +30,7 @@ from typing import Callable
 import numpy as np
 
 from ..config.builtin import builtin_path
+from ..config.tables import Table
 from ..interval_method.throw_fit import fit_throw
 
 RIGID_MODEL = "filter_tumbling.toml"
@@ -271,7 +270,7 @@ def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str
     """The report over the recordings (imported logs of the dataset), against truth.toml."""
     from ..diagnosis.model_file import write_model
 
-    truth = tomllib.loads(Path(truth_path).read_text())
+    truth = Table.load(truth_path).data
     od = Path(output_dir) if output_dir is not None else None
     if od is not None:
         od.mkdir(parents=True, exist_ok=True)
@@ -298,9 +297,11 @@ def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str
         out["calibration"][est], out["objects"][est] = _inertia(est, by_config, scaled, followed, truth, out["configs"])
 
     if od is not None:
-        (od / "tumbling_report.json").write_text(json.dumps(out, indent=1))
-        (od / "tumbling_report.md").write_text(markdown(out, truth))
-        out["outputs"] = {"json": str(od / "tumbling_report.json"), "report": str(od / "tumbling_report.md")}
+        from ..outputs import write_report
+        from .batch_report import json_safe
+
+        return write_report(od, json_safe(out), "tumbling_report.json",
+                            {"tumbling_report.md": lambda d: markdown(d, truth)})
     return out
 
 

@@ -129,7 +129,7 @@ class Simulator:
         done = 0
         k_prev = None
         # Chunks close by size only, not by wall time: one seed gives one file, byte for byte.
-        with RecordingWriter(path, packet_s=self.body.packet_s, flush_interval_s=float("inf")) as self.writer:
+        with RecordingWriter(path, packet_s=self.body.packet_s, flush_interval_s=float("inf"), atomic=True) as self.writer:
             self.writer.add_metadata("streamest.body", self.body.to_dict())
             self.writer.add_metadata("streamest.simulation", self.truth_metadata())
             for p in self.scenario.passes:

@@ -14,6 +14,8 @@ from __future__ import annotations
 import gzip
 import hashlib
 import io
+import warnings
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -86,16 +88,64 @@ class ImportedLog:
     info: dict  # source, sha256, rows, sampling statistics
 
 
-def _open_text(path: Path):
+class CsvRecoveryWarning(UserWarning):
+    """A log cut off mid-write (its last line, or its gzip stream): the complete rows before the cut were kept."""
+
+
+def _decompress(raw: bytes) -> tuple[bytes, bool]:
+    """The bytes of a plain or gzip log, and whether a gzip stream was cut (then its readable start)."""
+    if raw[:2] != b"\x1f\x8b":
+        return raw, False
+    try:
+        return gzip.decompress(raw), False
+    except EOFError:  # a logger killed mid-write: what the stream holds up to the cut
+        d = zlib.decompressobj(16 + zlib.MAX_WBITS)
+        return d.decompress(raw), True
+
+
+def _open_text(path: Path) -> tuple[bytes, io.StringIO, bool]:
     raw = path.read_bytes()
-    text = gzip.decompress(raw) if raw[:2] == b"\x1f\x8b" else raw
-    return raw, io.StringIO(text.decode("utf-8", errors="strict"))
+    data, cut = _decompress(raw)
+    if cut:  # the last line of a cut stream is never known to be whole
+        data = data[:data.rfind(b"\n") + 1]
+    return raw, io.StringIO(data.decode("utf-8", errors="strict")), cut
+
+
+def _whole(line: str, idx: list[int], n_fields: int, delimiter: str) -> bool:
+    """Whether a line has every field and the used ones are numbers (a line cut mid-write does not)."""
+    cells = line.rstrip("\r\n").split(delimiter)
+    if len(cells) < n_fields:
+        return False
+    try:
+        [float(cells[i]) for i in idx]
+    except ValueError:
+        return False
+    return True
+
+
+def _drop_cut_line(path: Path, fh: io.StringIO, idx: list[int], n_fields: int, delimiter: str,
+                   stream_cut: bool) -> io.StringIO:
+    """Without its last line when that line has no newline and is not whole: a logger stopped mid-write."""
+    text = fh.getvalue()
+    body_at = fh.tell()
+    head, sep, last = text[body_at:].rpartition("\n")
+    rows = (head.count("\n") + 1 if sep else 0)
+    if last and not _whole(last, idx, n_fields, delimiter) and rows:
+        warnings.warn(f"{path}: the last line (line {rows + 2}) is cut off mid-write; kept the {rows} complete "
+                      "rows before it", CsvRecoveryWarning, stacklevel=4)
+        out = io.StringIO(text[:body_at] + head + sep)
+        out.seek(body_at)
+        return out
+    if stream_cut:
+        warnings.warn(f"{path}: the gzip stream is cut off; kept the {rows + bool(last)} complete rows before the cut",
+                      CsvRecoveryWarning, stacklevel=4)
+    return fh
 
 
 def _read_columns(path: Path, names: list[str], delimiter: str) -> tuple[dict[str, np.ndarray], str, int]:
     try:
-        raw, fh = _open_text(path)
-    except (OSError, UnicodeDecodeError, EOFError, gzip.BadGzipFile) as exc:
+        raw, fh, stream_cut = _open_text(path)
+    except (OSError, UnicodeDecodeError, EOFError, gzip.BadGzipFile, zlib.error) as exc:
         raise CsvImportError(f"{path}: cannot be read as a (gzip) UTF-8 CSV: {exc}") from None
     header = [h.strip() for h in fh.readline().rstrip("\r\n").split(delimiter)]
     missing = [n for n in names if n not in header]
@@ -103,6 +153,7 @@ def _read_columns(path: Path, names: list[str], delimiter: str) -> tuple[dict[st
         raise CsvImportError(f"{path}: no column {missing[0]!r} in the header "
                            f"(it has {', '.join(header)}); fix the column map")
     idx = [header.index(n) for n in names]
+    fh = _drop_cut_line(path, fh, idx, len(header), delimiter, stream_cut)
     body_at = fh.tell()
     try:
         data = np.loadtxt(fh, delimiter=delimiter, usecols=idx, dtype=float, ndmin=2)

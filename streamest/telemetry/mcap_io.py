@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import struct
 import time
 import warnings
@@ -27,6 +28,7 @@ from mcap.records import Channel, Metadata, Schema
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
+from ..outputs import partial_path
 from .frames import Event, Series, Telemetry
 from .schema import MESSAGES, NUMPY_DTYPES, TELEMETRY_TOPICS, TOPICS, TRUTH_PREFIX, descriptor_set_bytes, message_class
 
@@ -35,6 +37,7 @@ AUX_TOPIC = "/aux/channels"
 _REC = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
 _CHUNK_HEAD = struct.Struct("<QQQI")
+MAX_CHUNK_BYTES = 1 << 31  # a chunk claiming more is damaged (streamest writes 1 MiB chunks)
 
 
 class RecordingError(ValueError):
@@ -130,15 +133,19 @@ class RecordingWriter:
     """Writes a recording; flushes a chunk at least every `flush_interval_s` of wall time.
 
     A killed process loses at most the chunk in progress, so at most about flush_interval_s
-    of data when writing in real time; the rest stays readable (see Recording).
+    of data when writing in real time; the rest stays readable (see Recording). With
+    `atomic` the file is written beside `path` (NAME.partial.mcap) and moved into place when it
+    is closed complete; leaving the `with` block by an exception removes it, so whatever was at
+    `path` before stays as it was.
     """
 
     def __init__(self, path: str | Path, *, chunk_size: int = 1 << 20, flush_interval_s: float = 1.0,
-                 packet_s: float = 1.0, compress: bool = True) -> None:
+                 packet_s: float = 1.0, compress: bool = True, atomic: bool = False) -> None:
         from .. import __version__
 
         self.path = Path(path)
-        self._fh = open(self.path, "wb")
+        self.writing_path = partial_path(self.path) if atomic else self.path
+        self._fh = open(self.writing_path, "wb")
         self._w = McapWriter(self._fh, chunk_size=chunk_size,
                              compression=CompressionType.ZSTD if compress else CompressionType.NONE)
         self._w.start(profile="", library=f"streamest {__version__}")
@@ -206,17 +213,30 @@ class RecordingWriter:
         self._last_flush = time.monotonic()
 
     def close(self) -> None:
-        """Write the summary and footer, and close the file."""
+        """Write the summary and footer, close the file and (atomic) move it into place."""
         if not self._closed:
             self._w.finish()
             self._fh.close()
             self._closed = True
+            if self.writing_path != self.path:
+                os.replace(self.writing_path, self.path)
+
+    def abandon(self) -> None:
+        """Close without finishing; an atomic writer's file is removed (the target is untouched)."""
+        if not self._closed:
+            self._fh.close()
+            self._closed = True
+            if self.writing_path != self.path:
+                self.writing_path.unlink(missing_ok=True)
 
     def __enter__(self) -> "RecordingWriter":
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, *_exc) -> None:
+        if exc_type is not None and self.writing_path != self.path:
+            self.abandon()
+        else:
+            self.close()
 
 
 # --------------------------------------------------------------------------------------------
@@ -232,6 +252,7 @@ class ChunkInfo:
     end_ns: int
     compression: str
     uncompressed_size: int
+    cut: bool = False  # the file ends inside this chunk: only its records up to the cut are read
 
 
 @dataclass
@@ -247,8 +268,15 @@ class _Scan:
     file_bytes: int = 0
 
 
+class _Malformed(Exception):
+    """A schema, channel, metadata or header record that does not parse."""
+
+
 def _parse(cls, body: bytes):
-    return cls.read(ReadDataStream(io.BytesIO(body)))
+    try:
+        return cls.read(ReadDataStream(io.BytesIO(body)))
+    except Exception as exc:  # the mcap library raises EndOfFile, UnicodeDecodeError, struct.error, ...
+        raise _Malformed(f"a malformed {cls.__name__.lower()} record ({type(exc).__name__})") from None
 
 
 class Recording:
@@ -282,31 +310,24 @@ class Recording:
                 op, length = _REC.unpack(head)
                 if pos + 9 + length > s.file_bytes:
                     s.problem = f"a record (opcode 0x{op:02x}) at byte {pos} is cut off"
+                    if op == Opcode.CHUNK:  # a writer killed mid-chunk: its records up to the cut are data
+                        cut = self._cut_chunk(fh, pos, s.file_bytes)
+                        if cut is not None:
+                            s.chunks.append(cut)
                     break
                 if op == Opcode.CHUNK:
-                    hdr = fh.read(_CHUNK_HEAD.size + 4)
-                    start, end, usize, _crc = _CHUNK_HEAD.unpack(hdr[:_CHUNK_HEAD.size])
-                    (clen,) = struct.unpack("<I", hdr[_CHUNK_HEAD.size:])
-                    comp = fh.read(clen).decode()
-                    (rlen,) = struct.unpack("<Q", fh.read(8))
-                    rec_off = pos + 9 + _CHUNK_HEAD.size + 4 + clen + 8
-                    s.chunks.append(ChunkInfo(rec_off, rlen, start, end, comp, usize))
+                    c = self._chunk_header(fh, pos, pos + 9 + length)
+                    if c is None or c.records_offset + c.records_length > pos + 9 + length:
+                        raise RecordingError(f"{self.path}: the chunk at byte {pos} has a malformed header")
+                    s.chunks.append(c)
                     fh.seek(pos + 9 + length)
                 elif op in (Opcode.METADATA, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.HEADER):
                     body = fh.read(length)
-                    if op == Opcode.METADATA:
-                        md = _parse(Metadata, body)
-                        s.metadata[md.name] = md.metadata
-                    elif op == Opcode.SCHEMA:
-                        sc = _parse(Schema, body)
-                        s.schemas[sc.id] = sc
-                    elif op == Opcode.CHANNEL:
-                        c = _parse(Channel, body)
-                        s.channels[c.id] = c
-                    else:
-                        (n,) = struct.unpack_from("<I", body, 0)
-                        (m,) = struct.unpack_from("<I", body, 4 + n)
-                        s.header_library = body[8 + n:8 + n + m].decode(errors="replace")
+                    try:
+                        self._scan_record(s, op, body)
+                    except (_Malformed, struct.error) as exc:
+                        warnings.warn(f"{self.path}: skipped {exc if isinstance(exc, _Malformed) else 'a malformed header'}"
+                                      f" at byte {pos}", RecoveryWarning, stacklevel=3)
                 elif op == Opcode.FOOTER:
                     s.complete = True
                     s.good_bytes = pos + 9 + length
@@ -317,14 +338,56 @@ class Recording:
                 s.good_bytes = pos
         return s
 
+    @staticmethod
+    def _scan_record(s: _Scan, op: int, body: bytes) -> None:
+        if op == Opcode.METADATA:
+            md = _parse(Metadata, body)
+            s.metadata[md.name] = md.metadata
+        elif op == Opcode.SCHEMA:
+            sc = _parse(Schema, body)
+            s.schemas[sc.id] = sc
+        elif op == Opcode.CHANNEL:
+            c = _parse(Channel, body)
+            s.channels[c.id] = c
+        else:
+            (n,) = struct.unpack_from("<I", body, 0)
+            (m,) = struct.unpack_from("<I", body, 4 + n)
+            s.header_library = body[8 + n:8 + n + m].decode(errors="replace")
+
+    def _chunk_header(self, fh, pos: int, limit: int) -> ChunkInfo | None:
+        """The chunk record at `pos` (the file read up to `limit`); None if its header does not fit."""
+        fh.seek(pos + 9)
+        hdr = fh.read(_CHUNK_HEAD.size + 4)
+        if len(hdr) < _CHUNK_HEAD.size + 4 or pos + 9 + len(hdr) > limit:
+            return None
+        start, end, usize, _crc = _CHUNK_HEAD.unpack(hdr[:_CHUNK_HEAD.size])
+        (clen,) = struct.unpack("<I", hdr[_CHUNK_HEAD.size:])
+        rec_off = pos + 9 + _CHUNK_HEAD.size + 4 + clen + 8
+        if rec_off > limit:
+            return None
+        comp = fh.read(clen).decode("ascii", errors="replace")
+        (rlen,) = struct.unpack("<Q", fh.read(8))
+        return ChunkInfo(rec_off, rlen, start, end, comp, usize)
+
+    def _cut_chunk(self, fh, pos: int, file_bytes: int) -> ChunkInfo | None:
+        """A chunk the file ends inside: its records up to the end of the file."""
+        c = self._chunk_header(fh, pos, file_bytes)
+        if c is None or c.records_offset >= file_bytes:
+            return None
+        c.records_length = file_bytes - c.records_offset
+        c.cut = True
+        return c
+
     def recovery_note(self) -> str:
         """What a truncated recording gave back."""
         s = self._scan
         if s.complete:
             return f"{self.path}: complete"
-        end = max((c.end_ns for c in s.chunks), default=0) * 1e-9
-        return (f"{self.path}: truncated recording ({s.problem}); recovered {len(s.chunks)} complete "
-                f"chunks, {s.good_bytes} of {s.file_bytes} bytes, data up to t = {end:.1f} s")
+        whole = [c for c in s.chunks if not c.cut]
+        end = max((c.end_ns for c in whole), default=0) * 1e-9
+        part = " and the readable start of the chunk it cuts" if len(whole) < len(s.chunks) else ""
+        return (f"{self.path}: truncated recording ({s.problem}); recovered {len(whole)} complete "
+                f"chunks{part}, {s.good_bytes} of {s.file_bytes} bytes, complete data up to t = {end:.1f} s")
 
     @property
     def complete(self) -> bool:
@@ -375,11 +438,15 @@ class Recording:
         fh.seek(c.records_offset)
         raw = fh.read(c.records_length)
         if c.compression == "zstd":
+            if c.cut:  # a stream decoder gives back every block before the cut
+                return zstandard.ZstdDecompressor().decompressobj().decompress(raw)
+            if not 0 <= c.uncompressed_size <= MAX_CHUNK_BYTES:
+                raise RecordingError(f"the chunk claims {c.uncompressed_size} bytes uncompressed")
             return zstandard.ZstdDecompressor().decompress(raw, max_output_size=c.uncompressed_size)
         if c.compression == "lz4":
             import lz4.frame  # only for recordings written by other tools
 
-            return lz4.frame.decompress(raw)
+            return lz4.frame.decompressobj().decompress(raw) if c.cut else lz4.frame.decompress(raw)
         if c.compression == "":
             return raw
         raise RecordingError(f"{self.path}: unsupported chunk compression {c.compression!r}")
@@ -400,7 +467,7 @@ class Recording:
                     continue
                 try:
                     buf = self._chunk_records(fh, c)
-                except (zstandard.ZstdError, RecordingError) as exc:
+                except (zstandard.ZstdError, RecordingError, OverflowError, MemoryError, RuntimeError) as exc:
                     warnings.warn(f"{self.path}: skipped a damaged chunk at byte {c.records_offset}: {exc}",
                                   RecoveryWarning, stacklevel=2)
                     continue
@@ -410,18 +477,28 @@ class Recording:
                 while pos + 9 <= n:
                     op, length = _REC.unpack_from(buf, pos)
                     body = pos + 9
+                    if body + length > n:  # a record cut off (a cut chunk) or a length that lies
+                        if not c.cut:
+                            warnings.warn(f"{self.path}: the chunk at byte {c.records_offset} ends inside a "
+                                          "record; kept the records before it", RecoveryWarning, stacklevel=2)
+                        break
                     if op == Opcode.MESSAGE:
+                        if length < _MSG.size:
+                            warnings.warn(f"{self.path}: skipped a malformed message record in the chunk at byte "
+                                          f"{c.records_offset}", RecoveryWarning, stacklevel=2)
+                            pos = body + length
+                            continue
                         ch, _seq, log_time, _pub = _MSG.unpack_from(buf, body)
                         topic = self._topic_of(ch)
                         if (wanted is None or topic in wanted) and \
                                 (start_ns is None or log_time >= start_ns) and (end_ns is None or log_time < end_ns):
                             out.append((topic, log_time, mv[body + 22:body + length]))
-                    elif op == Opcode.CHANNEL:
-                        c2 = _parse(Channel, bytes(mv[body:body + length]))
-                        self._scan.channels[c2.id] = c2
-                    elif op == Opcode.SCHEMA:
-                        s2 = _parse(Schema, bytes(mv[body:body + length]))
-                        self._scan.schemas[s2.id] = s2
+                    elif op in (Opcode.CHANNEL, Opcode.SCHEMA):
+                        try:
+                            self._scan_record(self._scan, op, bytes(mv[body:body + length]))
+                        except _Malformed as exc:
+                            warnings.warn(f"{self.path}: skipped {exc} in the chunk at byte {c.records_offset}",
+                                          RecoveryWarning, stacklevel=2)
                     pos = body + length
                 yield c, out
 
@@ -473,9 +550,16 @@ class Recording:
         out = {}
         for t, p in parts.items():
             kind = self._kind(t)
+            if kind not in MESSAGES:
+                kind = TOPICS.get(t, "")
             if kind in MESSAGES and kind != "Event":
-                s = _sorted(Series.concat(p, kind, p[0].accel_names if p else ()))
-                out[t] = s.between(start_ns, end_ns)
+                p = [x for x in p if x.kind == kind]
+                names = p[0].accel_names if p else ()
+                same = [x for x in p if x.accel_names == names]
+                if len(same) < len(p):
+                    warnings.warn(f"{self.path}: {t}: skipped {len(p) - len(same)} chunk(s) whose accelerometer "
+                                  f"names differ from {', '.join(names)}", RecoveryWarning, stacklevel=2)
+                out[t] = _sorted(Series.concat(same, kind, names)).between(start_ns, end_ns)
         events = [e for e in sorted(events, key=lambda e: e.t_ns)
                   if (start_ns is None or e.t_ns >= start_ns) and (end_ns is None or e.t_ns < end_ns)]
         return out, events

@@ -84,13 +84,45 @@ def parser(src_system: int = 1, src_component: int = 1, key: bytes | None = None
     return mav
 
 
+LISTENING = ("udpin:", "udp:", "tcpin:")  # mavutil's schemes that bind a local port and wait
+
+
+def check_port(port: int, what: str = "port") -> int:
+    """A TCP/UDP port number in 0-65535 (0: any free port), or a one-line ValueError."""
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise ValueError(f"{what} {port}: out of range (0-65535; 0 picks a free port)")
+    return port
+
+
+def check_link(address: str, *, sending: bool = False) -> str:
+    """Refuse a malformed link, a port out of range, a host that does not resolve and (sending) a listening scheme."""
+    if not address.startswith(SCHEMES):
+        raise ValueError(f"link {address!r}: expected one of {', '.join(s + 'HOST:PORT' for s in SCHEMES[:5])} "
+                         "or serial:DEVICE")
+    if address.startswith("serial:"):
+        return address
+    scheme, rest = address.split(":", 1)
+    host, sep, port = rest.rpartition(":")
+    if not sep or not port.isdigit():
+        raise ValueError(f"link {address!r}: expected {scheme}:HOST:PORT with a numeric port")
+    p = int(port)
+    if not 0 <= p <= 65535 or (sending and p == 0):
+        raise ValueError(f"link {address!r}: port {p} out of range (1-65535)")
+    if sending and address.startswith(LISTENING):
+        raise ValueError(f"link {address!r}: {scheme}: listens for packets; to send, give udpout:HOST:PORT or "
+                         "tcp:HOST:PORT")
+    try:
+        socket.getaddrinfo(host or None, p)
+    except (socket.gaierror, UnicodeError) as exc:
+        raise ValueError(f"link {address!r}: host {host!r} does not resolve ({getattr(exc, 'strerror', exc)})") from None
+    return address
+
+
 class Link:
     """One end of a link: raw bytes in and out over a mavutil transport."""
 
     def __init__(self, address: str, *, receive_buffer_bytes: int = 8 << 20) -> None:
-        if not address.startswith(SCHEMES):
-            raise ValueError(f"link {address!r}: expected one of {', '.join(s + 'HOST:PORT' for s in SCHEMES[:5])} "
-                             "or a serial device")
+        check_link(address)
         from pymavlink import mavutil
 
         self.address = address

@@ -10,6 +10,7 @@ Truth topics are never sent: the downlink carries telemetry only.
 from __future__ import annotations
 
 import heapq
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +21,7 @@ import numpy as np
 from ..mcap_io import Recording
 from . import codec
 from ..frames import FrameView
-from .link import Link, parser
+from .link import Link, check_link, parser
 
 IMPAIRMENTS = ("loss", "dup", "reorder", "delay", "corrupt", "truncate", "unsigned", "forged")
 
@@ -89,6 +90,12 @@ def play(recording: str | Path, link: str, *, speed: float = 1.0, impair: str | 
     """Send a recording's telemetry over `link` at `speed` x real time; returns what was sent and impaired."""
     if not speed > 0:
         raise ValueError(f"play: speed must be > 0, got {speed}")
+    for name, v in (("start", start_s), ("end", end_s)):
+        if v is not None and not math.isfinite(v):
+            raise ValueError(f"--{name} {v}: not a finite time")
+    if start_s is not None and end_s is not None and end_s <= start_s:
+        raise ValueError(f"--start {start_s:g} s is not before --end {end_s:g} s: nothing to send")
+    check_link(link, sending=True)
     imp = impair if isinstance(impair, Impairments) else Impairments.parse(impair)
     if (imp.unsigned or imp.forged) and signing_key is None:
         raise ValueError("play: the unsigned and forged impairments need a signing key")
@@ -109,6 +116,10 @@ def play(recording: str | Path, link: str, *, speed: float = 1.0, impair: str | 
     next_source_ns: int | None = None
     end_ns = max((c.end_ns for c in rec.chunks), default=1)
     start_ns = min((c.start_ns for c in rec.chunks), default=0)
+    if start_s is not None and start_s * 1e9 > end_ns:
+        raise ValueError(f"--start {start_s:g} s is after the recording's end ({end_ns * 1e-9:.1f} s)")
+    if end_s is not None and end_s * 1e9 < start_ns:
+        raise ValueError(f"--end {end_s:g} s is before the recording's start ({start_ns * 1e-9:.1f} s)")
 
     def due(t_ns: int) -> None:
         wait = t0_wall + (t_ns - t0_ns) * 1e-9 / speed - time.perf_counter()
@@ -176,6 +187,9 @@ def play(recording: str | Path, link: str, *, speed: float = 1.0, impair: str | 
         send(data)
     st.wall_s = time.perf_counter() - t0_wall
     out.close()
+    if not st.frames and not stopped:
+        raise ValueError(f"{recording}: no MSS frames between {start_s or 0:g} s and "
+                         + (f"{end_s:g} s" if end_s is not None else "the end") + "; nothing was sent")
     return st
 
 
