@@ -50,16 +50,25 @@ def run(recording: Path, speed: float, end_s: float | None = None) -> dict:
     play = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     c0 = resource.getrusage(resource.RUSAGE_SELF)
     t0 = time.perf_counter()
-    res = run_loop(mon, exit_after_idle_s=1.0)
+
+    def played() -> bool:
+        """The player has exited and a second has passed without packets (the player may take seconds to start)."""
+        return play.poll() is not None and (mon.last_packet is None or time.monotonic() - mon.last_packet > 1.0)
+
+    res = run_loop(mon, stop=played)
     wall = time.perf_counter() - t0 - 1.0
     c1 = resource.getrusage(resource.RUSAGE_SELF)
-    sent = json.loads(play.communicate()[0])
+    out = play.communicate()[0]
+    if play.returncode != 0:
+        raise SystemExit(f"play exited with {play.returncode}")
+    sent = json.loads(out)
     cpu = (c1.ru_utime + c1.ru_stime) - (c0.ru_utime + c0.ru_stime)
     lk = res["link"]
     return {"speed": speed, "frames_sent": sent["frames"], "frames_passed": lk["frames"], "lost": lk["lost"],
             "frames_per_s": sent["frames"] / sent["wall_s"], "monitor_cpu_share": cpu / max(wall, 1e-9),
             "wall_s": wall, "latency": lk["latency"],
-            "data_delay_s": {"p50": float(np.percentile(delay.delays, 50)), "p99": float(np.percentile(delay.delays, 99))}}
+            "data_delay_s": {"p50": float(np.percentile(delay.delays, 50)) if delay.delays else float("nan"),
+                             "p99": float(np.percentile(delay.delays, 99)) if delay.delays else float("nan")}}
 
 
 def main() -> None:
@@ -81,8 +90,9 @@ def main() -> None:
         r = run(rec, 1.0, end_s=args.latency_s)
         lat = r["latency"]
         print(f"   1x ({args.latency_s:.0f} s at 30 Hz, monitor busy {100 * r['monitor_cpu_share']:.0f} % of a core): "
-              f"packet received -> estimate published: p50 {lat['p50_ms']:.2f} ms, "
-              f"p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.2f} ms over {lat['count']} estimates (target p99 <= 20 ms)")
+              f"packet received -> estimate published: p50 {lat.get('p50_ms', float('nan')):.2f} ms, "
+              f"p99 {lat.get('p99_ms', float('nan')):.2f} ms, max {lat.get('max_ms', float('nan')):.2f} ms over "
+              f"{lat['count']} estimates (target p99 <= 20 ms)")
         d = r["data_delay_s"]
         print(f"      data delay by design (newest sample received - estimate's sample time): p50 {d['p50']:.2f} s, "
               f"p99 {d['p99']:.2f} s (the EKF's 1 s hold-back + the 0.5 s reorder window)")

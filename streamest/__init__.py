@@ -2,8 +2,18 @@
 
 __version__ = "0.1.0"
 
-from .api import (Recording, SimulationResult, batch, campaign, compare, demo, diagnose, import_csv, replay, tumbling_report, info, list_effects, monitor, open_recording, play,  # noqa: E402
-                  scenarios, simulate, summarise_recording)
-
 __all__ = ["__version__", "simulate", "batch", "replay", "compare", "diagnose", "campaign", "import_csv", "tumbling_report", "play", "monitor", "info", "list_effects", "scenarios", "summarise_recording", "demo",
            "open_recording", "Recording", "SimulationResult"]
+
+
+def __getattr__(name: str):
+    """`streamest.replay(...)` and the rest of the API, imported on first use (a command starts fast)."""
+    if name in __all__:
+        from . import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'streamest' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

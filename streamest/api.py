@@ -6,21 +6,24 @@ Each CLI subcommand is a thin layer over one function here, with the same option
 from __future__ import annotations
 
 import math
-import tempfile
+import os
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import TYPE_CHECKING, Callable, Iterable
 
 from .config.body import load_body
 from .config.builtin import scenario_names
 from .model import effects as fx
 from .outputs import check_dir, check_file
-from .report.pass_summary import format_summary, summarise
-from .sim.scenario import load_scenario
-from .sim.simulator import SimulationResult, Simulator
-from .sim.world import load_world
 from .telemetry.info import format_info, info as _info
 from .telemetry.mcap_io import Recording, open_recording
 
+if TYPE_CHECKING:
+    from .sim.simulator import SimulationResult
+
+# The simulator (scipy.signal, numba), the estimators and the reports are imported where they are
+# used, so that `streamest --help` and `streamest info` start in a fraction of a second.
+
+DEMO_DIR = "streamest-demo"  # the demo's own folder: its earlier outputs there are replaced
 DEMO_SCENARIO = "pass"
 DEMO_HOURS = 6.0
 # The demo's undeclared effects, at realistic magnitudes: a thermal lag (the batch intervals find
@@ -40,6 +43,10 @@ def simulate(scenario: str | Path = "steady", output: str | Path | None = None, 
     `body`/`world` override the built-in config/sloshsat.toml and config/sloshsat_sim.toml.
     An existing `output` is replaced only with `force`, and only once the new one is complete.
     """
+    from .sim.scenario import load_scenario
+    from .sim.simulator import Simulator
+    from .sim.world import load_world
+
     _check_hours(hours)
     sc = load_scenario(scenario)
     if hours is not None:
@@ -77,6 +84,8 @@ def scenarios() -> list[str]:
 
 def summarise_recording(path: str | Path) -> dict:
     """Plateaus, events and sensor levels of a recording, from its telemetry alone (no truth)."""
+    from .report.pass_summary import summarise
+
     rec = Recording(path)
     return summarise(rec.read(), rec.body())
 
@@ -190,7 +199,7 @@ def compare(recordings: str | Path | Iterable[str | Path], output_dir: str | Pat
 
 def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
              body: str | Path | None = None, model: str | Path | None = None, ekf: bool = True,
-             progress: Callable[[str], None] | None = None, force: bool = False) -> dict:
+             progress: Callable[[str], None] | None = None, force: bool = False, workers: int | None = None) -> dict:
     """Trace residuals to effects the model lacks, add them, report before and after.
 
     Two paths: the batch intervals' joint Eq. 20 fit (F-tests) and the EKF with each candidate
@@ -199,6 +208,7 @@ def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Pa
     (residual_rms_m_s2.<sensor> of the batch intervals; nis and innovation_rms_m_s2 of the EKF),
     ekf_path.detection_limit (per effect and sensor, the magnitude this pass reveals 9 times in
     10), and with output_dir the model file (accepted by replay and batch), report.md and figures.
+    workers: processes for the EKF path's candidate replays (default: all cores).
     """
     from .diagnosis import diagnose as _diagnose
 
@@ -209,7 +219,7 @@ def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Pa
         check_dir(output_dir, owned=("diagnose.json", "report.md", "model.toml"), inputs=_inputs(paths, body, model),
                   force=force)
     return _diagnose(paths, output_dir, load_body(body) if body is not None else None, model, progress=progress,
-                     ekf=ekf)
+                     ekf=ekf, workers=workers if workers is not None else (os.cpu_count() or 1))
 
 
 def campaign(spec: str | Path, output_dir: str | Path, *, engine: str = "local", workers: int | None = None,
@@ -257,14 +267,15 @@ def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = Non
             signing_key: str | Path | bytes | None = None, exit_after_idle_s: float | None = None,
             web_port: int | None = None, foxglove_port: int | None = None, view: Callable[[dict], None] | None = None,
             stop: Callable[[], bool] | None = None, ready: Callable[[dict], None] | None = None,
-            force: bool = False) -> dict:
+            force: bool = False, sinks: list | None = None) -> dict:
     """Consume a live MAVLink link, run the EKF causally, record to `output` (MCAP) and serve the views.
 
     Returns the same summary as `replay()` (without truth) plus link.* statistics (received,
     bad_crc, bad_signature, truncated, unknown, duplicates, reordered, late, lost, gaps, latency) and
     the alarm log. web_port / foxglove_port serve the live page / Foxglove WebSocket on 127.0.0.1
     (0 picks a free port); `ready` is called once with the addresses being served; `view` is called
-    with a snapshot about twice a second.
+    with a snapshot about twice a second; `sinks` are further outputs (streamest.live.session.Sink's
+    methods: started, telemetry, estimates, tick, close).
     """
     from .ekf.layout import load_model
     from .telemetry.mavlink.link import check_link, check_port
@@ -281,7 +292,7 @@ def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = Non
             check_port(port)
     b = load_body(body)
     settings = load_settings(config)
-    sinks: list = []
+    extra, sinks = list(sinks or []), []
     if output is not None:
         sinks.append(RecordingSink(output))
     served: dict = {}
@@ -297,6 +308,7 @@ def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = Non
         served["foxglove"] = sinks[-1].url
     if view is not None:
         sinks.append(SnapshotSink(view, settings.view_interval_s))
+    sinks += extra
     mon = Monitor(link, b, load_model(b, model), settings, signing_key=_signing_key(signing_key), sinks=sinks)
     if ready is not None:
         ready(served)
@@ -306,34 +318,53 @@ def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = Non
     return json_safe(res)
 
 
-def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, seed: int | None = None,
+def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: int | None = None,
          progress: Callable[[float], None] | None = None, echo: Callable[[str], None] | None = print,
-         force: bool = False) -> dict:
+         force: bool = False, stages: Callable[[str], None] | None = None) -> dict:
     """The main job on the built-in default: simulate a pass, summarise it, batch-calibrate it, run the
     EKF and smoother over it, compare recursive against batch, diagnose the same pass with
     effects no estimator declares, run a small campaign (the EKF's consistency over seeds), and
     play part of the pass over a loopback MAVLink link into the live monitor.
+
+    Outputs go to `output_dir` (default ./streamest-demo, whose earlier outputs are replaced; another
+    folder holding a demo's recording needs force). `stages` gets the steps' own progress messages.
     """
+    import time
+
+    t_start = time.perf_counter()
     _check_hours(hours)
-    out = Path(output_dir) if output_dir is not None else Path(tempfile.mkdtemp(prefix="streamest-demo-"))
-    check_dir(out, owned=(f"{DEMO_SCENARIO}.mcap",), force=force)
+    out = Path(output_dir)
+    check_dir(out, owned=(f"{DEMO_SCENARIO}.mcap",), force=force or out == Path(DEMO_DIR))
     out.mkdir(parents=True, exist_ok=True)
-    say = echo or (lambda _s: None)
+    log: dict[str, list[str]] = {}  # what each step printed, for the front page
+    step = ["simulate"]
+
+    def say(line: str) -> None:
+        if echo is not None:
+            echo(line)
+        log.setdefault(step[0], []).append(line)
+
+    def at(key: str) -> None:
+        step[0] = key
+
     path = out / f"{DEMO_SCENARIO}.mcap"
     say(f"[1/8] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
     sim = simulate(DEMO_SCENARIO, path, hours=hours, seed=seed, progress=progress, force=True)
     s = sim.summary()
     say(f"      {s['frames']} frames in {s['wall_s']:.1f} s wall ({s['realtime_factor']:.0f}x real time), "
         f"{s['firings']} thruster firings")
+    at("summarise")
     say("[2/8] summarise the recording (telemetry only, no truth)")
     inf = info(path)
     summ = summarise_recording(path)
+    from .report.pass_summary import format_summary
+
     say(format_info(inf))
     say(format_summary(summ))
     from .report.batch_report import headline
 
     def batch_step() -> dict:
-        bres = batch(path, out / "batch", force=True)
+        bres = batch(path, out / "batch", force=True, progress=stages)
         say(headline(bres))
         return bres
 
@@ -355,7 +386,7 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
         return eres
 
     def compare_step() -> dict:
-        cres = compare(path, out / "compare", force=True)
+        cres = compare(path, out / "compare", force=True, progress=stages)
         c = cres["consistency"]
         say(f"      {c['pairs']} interval/parameter pairs: EKF within 3 combined sigma of the batch for "
             f"{c['fraction_within_3sigma'] * 100:.1f} %, smoother {c['smoother_fraction_within_3sigma'] * 100:.1f} %; "
@@ -366,7 +397,7 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
 
     def diagnose_step() -> dict:
         simulate(DEMO_SCENARIO, fx_path, hours=hours, seed=seed, effects=list(DEMO_EFFECTS), force=True)
-        dres = diagnose(fx_path, out / "diagnose", force=True)
+        dres = diagnose(fx_path, out / "diagnose", force=True, progress=stages)
         for f in dres["found"]:
             for sensor, c in f["coefficient"].items():
                 say(f"      found ({f['path']} path) {f['effect']} on {sensor}: {c['value']:.3e} +- {c['sigma']:.1e} "
@@ -387,7 +418,8 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
     def campaign_step() -> dict:
         spec.parent.mkdir(exist_ok=True)
         spec.write_text(DEMO_CAMPAIGN.format(seeds=DEMO_CAMPAIGN_SEEDS))
-        kres = campaign(spec, spec.parent)
+        kres = campaign(spec, spec.parent, progress=None if stages is None else (
+            lambda done, failed, left: stages(f"campaign: {done} done, {failed} failed, {left} remaining")))
         for name, g in kres["aggregate"]["groups"].items():
             n = g["nees"]
             say(f"      {name}: NEES of {n['dof']} states inside its 95 % bounds on {n['pass_rate'] * g['tasks']:.0f} of "
@@ -420,24 +452,39 @@ def demo(output_dir: str | Path | None = None, *, hours: float = DEMO_HOURS, see
             f"{z.max():.2f} sigma of the loss-free ones")
         return {"clean": clean, "impaired": bad, "max_abs_diff_clean": diff, "max_z_impaired": float(z.max())}
 
+    at("batch")
     say(f"[3/8] batch calibration (the paper's interval method) -> {out / 'batch'}")
     bres = _demo_step("batch", say, batch_step)
+    at("replay")
     say(f"[4/8] streaming EKF and RTS smoother -> {out / 'estimates.mcap'}")
     eres = _demo_step("replay", say, replay_step)
+    at("compare")
     say(f"[5/8] recursive against batch, interval by interval -> {out / 'compare' / 'report.md'}")
     cres = _demo_step("compare", say, compare_step)
+    at("diagnose")
     say(f"[6/8] diagnose: the same pass with effects no estimator declares ({', '.join(DEMO_EFFECTS)}) "
         f"-> {out / 'diagnose'}")
     dres = _demo_step("diagnose", say, diagnose_step)
+    at("campaign")
     say(f"[7/8] campaign: the EKF's consistency over {DEMO_CAMPAIGN_SEEDS} seeds of a short steady pass "
         f"({spec}; rerun it with streamest campaign) -> {out / 'campaign' / 'report.md'}")
     kres = _demo_step("campaign", say, campaign_step)
+    at("live")
     say(f"[8/8] live: {live_window[1] - live_window[0]:.0f} s of the pass played over loopback UDP (MAVLink 2) at 100x into "
         f"the monitor, loss-free and impaired -> {out / 'live.mcap'} (watch one: streamest monitor --web 8000, "
         f"then streamest play)")
     lres = _demo_step("live", say, live_step)
+    at("total")
+    say(f"demo: {time.perf_counter() - t_start:.0f} s in all")
+    from .report.demo_page import write as write_page
+
+    pages = write_page(out, log, {"batch": "batch", "compare": "compare", "diagnose": "diagnose",
+                                  "campaign": "campaign"})
+    if echo is not None:
+        echo(f"open {pages['index']} first: every number above with what it means, and the figures "
+             f"(also {pages['summary']})")
     return {"simulation": s, "info": inf, "summary": summ, "batch": bres, "replay": eres, "compare": cres,
-            "diagnose": dres, "campaign": kres, "live": lres, "output_dir": str(out)}
+            "diagnose": dres, "campaign": kres, "live": lres, "output_dir": str(out), "pages": pages}
 
 
 def _inputs(paths: Iterable[str | Path], *others: str | Path | None) -> list[Path]:
@@ -448,11 +495,16 @@ def _inputs(paths: Iterable[str | Path], *others: str | Path | None) -> list[Pat
 def _demo_step(label: str, say: Callable[[str], None], step: Callable[[], dict]) -> dict:
     """One step of the demo: its result, or {"error"} with the reason said (a short --hours can
     leave a step without data, e.g. no near-steady interval for the batch)."""
+    import time
+
+    t0 = time.perf_counter()
     try:
-        return step()
+        res = step()
     except (ValueError, FloatingPointError) as exc:
         say(f"      {label}: {exc}")
-        return {"error": str(exc)}
+        res = {"error": str(exc)}
+    say(f"      ({label}: {time.perf_counter() - t0:.0f} s)")
+    return res
 
 
 DEMO_IMPAIR = "loss=0.05,dup=0.01,reorder=0.02,corrupt=0.01,truncate=0.005"
@@ -470,5 +522,14 @@ seeds = {seeds}
 """
 
 
-__all__ = ["simulate", "batch", "replay", "compare", "diagnose", "campaign", "play", "monitor", "info", "list_effects", "scenarios", "summarise_recording", "demo",
+def __getattr__(name: str):
+    """SimulationResult, imported with the simulator on first use."""
+    if name == "SimulationResult":
+        from .sim.simulator import SimulationResult
+
+        return SimulationResult
+    raise AttributeError(f"module 'streamest.api' has no attribute {name!r}")
+
+
+__all__ = ["simulate",  # noqa: F822 (SimulationResult comes from __getattr__) "batch", "replay", "compare", "diagnose", "campaign", "play", "monitor", "info", "list_effects", "scenarios", "summarise_recording", "demo",
            "open_recording", "Recording", "SimulationResult"]

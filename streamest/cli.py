@@ -98,8 +98,10 @@ def _print_json(data: object) -> None:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """streamest demo."""
+    quiet = args.json or args.quiet
     res = api.demo(args.output, hours=args.hours, seed=args.seed, force=args.force,
-                   progress=_progress(not args.json, "simulating"), echo=None if args.json else print)
+                   progress=_progress(not quiet, "simulating"), echo=None if args.json else print,
+                   stages=None if quiet else (lambda m: print(f"      ... {m}", file=sys.stderr)))
     if args.json:
         _print_json(res)
     else:
@@ -127,7 +129,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if not args.output:
         raise ValueError("simulate needs -o/--output FILE.mcap")
     res = api.simulate(args.scenario, args.output, hours=args.hours, seed=args.seed, effects=args.effect,
-                       body=args.body, world=args.world, progress=_progress(not args.json, "simulating"),
+                       body=args.body, world=args.world,
+                       progress=_progress(not (args.json or args.quiet), "simulating"),
                        force=args.force, allow_extreme=args.allow_extreme)
     s = res.summary()
     if args.json:
@@ -212,13 +215,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
-def _estimator_options(p: argparse.ArgumentParser, model_help: str) -> None:
-    """--model, --body, --json, --quiet: the options of the commands that run the estimators."""
-    p.add_argument("--model", help=model_help)
-    p.add_argument("--body", help="body TOML (default: the body each recording carries)")
-    p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.add_argument("--quiet", action="store_true", help="no progress messages")
-    p.add_argument("--force", action="store_true", help="replace the results of an earlier run in the folder")
+def _estimator_options(p: argparse.ArgumentParser, model_note: str = "") -> None:
+    """--model, --body, --force, --json, --quiet: the options of the report commands that run both estimators."""
+    p.add_argument("--model", metavar="MODEL.toml", help=MODEL.replace(" (default", model_note + " (default"))
+    p.add_argument("--body", help=BODY)
+    p.add_argument("--force", action="store_true", help=FORCE_DIR)
+    _common(p)
 
 
 def _say(args: argparse.Namespace):
@@ -249,6 +251,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_diagnose(args: argparse.Namespace) -> int:
     """streamest diagnose."""
     res = api.diagnose(args.files, args.output, body=args.body, model=args.model, ekf=not args.batch_only,
+                       workers=args.workers,
                        progress=_say(args), force=args.force)
     if args.json:
         _print_json(res)
@@ -323,8 +326,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
 def cmd_play(args: argparse.Namespace) -> int:
     """streamest play."""
+    start_s, end_s = _window(args.window, open_ends=True) if args.window else (args.start, args.end)
     res = api.play(args.file, args.link, speed=args.speed, impair=args.impair, signing_key=args.signing_key,
-                   seed=args.seed, start_s=args.start, end_s=args.end,
+                   seed=args.seed, start_s=start_s, end_s=end_s,
                    progress=_progress(not (args.json or args.quiet), f"playing at {args.speed:g}x"))
     if args.json:
         _print_json(res)
@@ -337,14 +341,15 @@ def cmd_play(args: argparse.Namespace) -> int:
     return 0
 
 
-def _window(text: str | None) -> tuple[float, float] | None:
+def _window(text: str | None, open_ends: bool = False) -> tuple[float | None, float | None] | None:
+    """--window START:END, seconds (with open_ends, either side may be empty: 600: or :1200)."""
     if text is None:
         return None
     try:
-        a, b = (float(v) for v in text.split(":"))
+        a, b = (float(v) if (v.strip() or not open_ends) else None for v in text.split(":"))
     except ValueError:
         raise ValueError(f"--window {text!r}: give START:END in seconds, e.g. 1.0:1.65") from None
-    if not (math.isfinite(a) and math.isfinite(b)) or b <= a:
+    if any(v is not None and not math.isfinite(v) for v in (a, b)) or (a is not None and b is not None and b <= a):
         raise ValueError(f"--window {text!r}: START and END must be finite, START before END")
     return a, b
 
@@ -370,7 +375,7 @@ def cmd_import_csv(args: argparse.Namespace) -> int:
 def cmd_tumbling_report(args: argparse.Namespace) -> int:
     """streamest tumbling-report."""
     res = api.tumbling_report(args.files, args.truth, args.output, model=args.model, force=args.force,
-                              progress=None if args.json else (lambda s: print(s, file=sys.stderr)))
+                              progress=None if args.json or args.quiet else (lambda s: print(s, file=sys.stderr)))
     if args.json:
         _print_json(res)
     else:
@@ -410,10 +415,10 @@ def cmd_regress(args: argparse.Namespace) -> int:
     """streamest regress."""
     from . import regression
 
-    cases = regression.find_cases(args.cases or None)
+    cases = regression.find_cases(args.cases or None, args.cases_dir)
     if not cases:
-        print(f"no replay cases in {regression.cases_dir()}")
-        return 0
+        raise ValueError(f"no replay cases in {regression.cases_dir(args.cases_dir)}: the cases are the source "
+                         "tree's replay/ folder; run from the checkout or give --cases-dir DIR")
     failed = 0
     for case in cases:
         if args.accept:
@@ -430,24 +435,58 @@ def cmd_regress(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+class _Help(argparse.HelpFormatter):
+    """Help with each option's default shown (where it has one and the text does not say it already)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        d = action.default
+        if "%(default)" not in text and not (d is None or d is False or d == argparse.SUPPRESS or d == []) \
+                and action.option_strings:
+            text += " (default: %(default)s)"
+        return text
+
+
+# One convention for every command (docs/cli.md): -o is FILE.mcap for a recording and DIR for a
+# report folder; --model is always the EKF/batch model file; --quiet always means no progress on
+# stderr (results still print); a time range is always --window START:END, in seconds.
+QUIET = "no progress on stderr (bars, stage messages, the live view); the results still print"
+JSON = "print the results as JSON on stdout"
+FORCE_FILE = "replace an existing output (the old one stays until the new one is complete)"
+FORCE_DIR = "replace the results of an earlier run in the folder"
+MODEL = "EKF/batch model file, config/filter.toml's format (default: the built-in config/filter.toml)"
+BODY = "body TOML (default: the body each recording carries)"
+
+
+def _common(p: argparse.ArgumentParser, *, quiet: bool = True, json_: bool = True) -> None:
+    if json_:
+        p.add_argument("--json", action="store_true", help=JSON)
+    if quiet:
+        p.add_argument("--quiet", action="store_true", help=QUIET)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the streamest command."""
-    p = argparse.ArgumentParser(prog="streamest", description="In-orbit calibration of a spacecraft's "
-                                "motion-sensing subsystem from streaming telemetry (Sloshsat FLEVO method).")
+    p = argparse.ArgumentParser(prog="streamest", formatter_class=_Help,
+                                description="In-orbit calibration of a spacecraft's motion-sensing subsystem from "
+                                            "streaming telemetry (Sloshsat FLEVO method). Conventions: docs/cli.md.")
     p.add_argument("--version", action="version", version=f"streamest {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
-    d = sub.add_parser("demo", help="the main job on the built-in default: simulate a pass and summarise it")
-    d.add_argument("-o", "--output", help="output folder (default: a new temporary folder)")
-    d.add_argument("--hours", type=_positive, default=api.DEMO_HOURS, help="hours of telemetry (default %(default)s)")
-    d.add_argument("--force", action="store_true", help="run into a folder that holds an earlier demo's outputs")
+    def command(name: str, help_text: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=help_text, description=help_text, formatter_class=_Help)
+
+    d = command("demo", "the main job on the built-in default: simulate a pass and run everything on it")
+    d.add_argument("-o", "--output", metavar="DIR", default=api.DEMO_DIR, help="output folder")
+    d.add_argument("--hours", type=_positive, default=api.DEMO_HOURS, help="hours of telemetry")
     d.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
-    d.add_argument("--json", action="store_true", help="print the results as JSON")
+    d.add_argument("--force", action="store_true", help="run into a folder that holds an earlier demo's outputs")
+    _common(d)
     d.set_defaults(func=cmd_demo)
 
-    s = sub.add_parser("simulate", help="simulate a scenario and record it as MCAP")
-    s.add_argument("--scenario", default="steady", help="built-in scenario name or TOML path (default %(default)s)")
-    s.add_argument("--hours", type=_positive, help="limit to this many hours of telemetry")
+    s = command("simulate", "simulate a scenario and record it as MCAP")
+    s.add_argument("--scenario", default="steady", help="built-in scenario name or TOML path")
+    s.add_argument("--hours", type=_positive, help="limit to this many hours of telemetry (default: the scenario's)")
     s.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
     s.add_argument("--effect", action="append", default=[], metavar="NAME[:SENSOR][=VALUE]",
                    help="switch on an extra effect (repeatable); see --list-effects")
@@ -455,116 +494,121 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--world", help="simulation truth TOML (default: the scenario's, else config/sloshsat_sim.toml)")
     s.add_argument("--list-effects", action="store_true", help="print the extra effects and exit")
     s.add_argument("--list-scenarios", action="store_true", help="print the built-in scenarios and exit")
-    s.add_argument("-o", "--output", help="output FILE.mcap")
-    s.add_argument("--force", action="store_true", help="replace an existing output (the old one stays until the new one is complete)")
+    s.add_argument("-o", "--output", metavar="FILE.mcap", help="the recording to write")
+    s.add_argument("--force", action="store_true", help=FORCE_FILE)
     s.add_argument("--allow-extreme", action="store_true",
                    help="accept effect values beyond their plausible magnitude (stress tests; see --list-effects)")
-    s.add_argument("--json", action="store_true", help="print the summary as JSON")
+    _common(s)
     s.set_defaults(func=cmd_simulate)
 
-    bt = sub.add_parser("batch", help="the paper's batch calibration: intervals, Eq. 18, Eq. 20, inertia, leak")
-    bt.add_argument("files", nargs="+", help="recordings, FILE.mcap (several passes are calibrated together)")
-    bt.add_argument("-o", "--output", help="folder for report.txt, the figures and batch.json")
-    bt.add_argument("--body", help="body TOML (default: the body each recording carries)")
-    bt.add_argument("--model", help="model file whose registry effects join the Eq. 20 fit (e.g. diagnose's model.toml)")
-    bt.add_argument("--json", action="store_true", help="print the results as JSON")
-    bt.add_argument("--quiet", action="store_true", help="no progress messages")
-    bt.add_argument("--force", action="store_true", help="replace the results of an earlier run in the folder")
+    bt = command("batch", "the paper's batch calibration: intervals, Eq. 18, Eq. 20, inertia, leak")
+    bt.add_argument("files", nargs="+", metavar="FILE.mcap", help="recordings (several passes are calibrated together)")
+    bt.add_argument("-o", "--output", metavar="DIR", help="report folder (report.txt, the figures and batch.json)")
+    bt.add_argument("--body", help=BODY)
+    bt.add_argument("--model", metavar="MODEL.toml", help=MODEL + "; its registry effects join the Eq. 20 fit "
+                                                                   "(e.g. diagnose's model.toml)")
+    bt.add_argument("--force", action="store_true", help=FORCE_DIR)
+    _common(bt)
     bt.set_defaults(func=cmd_batch)
 
-    rp = sub.add_parser("replay", help="run the streaming EKF over a recording (and the RTS smoother with --smooth)")
-    rp.add_argument("file", help="a recording, FILE.mcap")
-    rp.add_argument("-o", "--output", help="write the estimates as MCAP (topics /estimate/...)")
-    rp.add_argument("--model", help="EKF model file (default: the built-in config/filter.toml)")
-    rp.add_argument("--body", help="body TOML (default: the body the recording carries)")
-    rp.add_argument("--json", action="store_true", help="print the summary as JSON")
+    rp = command("replay", "run the streaming EKF over a recording (and the RTS smoother with --smooth)")
+    rp.add_argument("file", metavar="FILE.mcap", help="a recording")
+    rp.add_argument("-o", "--output", metavar="FILE.mcap", help="write the estimates as MCAP (topics /estimate/...)")
+    rp.add_argument("--model", metavar="MODEL.toml", help=MODEL)
+    rp.add_argument("--body", help=BODY)
     rp.add_argument("--smooth", action="store_true", help="add the RTS smoother (topics /smoothed/...; about 2x the time)")
-    rp.add_argument("--quiet", action="store_true", help="no progress bar")
-    rp.add_argument("--force", action="store_true", help="replace an existing output (the old one stays until the new one is complete)")
+    rp.add_argument("--force", action="store_true", help=FORCE_FILE)
+    _common(rp)
     rp.set_defaults(func=cmd_replay)
 
-    cp = sub.add_parser("compare", help="EKF, smoother and batch on the same recordings: one comparison report")
-    cp.add_argument("files", nargs="+", help="recordings, FILE.mcap")
-    cp.add_argument("-o", "--output", required=True, help="report folder (report.md, compare.json, figures)")
-    _estimator_options(cp, "EKF model file (default: the built-in config/filter.toml)")
+    cp = command("compare", "EKF, smoother and batch on the same recordings: one comparison report")
+    cp.add_argument("files", nargs="+", metavar="FILE.mcap", help="recordings")
+    cp.add_argument("-o", "--output", metavar="DIR", required=True, help="report folder (report.md, compare.json, "
+                                                                          "figures)")
+    _estimator_options(cp)
     cp.set_defaults(func=cmd_compare)
 
-    dg = sub.add_parser("diagnose", help="trace residuals to effects the model lacks, add them, before and after "
-                                         "(batch intervals and the EKF)")
-    dg.add_argument("files", nargs="+", help="recordings, FILE.mcap")
+    dg = command("diagnose", "trace residuals to effects the model lacks, add them, before and after (batch "
+                             "intervals and the EKF)")
+    dg.add_argument("files", nargs="+", metavar="FILE.mcap", help="recordings")
     dg.add_argument("--batch-only", action="store_true", help="only the batch path (no EKF runs; quicker)")
-    dg.add_argument("-o", "--output", help="report folder (report.md, diagnose.json, model.toml, figures)")
-    _estimator_options(dg, "EKF model file to start from (default: the built-in config/filter.toml)")
+    dg.add_argument("--workers", type=_workers, help="processes for the EKF path's candidate replays (default: all cores)")
+    dg.add_argument("-o", "--output", metavar="DIR", help="report folder (report.md, diagnose.json, model.toml, figures)")
+    _estimator_options(dg, " to start from")
     dg.set_defaults(func=cmd_diagnose)
 
-    ca = sub.add_parser("campaign", help="Monte Carlo over seeds, effects and settings (or recordings), local or on Dask")
-    ca.add_argument("spec", help="campaign spec, SPEC.toml (see docs/campaigns.md)")
-    ca.add_argument("-o", "--output", required=True, help="campaign folder (results/, summary.json, report.md); "
-                                                          "rerun into the same folder to resume")
-    ca.add_argument("--engine", default="local", help="local (process pool, default) or dask")
+    ca = command("campaign", "Monte Carlo over seeds, effects and settings (or recordings), local or on Dask")
+    ca.add_argument("spec", metavar="SPEC.toml", help="campaign spec (see docs/campaigns.md)")
+    ca.add_argument("-o", "--output", metavar="DIR", required=True, help="campaign folder (results/, summary.json, "
+                                                                          "report.md); rerun into it to resume")
+    ca.add_argument("--engine", default="local", choices=("local", "dask"),
+                    help="local (a process pool) or dask (a local cluster, or --address)")
     ca.add_argument("--workers", type=_workers, help="worker processes (default: all cores)")
     ca.add_argument("--address", help="join the running Dask scheduler at this address (tcp://host:8786)")
-    ca.add_argument("--json", action="store_true", help="print the summary as JSON")
-    ca.add_argument("--quiet", action="store_true", help="no progress bar")
+    _common(ca)
     ca.set_defaults(func=cmd_campaign)
 
-    pl = sub.add_parser("play", help="play a recording over a MAVLink link like a downlink (optionally impaired)")
-    pl.add_argument("file", help="a recording, PASS.mcap (its truth is never sent)")
-    pl.add_argument("--link", default="udpout:127.0.0.1:14550", help="where to send (default %(default)s)")
-    pl.add_argument("--speed", type=_positive, default=1.0, help="x real time (default %(default)s)")
+    pl = command("play", "play a recording over a MAVLink link like a downlink (optionally impaired)")
+    pl.add_argument("file", metavar="FILE.mcap", help="a recording (its truth is never sent)")
+    pl.add_argument("--link", default="udpout:127.0.0.1:14550", help="where to send")
+    pl.add_argument("--speed", type=_positive, default=1.0, help="x real time")
     pl.add_argument("--impair", help="loss=0.05,dup=0.01,reorder=0.02,delay=0.1,corrupt=0.01,truncate=0.01"
                                      "[,unsigned=..,forged=..] (fractions of packets; delay in s)")
     pl.add_argument("--signing-key", help="sign with this MAVLink 2 key (32 bytes, 64 hex digits or a passphrase)")
-    pl.add_argument("--seed", type=int, default=0, help="seed of the impairments (default %(default)s)")
-    pl.add_argument("--start", type=_finite, help="start at this recording time, s")
-    pl.add_argument("--end", type=_finite, help="stop at this recording time, s")
-    pl.add_argument("--json", action="store_true", help="print what was sent as JSON")
-    pl.add_argument("--quiet", action="store_true", help="no progress bar")
+    pl.add_argument("--seed", type=int, default=0, help="seed of the impairments")
+    pl.add_argument("--window", metavar="START:END", help="send only this range of recording time, s (either side "
+                                                          "may be empty: 600: or :1200)")
+    pl.add_argument("--start", type=_finite, help=argparse.SUPPRESS)  # before --window; kept for scripts
+    pl.add_argument("--end", type=_finite, help=argparse.SUPPRESS)
+    _common(pl)
     pl.set_defaults(func=cmd_play)
 
-    mo = sub.add_parser("monitor", help="run the EKF on a live MAVLink link: terminal view, web page, Foxglove, MCAP")
-    mo.add_argument("--link", default="udpin:127.0.0.1:14550", help="where to listen (default %(default)s)")
-    mo.add_argument("-o", "--output", help="record telemetry and estimates to LIVE.mcap as they arrive")
-    mo.add_argument("--force", action="store_true", help="replace an existing LIVE.mcap (only once telemetry "
-                                                         "has arrived; until then it is written beside it)")
+    mo = command("monitor", "run the EKF on a live MAVLink link: terminal view, web page, Foxglove, MCAP")
+    mo.add_argument("--link", default="udpin:127.0.0.1:14550", help="where to listen")
+    mo.add_argument("-o", "--output", metavar="FILE.mcap", help="record telemetry and estimates as they arrive")
+    mo.add_argument("--force", action="store_true", help="replace an existing recording (only once telemetry has "
+                                                         "arrived; until then it is written beside it)")
     mo.add_argument("--body", help="body TOML (default: the built-in config/sloshsat.toml)")
-    mo.add_argument("--model", help="EKF model file (default: the built-in config/filter.toml)")
+    mo.add_argument("--model", metavar="MODEL.toml", help=MODEL)
     mo.add_argument("--config", help="monitor settings TOML (default: the built-in config/monitor.toml)")
     mo.add_argument("--signing-key", help="accept only packets signed with this MAVLink 2 key")
     mo.add_argument("--web", type=_port, metavar="PORT", help="serve the live page on http://127.0.0.1:PORT (0: any free port)")
     mo.add_argument("--foxglove", type=_port, metavar="PORT", help="serve Foxglove's WebSocket protocol on 127.0.0.1:PORT")
     mo.add_argument("--exit-after-idle", type=_positive, metavar="S", help="end after S seconds without packets")
-    mo.add_argument("--json", action="store_true", help="print the final summary (replay's, plus link.*) as JSON")
-    mo.add_argument("--quiet", action="store_true", help="no terminal view")
+    _common(mo)
     mo.set_defaults(func=cmd_monitor)
 
-    ic = sub.add_parser("import-csv", help="import a CSV IMU log (plain or .gz) as a recording, by a column map")
-    ic.add_argument("file", help="the log, LOG.csv or LOG.csv.gz")
+    ic = command("import-csv", "import a CSV IMU log (plain or .gz) as a recording, by a column map")
+    ic.add_argument("file", metavar="LOG.csv[.gz]", help="the log")
     ic.add_argument("--body", required=True, help="body TOML with an [import.csv] column map (e.g. config/tumbling_body.toml)")
-    ic.add_argument("-o", "--output", help="the recording to write (default: LOG.mcap here)")
+    ic.add_argument("-o", "--output", metavar="FILE.mcap", help="the recording to write (default: LOG.mcap here)")
     ic.add_argument("--map", help="a TOML with the [import.csv] table, instead of the body's")
     ic.add_argument("--window", metavar="START:END", help="the free-flight window, s from the first row (default: detected)")
-    ic.add_argument("--json", action="store_true", help="print the import metadata as JSON")
-    ic.add_argument("--force", action="store_true", help="replace an existing output (the old one stays until the new one is complete)")
+    ic.add_argument("--force", action="store_true", help=FORCE_FILE)
+    _common(ic)
     ic.set_defaults(func=cmd_import_csv)
 
-    tr = sub.add_parser("tumbling-report", help="IMU offsets, body and object inertia over imported tumbling-body logs")
-    tr.add_argument("files", nargs="+", help="imported logs, <set>__<config>__<LOG>.mcap (streamest import-csv)")
+    tr = command("tumbling-report", "IMU offsets, body and object inertia over imported tumbling-body logs")
+    tr.add_argument("files", nargs="+", metavar="FILE.mcap", help="imported logs, <set>__<config>__<LOG>.mcap "
+                                                                  "(streamest import-csv)")
     tr.add_argument("--truth", required=True, help="the dataset's truth.toml (masses, the proof body; scoring)")
-    tr.add_argument("-o", "--output", help="write tumbling_report.md and .json here")
-    tr.add_argument("--model", help="the rigid model file (default: the built-in config/filter_tumbling.toml)")
-    tr.add_argument("--json", action="store_true", help="print the result as JSON")
-    tr.add_argument("--force", action="store_true", help="replace the report of an earlier run in the folder")
+    tr.add_argument("-o", "--output", metavar="DIR", help="report folder (tumbling_report.md and .json)")
+    tr.add_argument("--model", metavar="MODEL.toml", help="EKF/batch model file, the rigid model (default: the built-in "
+                                                          "config/filter_tumbling.toml)")
+    tr.add_argument("--force", action="store_true", help=FORCE_DIR)
+    _common(tr)
     tr.set_defaults(func=cmd_tumbling_report)
 
-    rg = sub.add_parser("regress", help="replay the recorded passes in replay/ and compare with their expected results")
+    rg = command("regress", "replay the recorded passes in replay/ and compare with their expected results")
     rg.add_argument("cases", nargs="*", help="case names (default: all)")
     rg.add_argument("--accept", action="store_true", help="record the current results as expected (intended change)")
+    rg.add_argument("--cases-dir", metavar="DIR", help="the folder of cases (default: the source tree's replay/, "
+                                                       "else ./replay)")
     rg.set_defaults(func=cmd_regress)
 
-    i = sub.add_parser("info", help="what a recording holds: duration, topics, rates, gaps, truth")
-    i.add_argument("file", help="a recording, FILE.mcap")
-    i.add_argument("--json", action="store_true", help="print as JSON")
+    i = command("info", "what a recording holds: duration, topics, rates, gaps, truth")
+    i.add_argument("file", metavar="FILE.mcap", help="a recording")
+    _common(i, quiet=False)
     i.set_defaults(func=cmd_info)
     return p
 

@@ -17,14 +17,20 @@ from .config.tables import ConfigError
 EXPECTED = "expected.json"
 
 
-def cases_dir() -> Path:
-    """The repository's replay/ folder."""
-    return Path(__file__).resolve().parents[1] / "replay"
+def cases_dir(root: str | Path | None = None) -> Path:
+    """The folder of replay cases: `root`, else the source tree's replay/ (beside the package), else ./replay.
+
+    The cases are recordings of the repository, not of the installed package: after `pip install .`
+    run `streamest regress` from the checkout, or point it at the folder."""
+    if root is not None:
+        return Path(root)
+    beside = Path(__file__).resolve().parents[1] / "replay"
+    return beside if beside.is_dir() else Path.cwd() / "replay"
 
 
-def find_cases(names: list[str] | None = None) -> list[Path]:
+def find_cases(names: list[str] | None = None, root: str | Path | None = None) -> list[Path]:
     """Case folders (those with a case.toml), all or the named ones."""
-    root = cases_dir()
+    root = cases_dir(root)
     found = sorted(p.parent for p in root.glob("*/case.toml"))
     if names:
         by_name = {p.name: p for p in found}

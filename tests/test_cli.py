@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from streamest.cli import main
 
 
@@ -72,3 +74,32 @@ def test_demo_chain(tmp_path, capsys):
     assert (tmp_path / "campaign" / "report.md").is_file() and (tmp_path / "campaign" / "spec.toml").is_file()
     assert "[8/8] live" in text and "estimates equal replay's within 0.0e+00" in text and "bad CRC" in text
     assert (tmp_path / "live.mcap").is_file()
+    # the front page: every step with its numbers, what they mean, and the figures
+    page = (tmp_path / "index.html").read_text()
+    summary = (tmp_path / "summary.txt").read_text()
+    for title in ("Simulate a pass", "Batch calibration", "Streaming EKF and smoother", "Recursive against batch",
+                  "Diagnose", "Campaign", "Live monitor"):
+        assert f"<h2>{title}</h2>" in page and f"== {title}" in summary
+    assert "mean NIS" in summary and "NEES inside its 95 % bounds" in summary and "<img src=" in page
+    assert f"open {tmp_path / 'index.html'} first" in text
+    _check_page_in_browser(tmp_path / "index.html")
+
+
+def _check_page_in_browser(path):
+    """The demo page loads in headless Chromium with every figure decoded (where .ci/run installed it)."""
+    import shutil
+
+    chromium = shutil.which("chromium")
+    pw = pytest.importorskip("playwright.sync_api", reason="playwright is not installed") if chromium else None
+    if pw is None:
+        return
+    with pw.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=chromium, args=["--no-sandbox", "--disable-gpu",
+                                                              "--disable-background-networking"])
+        page = b.new_page()
+        page.goto(path.resolve().as_uri())
+        images = page.eval_on_selector_all("img", "imgs => imgs.map(i => i.complete && i.naturalWidth > 0)")
+        sections = page.eval_on_selector_all("section h2", "hs => hs.map(h => h.textContent)")
+        b.close()
+    assert images and all(images), "a figure did not load"
+    assert "Diagnose" in sections and len(sections) == 9  # the eight steps and the total

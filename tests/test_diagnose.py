@@ -73,7 +73,7 @@ def test_clean_pass_adds_nothing(clean_result):
     assert clean_result["found"] == [], clean_result["found"]
 
 
-@pytest.mark.slow
+@pytest.mark.grid
 def test_two_undeclared_effects_are_both_found(tmp_path, clean_result):
     # accel_thermal_lag at the registry's 2e-2 m/s^2 per degC/s on every accelerometer, and the
     # bus-voltage bias on Z2: both found, every named sensor's coefficient within 3 sigma of the

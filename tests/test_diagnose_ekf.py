@@ -63,7 +63,7 @@ def test_tilted_axis_found_on_the_ekf_path(tmp_path):
     assert "What this pass can reveal" in md and f"{c['value']:.4e}" in md
 
 
-@pytest.mark.slow
+@pytest.mark.grid
 def test_ci_grid_detects_and_keeps_false_alarms_low(tmp_path):
     # The CI-sized grid, as a campaign: two seeds of the clean pass and of a realistic 2 mrad tilt
     # of Y1 (above this pass's detection limit of ~1.3 mrad). benchmarks/campaign_diagnose.toml

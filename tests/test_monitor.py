@@ -323,3 +323,56 @@ def test_foxglove_websocket_client_receives_estimates(steady_long):
     assert "error" not in got, got.get("error")
     assert got["schema"] == "streamest.v1.Estimate"
     assert got["names"] == ["rate_rad_s[x]", "rate_rad_s[y]", "rate_rad_s[z]"] and abs(got["value"][1]) > 0.1
+
+
+
+class _SlowEstimator:
+    """A sink that keeps the monitor's thread busy (Python work, so the GIL still switches) 2 ms per frame:
+    six times slower than frames arrive at 100x real time."""
+
+    def started(self, mon): pass
+
+    def telemetry(self, mon, tel):
+        import time
+
+        end = time.perf_counter() + 2e-3 * len(tel.frames)
+        while time.perf_counter() < end:
+            pass
+
+    def estimates(self, mon, series): pass
+
+    def tick(self, mon): pass
+
+    def close(self, mon): pass
+
+
+def _busy(n: int) -> list:
+    """n processes that keep a core busy each (the machine under load)."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+
+
+def test_a_busy_estimator_falls_behind_and_catches_up_without_loss(steady_long):
+    """The monitor's thread is six times too slow for 100x real time: the receive thread queues the
+    datagrams instead of the socket buffer overflowing, the monitor shows how far behind it is, and
+    every frame sent is passed on."""
+    snaps: list = []
+    res, (sent,) = run_live(steady_long, {"end_s": 300.0}, {"exit_after_idle_s": 3.0, "view": snaps.append,
+                                              "sinks": [_SlowEstimator()]})
+    lk = res["link"]
+    assert lk["lost"] == 0 and lk["overflow"] == 0 and lk["frames"] == sent["frames"], (lk, sent["frames"])
+    queued = max(s["behind"]["datagrams"] for s in snaps)
+    assert queued > 0, "the view never showed a backlog: the test does not load the estimator"
+
+
+def test_loss_free_link_loses_nothing_with_the_cpu_busy(steady_long):
+    """Three busy loops beside the player and the monitor on 2 cores: every frame sent is passed on."""
+    busy = _busy(3)
+    try:
+        res, (sent,) = run_live(steady_long, {}, {"exit_after_idle_s": 3.0})
+    finally:
+        for p in busy:
+            p.kill()
+            p.wait()
+    lk = res["link"]
+    assert sent["lost"] == 0 and lk["overflow"] == 0
+    assert lk["lost"] == 0 and lk["frames"] == sent["frames"], (lk["frames"], sent["frames"])

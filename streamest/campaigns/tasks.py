@@ -76,7 +76,7 @@ def _diagnose(task: Task, path: Path, tmp: Path) -> dict:
     from .. import api
     from ..diagnosis.scoring import score
 
-    r = api.diagnose(path, tmp / "diagnose", model=task.model)
+    r = api.diagnose(path, tmp / "diagnose", model=task.model, workers=1)  # the campaign's pool has the cores
     out = {"found": [{"path": f["path"], "effect": f["effect"], "sensors": f["sensors"]} for f in r["found"]],
            "before": r["before"], "after": r["after"],
            "detection_limit": {**r.get("ekf_path", {}).get("detection_limit", {}),

@@ -37,7 +37,7 @@ NO_HOUSEKEEPING = "no housekeeping in this recording: no batch intervals; the EK
 
 
 def diagnose_ekf_only(path: str, output_dir: str | Path | None, body: Body | None, model, say,
-                      alpha: float = loop.ALPHA, note: str = NO_HOUSEKEEPING) -> dict:
+                      alpha: float = loop.ALPHA, note: str = NO_HOUSEKEEPING, workers: int = 1) -> dict:
     """The loop on the EKF alone (a log without housekeeping): candidates, the model file, before/after."""
     rec = Recording(path)
     body = body or rec.body()
@@ -46,7 +46,7 @@ def diagnose_ekf_only(path: str, output_dir: str | Path | None, body: Body | Non
         od.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         say("the loop on the EKF: each candidate effect in its state")
-        er = ekf_path.run(path, body, model, alpha, say, Path(tmp) / "ekf")
+        er = ekf_path.run(path, body, model, alpha, say, Path(tmp) / "ekf", workers)
     out: dict = {"sources": [path], "intervals": 0, "paths": ["ekf"],
                  "note": note,
                  "found": [], "ekf_path": {"tried": er.tried, "detection_limit": er.detection_limit,

@@ -258,9 +258,23 @@ def _time_span_s(path) -> tuple[float, float]:
     return min(c.start_ns for c in rec.chunks) / 1e9, max(c.end_ns for c in rec.chunks) / 1e9 + 1e-3
 
 
+def _test_all(path, model, pool: list[str], body: Body, wd: Path, workers: int) -> list:
+    """test_effect for each candidate of a round: independent replays, on `workers` processes."""
+    if workers <= 1 or len(pool) <= 1:
+        return [test_effect(path, model, n, body, wd) for n in pool]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    # fork: the workers inherit the loaded modules and the compiled kernels (no second start-up)
+    with ProcessPoolExecutor(max_workers=min(workers, len(pool)), mp_context=multiprocessing.get_context("fork")) as ex:
+        return list(ex.map(test_effect, *zip(*[(path, model, n, body, wd) for n in pool])))
+
+
 def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: float = ALPHA,
-        say: Callable[[str], None] = lambda _s: None, workdir: str | Path | None = None) -> EkfLoopResult:
-    """Rounds of candidate tests on the EKF until nothing significant remains (the model files in workdir)."""
+        say: Callable[[str], None] = lambda _s: None, workdir: str | Path | None = None,
+        workers: int = 1) -> EkfLoopResult:
+    """Rounds of candidate tests on the EKF until nothing significant remains (the model files in workdir);
+    a round's candidates are replayed on `workers` processes."""
     rec = Recording(path)
     aux = tuple(rec.read_series([AUX_TOPIC])[0][AUX_TOPIC].accel_names) if AUX_TOPIC in rec.topics else ()
     housekeeping = "/mss/housekeeping" in rec.topics
@@ -280,9 +294,9 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
             # the filter fit better (a lower mean NIS, gated updates counted, and lower innovations).
             base_fit = None if housekeeping else _fit_quality(path, current, body)
             tests, diverged = {}, []
-            for name in pool:
-                say(f"EKF path, round {rnd + 1}: {name} in the state")
-                t = test_effect(path, current, name, body, wd)
+            say(f"EKF path, round {rnd + 1}: {', '.join(pool)}, each in the state"
+                + (f" ({min(workers, len(pool))} at a time)" if workers > 1 else ""))
+            for name, t in zip(pool, _test_all(path, current, pool, body, wd, workers)):
                 if t is None:
                     diverged.append(name)
                 else:

@@ -46,7 +46,7 @@ def _finding(f, path: str) -> dict:
 
 def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body: Body | None = None,
              model: str | Path | None = None, progress: Callable[[str], None] | None = None,
-             alpha: float = loop.ALPHA, ekf: bool = True) -> dict:
+             alpha: float = loop.ALPHA, ekf: bool = True, workers: int = 1) -> dict:
     """Find, name and add the effects the model lacks (batch path, then the EKF path); before/after;
     truth scoring; report when output_dir. ekf=False: the batch path only."""
     say = progress or (lambda _s: None)
@@ -58,7 +58,7 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
             raise ValueError("diagnose: a log without housekeeping is diagnosed alone; give one recording")
         from .ekf_only import diagnose_ekf_only
 
-        return diagnose_ekf_only(paths[0], output_dir, body, model, say, alpha)
+        return diagnose_ekf_only(paths[0], output_dir, body, model, say, alpha, workers=workers)
     try:
         _passes, db, body = database(paths, body, say)
     except NoIntervalsError as exc:
@@ -69,7 +69,7 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
 
         say(f"{exc}; the EKF path alone")
         return diagnose_ekf_only(paths[0], output_dir, body, model, say, alpha,
-                                 note=f"{exc}: no batch intervals; the EKF path alone")
+                                 note=f"{exc}: no batch intervals; the EKF path alone", workers=workers)
     say(f"{len(db)} intervals; the loop on the batch residuals")
     r = loop.run(db, body, alpha)
     names = body.accel_names
@@ -115,7 +115,7 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
         # data, confirms it (the batch model's own misfit replicates on even and odd intervals).
         with tempfile.TemporaryDirectory() as tmp:
             say("the loop on the EKF: each candidate effect in its state")
-            er = ekf_path.run(paths[0], body, model, alpha, say, Path(tmp) / "ekf")
+            er = ekf_path.run(paths[0], body, model, alpha, say, Path(tmp) / "ekf", workers)
         priors = er.priors
         out["ekf_path"] = {"tried": er.tried, "detection_limit": er.detection_limit,
                            "realistic_magnitude": {e: abs(fx.get(e).default) for e in er.detection_limit}}

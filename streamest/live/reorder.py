@@ -30,6 +30,7 @@ class LinkCounts:
     gap_frames: int = 0     # frames inside those gaps
     link_losses: int = 0    # times the link fell silent for longer than the link-loss time
     reconnects: int = 0     # TCP peers that closed (the next connection is accepted)
+    overflow: int = 0       # datagrams dropped because the receive queue was full (the estimator far behind)
     bytes: int = 0
 
     def to_dict(self) -> dict:

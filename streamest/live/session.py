@@ -8,6 +8,8 @@ recording, the terminal view, the web page and the Foxglove server.
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -24,6 +26,7 @@ from ..telemetry.frames import Telemetry
 from ..telemetry.mavlink import codec
 from ..telemetry.mavlink.link import Link, parse, parser, reset
 from .alarms import Alarms
+from .receiver import Receiver
 from .reorder import ReorderBuffer
 from .settings import MonitorSettings
 
@@ -52,6 +55,8 @@ class Monitor:
                  signing_key: bytes | None = None, sinks: list | None = None) -> None:
         self.address = link
         self.link = Link(link)
+        self.receiver = Receiver(self.link)
+        self.behind_s = 0.0
         self.body, self.model, self.settings = body, model, settings
         self.mav = parser(src_system=255, src_component=190, key=signing_key)
         self.reorder = ReorderBuffer(tuple(body.accel_names), settings.reorder_window_s, settings.gap_s,
@@ -76,13 +81,17 @@ class Monitor:
     # -- the loop ------------------------------------------------------------------------------
     def step(self, timeout_s: float = 0.05) -> int:
         """Wait up to timeout_s for packets and process them; returns the number of datagrams read."""
-        ready = self.link.wait(timeout_s)
-        t_rx = time.perf_counter()
-        drops = self.link.disconnects
-        datas = self.link.read() if ready else []
-        if self.link.disconnects != drops:  # a TCP peer went away mid-packet, perhaps
-            self.counts.truncated += reset(self.mav)
-            self.counts.reconnects += self.link.disconnects - drops
+        batches = self.receiver.get(timeout_s)
+        t_rx = batches[0].t_rx if batches else time.perf_counter()
+        # how far behind the estimator runs: the age of the oldest datagram it takes now
+        self.behind_s = time.perf_counter() - t_rx if batches else 0.0
+        datas = []
+        for b in batches:
+            if b.disconnects:  # a TCP peer went away mid-packet, perhaps
+                self.counts.truncated += reset(self.mav)
+                self.counts.reconnects += b.disconnects
+            datas += b.datas
+        self.counts.overflow = self.receiver.overflow
         now = time.monotonic()
         if datas:
             dec = codec.Decoded()
@@ -102,9 +111,10 @@ class Monitor:
                 self._check_source(dec.sources[-1])
             self.reorder.push(dec.frames, dec.housekeeping, dec.events)
             if dec.frames or dec.housekeeping or dec.events or dec.sources:
-                self.last_packet = now
+                self.last_packet = batches[-1].t_mono  # when it arrived, not when the estimator got to it
                 self.link_down = False
-        silent = now - (self.last_packet if self.last_packet is not None else self.started)
+        # datagrams still queued mean the link was alive after the last one the estimator took
+        silent = 0.0 if self.receiver.backlog else now - (self.last_packet if self.last_packet is not None else self.started)
         if silent > self.settings.link_loss_s and not self.link_down and self.last_packet is not None:
             self.link_down = True
             self.counts.link_losses += 1
@@ -198,6 +208,7 @@ class Monitor:
                 s.close(self)
             except Exception:  # noqa: BLE001 - one failing sink must not keep the others open
                 pass
+        self.receiver.close()
         self.link.close()
 
     # -- what the views show -------------------------------------------------------------------
@@ -214,7 +225,8 @@ class Monitor:
         return {"t_s": self.t_sample_s, "frames": self.run.frames if self.run else 0, "estimates": est,
                 "innovations": self.window, "link": self.counts.to_dict(), "link_down": self.link_down,
                 "alarms": dict(self.alarms.active), "alarm_log": self.alarms.log[-20:],
-                "latency": self.latency.percentiles(), "notes": list(self.notes)[-5:]}
+                "latency": self.latency.percentiles(), "notes": list(self.notes)[-5:],
+                "behind": {"seconds": self.behind_s, "datagrams": self.receiver.backlog}}
 
 
 class Sink:
@@ -268,29 +280,62 @@ DRAIN_S = 1.0  # at Ctrl-C, datagrams already in the socket's buffer are read fo
 
 def _drain(mon: Monitor) -> None:
     """Read what has already arrived before finishing: after Ctrl-C just after a burst (a fast
-    replay), the datagrams still in the socket's buffer are data the host has, and are filtered."""
+    replay), the datagrams still in the socket's buffer and the receive queue are data the host
+    has, and are filtered (until 0.1 s passes without any, DRAIN_S at most)."""
     end = time.monotonic() + DRAIN_S
+    quiet_since = time.monotonic()
     try:
-        while time.monotonic() < end and mon.step(0.0) > 0:
-            pass
+        while time.monotonic() < end:
+            if mon.step(0.02) > 0 or mon.receiver.backlog:
+                quiet_since = time.monotonic()
+            elif time.monotonic() - quiet_since > 0.1:
+                break
     except KeyboardInterrupt:  # a second Ctrl-C: finish with what was read
         pass
 
 
+class _CtrlC:
+    """Ctrl-C as a request to end the pass, taken between steps (never inside the estimator's update,
+    where it would leave telemetry recorded but not filtered); a second Ctrl-C interrupts."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._old = None
+
+    def __enter__(self) -> "_CtrlC":
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, _sig, _frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __exit__(self, *_exc) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+
+
 def run_loop(mon: Monitor, *, exit_after_idle_s: float | None = None, stop: Callable[[], bool] | None = None) -> dict:
-    """Run until idle for exit_after_idle_s after the first packet, stop() says so, or Ctrl-C; the final summary."""
+    """Run until exit_after_idle_s pass without packets (counted from the start until the first one), stop() says so,
+    or Ctrl-C; the final summary."""
     try:
-        try:
-            while True:
-                mon.step(0.05)
-                if stop is not None and stop():
-                    break
-                if exit_after_idle_s is not None:
-                    ref = mon.last_packet if mon.last_packet is not None else mon.started
-                    if time.monotonic() - ref > exit_after_idle_s:
+        with _CtrlC() as ctrl_c:
+            try:
+                while True:
+                    mon.step(0.05)
+                    if ctrl_c.requested:  # the operator ends the pass: filter what has arrived, summarise, close
+                        _drain(mon)
                         break
-        except KeyboardInterrupt:  # the operator ends the pass: filter what has arrived, summarise, close
-            _drain(mon)
-        return mon.finish()
+                    if stop is not None and stop():
+                        break
+                    if exit_after_idle_s is not None and not mon.receiver.backlog:
+                        ref = mon.last_packet if mon.last_packet is not None else mon.started
+                        if time.monotonic() - ref > exit_after_idle_s:
+                            break
+            except KeyboardInterrupt:  # a second Ctrl-C, or one outside the main thread's handler
+                _drain(mon)
+            return mon.finish()
     finally:
         mon.close()

@@ -27,6 +27,13 @@ class SnapshotSink(Sink):
         self.view(mon.snapshot())
 
 
+def _behind(snap: dict, lk: dict) -> str:
+    """How far the estimator runs behind the link: the receive queue's backlog (and what a full queue lost)."""
+    b = snap.get("behind") or {}
+    return (f"behind {b.get('seconds', 0.0):.1f} s ({b.get('datagrams', 0)} datagrams queued)"
+            + (f", {lk['overflow']} dropped by a full queue" if lk.get("overflow") else ""))
+
+
 def _fmt(v: float, s: float) -> str:
     return f"{v:+.4e} +- {s:.1e}"
 
@@ -42,6 +49,7 @@ def render(snap: dict) -> str:
     lat = snap.get("latency", {})
     if lat.get("count"):
         lines.append(f"latency (packet -> estimate): p50 {lat['p50_ms']:.1f} ms  p99 {lat['p99_ms']:.1f} ms")
+    lines.append(_behind(snap, lk))
     lines.append("")
     est = snap["estimates"]
     if not est:
@@ -82,7 +90,7 @@ def terminal_view(stream, tty: bool) -> Callable[[dict], None]:
         else:
             lk = snap["link"]
             stream.write(f"t {snap['t_s']:.1f} s frames {snap['frames']} received {lk['received']} passed {lk['frames']} "
-                         f"lost {lk['lost']} "
+                         f"lost {lk['lost']} {_behind(snap, lk)} "
                          f"alarms {','.join(snap['alarms']) or '-'}\n")
         stream.flush()
     return show
