@@ -327,17 +327,14 @@ def test_foxglove_websocket_client_receives_estimates(steady_long):
 
 
 class _SlowEstimator:
-    """A sink that keeps the monitor's thread busy (Python work, so the GIL still switches) 2 ms per frame:
-    six times slower than frames arrive at 100x real time."""
+    """A sink that keeps the monitor's thread busy with Python work (so the GIL still switches), a fixed
+    amount per frame: about 1-2 ms on this machine, several times slower than 100x real time delivers them."""
 
     def started(self, mon): pass
 
     def telemetry(self, mon, tel):
-        import time
-
-        end = time.perf_counter() + 2e-3 * len(tel.frames)
-        while time.perf_counter() < end:
-            pass
+        for _ in range(len(tel.frames)):
+            sum(range(40_000))
 
     def estimates(self, mon, series): pass
 
@@ -352,7 +349,7 @@ def _busy(n: int) -> list:
 
 
 def test_a_busy_estimator_falls_behind_and_catches_up_without_loss(steady_long):
-    """The monitor's thread is six times too slow for 100x real time: the receive thread queues the
+    """The monitor's thread is several times too slow for 100x real time: the receive thread queues the
     datagrams instead of the socket buffer overflowing, the monitor shows how far behind it is, and
     every frame sent is passed on."""
     snaps: list = []
