@@ -165,10 +165,15 @@ def replay(recording: str | Path, output: str | Path | None = None, *, model: st
 
     if output is not None:
         check_file(output, inputs=_inputs([recording], body, model), force=force)
-    run = _replay(recording, model, load_body(body) if body is not None else None, progress=progress, smooth=smooth)
+    # The bar covers the summary (truth check) and the estimate recording too: a third of a 6 h replay's time.
+    share = 0.65 if output is not None else 0.95
+    run = _replay(recording, model, load_body(body) if body is not None else None,
+                  progress=(lambda f: progress(share * f)) if progress else None, smooth=smooth)
     result = summary(run, Recording(recording))
+    if progress:
+        progress(0.7 if output is not None else 1.0)
     if output is not None:
-        result["output"] = str(write_estimates(run, output))
+        result["output"] = str(write_estimates(run, output, (lambda f: progress(0.7 + 0.3 * f)) if progress else None))
     return json_safe(result)
 
 
@@ -368,8 +373,18 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
         say(headline(bres))
         return bres
 
+    kept: dict = {}  # the EKF run with its smoother, for compare (the same recording and model)
+
     def replay_step() -> dict:
-        eres = replay(path, out / "estimates.mcap", smooth=True, force=True)
+        from .ekf.output import summary, write_estimates
+        from .ekf.replay import replay as ekf_replay
+        from .report.batch_report import json_safe
+
+        run = ekf_replay(path, smooth=True)
+        eres = summary(run, Recording(path))
+        eres["output"] = str(write_estimates(run, out / "estimates.mcap"))
+        eres = json_safe(eres)
+        kept[str(path)] = run
         f = eres["final"]
         ir = f.get("inertia_ratios", {})
         say(f"      {eres['frames']} frames; A/C = {ir['A_over_C']['value']:.4f} +- {ir['A_over_C']['sigma']:.4f}, "
@@ -386,7 +401,11 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
         return eres
 
     def compare_step() -> dict:
-        cres = compare(path, out / "compare", force=True, progress=stages)
+        from .report.compare import compare as _compare, write
+
+        check_dir(out / "compare", owned=(), force=True)
+        prior = bres if "error" not in bres else None  # the batch step's results, when it had any
+        cres = write(_compare([path], None, None, progress=stages, batch_result=prior, runs=kept), out / "compare")
         c = cres["consistency"]
         say(f"      {c['pairs']} interval/parameter pairs: EKF within 3 combined sigma of the batch for "
             f"{c['fraction_within_3sigma'] * 100:.1f} %, smoother {c['smoother_fraction_within_3sigma'] * 100:.1f} %; "

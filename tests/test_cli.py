@@ -103,3 +103,19 @@ def _check_page_in_browser(path):
         b.close()
     assert images and all(images), "a figure did not load"
     assert "Diagnose" in sections and len(sections) == 9  # the eight steps and the total
+
+
+def test_replay_progress_covers_the_summary_and_the_recording(steady_recording, tmp_path):
+    """The bar rises monotonically and reaches 100 % only when the estimate recording is written."""
+    import streamest
+
+    seen: list = []
+    out = tmp_path / "est.mcap"
+
+    def progress(frac: float) -> None:
+        seen.append((frac, out.exists()))
+
+    streamest.replay(steady_recording, out, smooth=True, progress=progress)
+    fracs = [f for f, _ in seen]
+    assert fracs == sorted(fracs) and fracs[-1] == 1.0 and 0.7 in fracs
+    assert not any(done for f, done in seen if f < 1.0), "100 % before the recording was in place"

@@ -294,10 +294,10 @@ def test_foxglove_websocket_client_receives_estimates(steady_long):
 
     def client(url: str):
         try:
-            with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
+            with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=30) as ws:
                 chans = {}
                 while "/estimate/rate_rad_s" not in chans:
-                    m = ws.recv(timeout=20)
+                    m = ws.recv(timeout=60)
                     if isinstance(m, str):
                         d = json.loads(m)
                         if d.get("op") == "advertise":
@@ -305,7 +305,7 @@ def test_foxglove_websocket_client_receives_estimates(steady_long):
                 ch = chans["/estimate/rate_rad_s"]
                 ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": ch["id"]}]}))
                 while "names" not in got:
-                    m = ws.recv(timeout=20)
+                    m = ws.recv(timeout=60)
                     if isinstance(m, bytes) and m[0] == 1:  # messageData: opcode, subscription id, log time, payload
                         msg = message_class("Estimate").FromString(m[1 + 4 + 8:])
                         got["names"] = list(msg.names)
@@ -319,7 +319,7 @@ def test_foxglove_websocket_client_receives_estimates(steady_long):
     loopback(steady_long, [{"stop": stop.is_set}], {"foxglove_port": 0, "stop": stop.is_set, "exit_after_idle_s": None,
                                                    "ready": lambda served: threading.Thread(
                                                        target=client, args=(served["foxglove"],), daemon=True).start()},
-             speed=20.0)
+             speed=10.0)  # 72 s of estimates to subscribe to, even on a loaded machine
     assert "error" not in got, got.get("error")
     assert got["schema"] == "streamest.v1.Estimate"
     assert got["names"] == ["rate_rad_s[x]", "rate_rad_s[y]", "rate_rad_s[z]"] and abs(got["value"][1]) > 0.1

@@ -7,6 +7,7 @@ truth, for scoring only).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -47,21 +48,26 @@ def write_metadata(body, model, w: RecordingWriter) -> None:
     w.add_metadata("streamest.ekf", {"model": model.source, "names": list(model.layout.names)})
 
 
-def write_estimates(run, path: str | Path) -> Path:
-    """The estimate recording: one topic per state block and one of innovation statistics."""
+def write_estimates(run, path: str | Path, progress: Callable[[float], None] | None = None) -> Path:
+    """The estimate recording: one topic per state block and one of innovation statistics (progress per topic)."""
     n = run.model.layout.n
     t = np.concatenate(run.trace_t) if run.trace_t else np.zeros(0)
     X = np.concatenate(run.trace_x) if run.trace_x else np.zeros((0, n))
     SG = np.concatenate(run.trace_sig) if run.trace_sig else np.zeros((0, n))
     st = np.concatenate(run.trace_stats) if run.trace_stats else np.zeros((0, 3, 0))
+    sm = getattr(run, "smoothed", None)
+    parts = [trace_series(run, t, X, SG, st)]
+    if sm is not None and len(sm.t):
+        parts.append(trace_series(run, sm.t, sm.x, sm.sigma, np.zeros((0, 3, 0)), prefix="/smoothed"))
+    n, done = sum(len(p) for p in parts), 0
     with RecordingWriter(path, atomic=True) as w:
         write_metadata(run.body, run.model, w)
-        for topic, s in trace_series(run, t, X, SG, st).items():
-            w.write_messages(w.packets(topic, s, packet_ns=1))
-        sm = getattr(run, "smoothed", None)
-        if sm is not None and len(sm.t):
-            for topic, s in trace_series(run, sm.t, sm.x, sm.sigma, np.zeros((0, 3, 0)), prefix="/smoothed").items():
+        for part in parts:
+            for topic, s in part.items():
                 w.write_messages(w.packets(topic, s, packet_ns=1))
+                done += 1
+                if progress:
+                    progress(done / n)
     return Path(path)
 
 

@@ -138,18 +138,24 @@ def _note(p: Param, e: dict, row: dict, ekf_prior: float) -> str:
 
 
 def compare(paths: list[str | Path], body: Body | None = None, model: str | Path | None = None,
-            progress: Callable[[str], None] | None = None) -> dict:
-    """EKF, smoother and batch on the same recordings, interval by interval: the results dictionary."""
+            progress: Callable[[str], None] | None = None, batch_result: dict | None = None,
+            runs: dict | None = None) -> dict:
+    """EKF, smoother and batch on the same recordings, interval by interval: the results dictionary.
+
+    batch_result (the batch's JSON-safe results) and runs (recording -> smoothed EkfRun) are taken
+    as given when a caller has them already for these recordings and this model (the demo)."""
     from ..ekf.replay import replay
     from ..interval_method.run import batch
 
     say = progress or (lambda _s: None)
-    say("batch: the paper's interval method")
-    b = json_safe(batch([str(p) for p in paths], body))
-    runs = {}
+    if batch_result is None:
+        say("batch: the paper's interval method")
+    b = batch_result if batch_result is not None else json_safe(batch([str(p) for p in paths], body))
+    runs = dict(runs or {})
     for p in paths:
-        say(f"EKF and smoother over {p}")
-        runs[str(p)] = replay(p, model, body, smooth=True)
+        if str(p) not in runs:
+            say(f"EKF and smoother over {p}")
+            runs[str(p)] = replay(p, model, body, smooth=True)
     any_run = next(iter(runs.values()))
     L = any_run.model.layout
     params = parameters(tuple(any_run.body.accel_names))
