@@ -58,7 +58,7 @@ def simulate(scenario: str | Path = "steady", output: str | Path | None = None, 
     if output is None:
         output = Path(f"{sc.name}.mcap")
     sim = Simulator(sc, w, specs, seed=seed)  # checks the effects' sensors, before the output
-    check_file(output, inputs=[p for p in (scenario, body, world) if p is not None and Path(p).exists()], force=force)
+    check_file(output, inputs=_inputs([], scenario, body, world), force=force)
     return sim.run(output, progress=progress)
 
 
@@ -159,12 +159,17 @@ def replay(recording: str | Path, output: str | Path | None = None, *, model: st
     truth_check.<state> = {error, sigma, z} when the recording carries simulation truth. smooth=True
     adds the RTS smoother (topics /smoothed/<block>, and "smoothed" in the result).
     """
+    if output is not None:
+        check_file(output, inputs=_inputs([recording], body, model), force=force)
+    return _replay_run(recording, output, model, body, smooth, progress)[1]
+
+
+def _replay_run(recording, output, model, body, smooth, progress) -> tuple:
+    """replay()'s work after its checks: (the EkfRun, the JSON-safe summary); the demo reuses the run."""
     from .ekf.output import summary, write_estimates
     from .ekf.replay import replay as _replay
     from .report.batch_report import json_safe
 
-    if output is not None:
-        check_file(output, inputs=_inputs([recording], body, model), force=force)
     # The bar covers the summary (truth check) and the estimate recording too: a third of a 6 h replay's time.
     share = 0.65 if output is not None else 0.95
     run = _replay(recording, model, load_body(body) if body is not None else None,
@@ -174,7 +179,7 @@ def replay(recording: str | Path, output: str | Path | None = None, *, model: st
         progress(0.7 if output is not None else 1.0)
     if output is not None:
         result["output"] = str(write_estimates(run, output, (lambda f: progress(0.7 + 0.3 * f)) if progress else None))
-    return json_safe(result)
+    return run, json_safe(result)
 
 
 def compare(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
@@ -376,14 +381,7 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
     kept: dict = {}  # the EKF run with its smoother, for compare (the same recording and model)
 
     def replay_step() -> dict:
-        from .ekf.output import summary, write_estimates
-        from .ekf.replay import replay as ekf_replay
-        from .report.batch_report import json_safe
-
-        run = ekf_replay(path, smooth=True)
-        eres = summary(run, Recording(path))
-        eres["output"] = str(write_estimates(run, out / "estimates.mcap"))
-        eres = json_safe(eres)
+        run, eres = _replay_run(path, out / "estimates.mcap", None, None, True, None)
         kept[str(path)] = run
         f = eres["final"]
         ir = f.get("inertia_ratios", {})
@@ -403,7 +401,6 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
     def compare_step() -> dict:
         from .report.compare import compare as _compare, write
 
-        check_dir(out / "compare", owned=(), force=True)
         prior = bres if "error" not in bres else None  # the batch step's results, when it had any
         cres = write(_compare([path], None, None, progress=stages, batch_result=prior, runs=kept), out / "compare")
         c = cres["consistency"]
