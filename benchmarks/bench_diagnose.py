@@ -3,12 +3,15 @@ acceptance), a thin layer over the campaign spec benchmarks/campaign_diagnose.to
 detection rate (right effect and sensor), the coefficient within 3 sigma of the truth, false
 additions, the residual rms after against the clean model on clean data, and the detection
 limits that say which realistic magnitudes a pass can reveal at all.
-Run:  python benchmarks/bench_diagnose.py [--spec SPEC] [--engine local|dask] [--workers 2] [-o OUT]
+Run:  python benchmarks/bench_diagnose.py [--spec SPEC] [--seeds N] [--engine local|dask] [--workers 2] [-o OUT]
+(--seeds 1: the grid's 14 cases on one seed, ~8 min on 2 cores, for a quick look; the full grid's
+10 seeds take about 2 h 20 min.)
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import tempfile
 from pathlib import Path
 
@@ -24,9 +27,18 @@ def main() -> None:
     ap.add_argument("--engine", default="local")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("-o", "--output", help="campaign folder (default: a new temporary one; reuse it to resume)")
+    ap.add_argument("--seeds", type=int, help="seeds per case instead of the spec's (runs a copy of the spec)")
     args = ap.parse_args()
     out = args.output or tempfile.mkdtemp(prefix="streamest-grid-")
-    r = streamest.campaign(args.spec, out, engine=args.engine, workers=args.workers)
+    spec = Path(args.spec)
+    if args.seeds is not None:
+        text, n = re.subn(r"(?m)^seeds\s*=.*$", f"seeds = {args.seeds}", spec.read_text(), count=1)
+        if n != 1 or args.seeds < 1:
+            raise SystemExit(f"bench_diagnose: error: --seeds {args.seeds}: {spec} has no 'seeds = ...' line to replace"
+                             if n != 1 else f"bench_diagnose: error: --seeds {args.seeds}: expected at least 1")
+        spec = Path(tempfile.mkdtemp(prefix="streamest-spec-")) / f"{spec.stem}_seeds{args.seeds}.toml"
+        spec.write_text(text)
+    r = streamest.campaign(spec, out, engine=args.engine, workers=args.workers)
     t = r["tasks"]
     rate = f" ({r['tasks_per_min']:.1f} tasks/min)" if r["tasks_per_min"] else ""
     print(f"{t['total']} tasks, {t['computed']} computed in {r['wall_s']:.0f} s on {args.workers} "

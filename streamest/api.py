@@ -302,6 +302,7 @@ def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = Non
             check_port(port)
     b = load_body(body)
     settings = load_settings(config)
+    filter_model = load_model(b, model)
     extra, sinks = list(sinks or []), []
     if output is not None:
         sinks.append(RecordingSink(output))
@@ -314,12 +315,15 @@ def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = Non
     if foxglove_port is not None:
         from .live.foxglove_sink import FoxgloveSink
 
-        sinks.append(FoxgloveSink(foxglove_port))
+        from .ekf.output import estimate_topics
+
+        sinks.append(FoxgloveSink(foxglove_port, topics={"/mss/frames": "MssFrames", "/mss/housekeeping": "Housekeeping",
+                                                         **estimate_topics(filter_model)}))
         served["foxglove"] = sinks[-1].url
     if view is not None:
         sinks.append(SnapshotSink(view, settings.view_interval_s))
     sinks += extra
-    mon = Monitor(link, b, load_model(b, model), settings, signing_key=_signing_key(signing_key), sinks=sinks)
+    mon = Monitor(link, b, filter_model, settings, signing_key=_signing_key(signing_key), sinks=sinks)
     if ready is not None:
         ready(served)
     res = run_loop(mon, exit_after_idle_s=exit_after_idle_s, stop=stop)

@@ -326,6 +326,30 @@ def test_foxglove_websocket_client_receives_estimates(steady_long):
 
 
 
+def test_foxglove_advertises_every_topic_to_a_client_that_connects_first():
+    """The channels exist before the server accepts a client, so the first advertisement a client gets
+    already names every estimate block (a channel created while a client connects could be advertised
+    and then refused when subscribed to, as happened under CPU load)."""
+    pytest.importorskip("foxglove", reason="foxglove-sdk is not installed")
+    websockets = pytest.importorskip("websockets.sync.client", reason="websockets is not installed")
+    from streamest.config.body import load_body
+    from streamest.ekf.output import estimate_topics
+    from streamest.live.foxglove_sink import FoxgloveSink
+
+    topics = estimate_topics(load_model(load_body(None)))
+    sink = FoxgloveSink(0, topics=topics)
+    try:
+        with websockets.connect(sink.url, subprotocols=["foxglove.sdk.v1"], open_timeout=30) as ws:
+            seen: set = set()
+            while not set(topics) <= seen:
+                d = json.loads(ws.recv(timeout=30))
+                if d.get("op") == "advertise":
+                    seen |= {c["topic"] for c in d["channels"]}
+    finally:
+        sink.close(None)
+    assert {"/estimate/rate_rad_s", "/estimate/innovations", "/link/status"} <= seen
+
+
 class _SlowEstimator:
     """A sink that keeps the monitor's thread busy with Python work (so the GIL still switches), a fixed
     amount per frame: about 1-2 ms on this machine, several times slower than 100x real time delivers them."""

@@ -24,6 +24,13 @@ def _blocks(run) -> list[tuple[str, slice, tuple[str, ...]]]:
     return [(b.name, L.slices[b.name], L.names[L.slices[b.name]]) for b in L.blocks]
 
 
+def estimate_topics(model, prefix: str = "/estimate") -> dict[str, str]:
+    """Topic -> message type of what trace_series publishes for a model (known before the EKF starts)."""
+    out = {f"{prefix}/{b.name}": "Estimate" for b in model.layout.blocks}
+    out[f"{prefix}/innovations"] = "Innovations"
+    return out
+
+
 def trace_series(run, t_s: np.ndarray, X: np.ndarray, SG: np.ndarray, stats: np.ndarray,
                  stats_before: np.ndarray | None = None, prefix: str = "/estimate") -> dict[str, Series]:
     """Topic -> Series of estimate samples: one per state block, and the innovation statistics

@@ -15,20 +15,25 @@ from .session import Sink
 class FoxgloveSink(Sink):
     """Publishes telemetry, estimates and link status to Foxglove clients (one message per sample)."""
 
-    def __init__(self, port: int = 8765, host: str = "127.0.0.1") -> None:
+    def __init__(self, port: int = 8765, host: str = "127.0.0.1", topics: dict[str, str] | None = None) -> None:
         try:
             import foxglove
         except ImportError:
             raise ValueError("--foxglove needs the foxglove-sdk package: pip install foxglove-sdk") from None
         self._fg = foxglove
         self.context = foxglove.Context()
+        self._channels: dict = {}
+        # Every channel exists before the server accepts a client: the SDK can advertise a channel
+        # created while a client is connecting and then refuse that client's subscription to it
+        # ("subscribe to unknown channel"), seen under CPU load in 3 of 40 tries.
+        for topic, kind in (topics or {}).items():
+            self._channel(topic, kind)
+        self._status = foxglove.Channel("/link/status", context=self.context)  # JSON, any dict
         try:
             self.server = foxglove.start_server(name="streamest monitor", host=host, port=port, context=self.context)
         except RuntimeError as exc:  # the SDK reports a port in use as RuntimeError("FoxgloveError: ...")
             raise ValueError(f"--foxglove {port}: cannot serve on {host}:{port} ({exc})") from None
         self.url = f"ws://{host}:{self.server.port}"
-        self._channels: dict = {}
-        self._status = foxglove.Channel("/link/status", context=self.context)  # JSON, any dict
         self._last_status = -1.0
 
     def _channel(self, topic: str, kind: str):
