@@ -228,8 +228,18 @@ def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Pa
     if output_dir is not None:
         check_dir(output_dir, owned=("diagnose.json", "report.md", "model.toml"), inputs=_inputs(paths, body, model),
                   force=force)
-    return _diagnose(paths, output_dir, load_body(body) if body is not None else None, model, progress=progress,
+    b = load_body(body) if body is not None else None
+    return _diagnose(paths, output_dir, b, _body_model(model, paths[0], b), progress=progress,
                      ekf=ekf, workers=workers if workers is not None else (os.cpu_count() or 1))
+
+
+def _body_model(model: str | Path | None, recording: str | Path, body=None) -> str | Path | None:
+    """The model file given, else the one the body names (the recording's own body unless one is given)."""
+    if model is not None:
+        return model
+    from .telemetry.mcap_io import Recording
+
+    return (body if body is not None else Recording(recording).body()).model_file
 
 
 def campaign(spec: str | Path, output_dir: str | Path, *, engine: str = "local", workers: int | None = None,

@@ -265,12 +265,19 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
             print(f"  [{f['path']}] {f['effect']} on {s}: {c['value']:.4e} +- {c['sigma']:.2e} ({f['regressor']})")
         print(f"    {f['evidence']}")
     what = "batch residual rms" if res["intervals"] else "EKF innovation rms"
+    for d in res.get("refused", []):
+        print(f"  not added: {d['effect']} ({d['reason']})")
     for k in ("before", "after"):
+        if "diverged" in res[k]:
+            print(f"  EKF {k:<6} diverges: {res[k]['diverged']}")
+            continue
         print(f"  {what} {k:<6} " + " ".join(
             f"{n} {v * 1e6:.2f}" for n, v in res[k]["residual_rms_m_s2"].items()) + "  (1e-6 m/s^2)")
     for k in ("before", "after"):
         if "nis" in res[k]:
             print(f"  EKF NIS {k:<6} " + " ".join(f"{n} {v:.3f}" for n, v in res[k]["nis"].items()))
+    for u in res.get("unexplained", []):
+        print(f"  unexplained: {u['channel']}: {u['signature']}")
     for e, lim in res.get("ekf_path", {}).get("detection_limit", {}).items():
         print(f"  detection limit of {e} (realistic {res['ekf_path']['realistic_magnitude'][e]:.1e}): "
               + " ".join(f"{n} {v:.1e}" for n, v in lim.items()))
@@ -454,7 +461,8 @@ QUIET = "no progress on stderr (bars, stage messages, the live view); the result
 JSON = "print the results as JSON on stdout"
 FORCE_FILE = "replace an existing output (the old one stays until the new one is complete)"
 FORCE_DIR = "replace the results of an earlier run in the folder"
-MODEL = "EKF/batch model file, config/filter.toml's format (default: the built-in config/filter.toml)"
+MODEL = ("EKF/batch model file, config/filter.toml's format (default: the model the recording's body names, e.g. "
+         "filter_tumbling.toml for an imported tumbling-body log; else the built-in config/filter.toml)")
 BODY = "body TOML (default: the body each recording carries)"
 
 

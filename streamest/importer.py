@@ -9,6 +9,7 @@ metadata `streamest.import`.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -77,6 +78,8 @@ def import_csv(log: str | Path, body: str | Path, output: str | Path, *,
             raise CsvImportError(f"{log.info['source_file']}: {exc}; give the window instead") from None
         flight = {**ff.to_dict(), "source": "detected", "settings": kw, "triad": triad}
     log.info["free_flight"] = flight
+    # The recording's body samples at the log's own rate (the body file's is its nominal prior).
+    b = dataclasses.replace(b, sample_rate_hz=float(log.info["sample_rate_hz"]))
     start_ns = int(round(flight["start_s"] * 1e9))
     event = Event(start_ns, "free_flight", "free_flight", flight["end_s"] - flight["start_s"],
                   text=f"{flight['source']}: {flight['start_s']:.6f} to {flight['end_s']:.6f} s")

@@ -66,6 +66,20 @@ class Body:
     liquid_mass_kg: float = 0.0
     source: str = ""
     extra: dict = field(default_factory=dict)
+    filter_model: str = ""  # the EKF/batch model that fits this body: a built-in name or a file; "" = filter.toml
+
+    @property
+    def model_file(self) -> Path | None:
+        """The model file `filter_model` names (None: the built-in config/filter.toml)."""
+        if not self.filter_model:
+            return None
+        p = Path(self.filter_model)
+        if not p.is_absolute() and builtin_path(self.filter_model).is_file():
+            return builtin_path(self.filter_model)
+        if not p.is_file():
+            raise ConfigError(f"{self.source or self.name}: body.filter_model {self.filter_model!r} is neither a "
+                              "built-in model (config/) nor a file; give --model")
+        return p
 
     # -- convenient columnar views ----------------------------------------------------------
     @property
@@ -115,6 +129,7 @@ class Body:
                      "cm_predicted_m": self.cm_predicted_m.tolist(),
                      "preflight": {"inertia_kg_m2": self.preflight_inertia_kg_m2.tolist(),
                                    "major_moment_kg_m2": self.preflight_major_moment_kg_m2},
+                     **({"filter_model": self.filter_model} if self.filter_model else {}),
                      **self.extra},
             "mss": {"sample_rate_hz": self.sample_rate_hz,
                     "housekeeping_rate_hz": self.housekeeping_rate_hz, "packet_s": self.packet_s,
@@ -171,6 +186,20 @@ def _check_inertia(t: Table, key: str) -> np.ndarray:
     return J
 
 
+def _filter_model(b: Table, source: str) -> str:
+    """[body] filter_model as stored: a built-in name as it is, a file relative to the body file made
+    absolute (checked when the body is a file; a recording's body is checked where it is used)."""
+    fm = b.str("filter_model", "")
+    if not fm or (not Path(fm).is_absolute() and builtin_path(fm).is_file()):
+        return fm
+    p = Path(fm)
+    if Path(source).is_file():
+        p = p if p.is_absolute() else Path(source).parent / p
+        if not p.is_file():
+            raise b.error("filter_model", f"{fm!r} is neither a built-in model (config/) nor a file")
+    return str(p.resolve()) if p.is_file() else fm
+
+
 def body_from_table(root: Table) -> Body:
     """Build a Body from a parsed TOML (or JSON) table, validating every key."""
     b = root.table("body")
@@ -218,6 +247,7 @@ def body_from_table(root: Table) -> Body:
         liquid_mass_kg=b.float("liquid_mass_kg", 0.0, min=0.0),
         source=root.source,
         extra={k: b.raw(k) for k in ("tank_volume_l",) if b.has(k)},
+        filter_model=_filter_model(b, root.source),
     )
     mss.raw("origin_OM_m", None)
     pre.finish()

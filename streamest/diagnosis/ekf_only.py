@@ -22,15 +22,51 @@ from .run import _ekf_figures, _finding
 
 
 def _estimates(path: str, model) -> dict:
-    """The EKF's summary with its final estimates (inertia, c.m., rotor) for the before/after table."""
+    """The EKF's summary with its final estimates (inertia, c.m., rotor) for the before/after table;
+    {"diverged": reason} where the filter with this model loses the data."""
     from ..ekf.output import summary
     from ..ekf.replay import replay
 
-    s = summary(replay(path, model), Recording(path))
+    try:
+        s = summary(replay(path, model), Recording(path))
+    except FloatingPointError as exc:
+        return {"diverged": str(exc), "model": str(model) if model else "built-in"}
     keep = ("cm_m", "inertia_ratios", "inertia_axes_rad", "rotor_momentum_kg_m2", "accel_bias_m_s2", "gyro_bias_rad_s")
     return {"nis": s["nis"], "innovation_rms": s["innovation_rms"], "rejected": s["rejected"],
             "accepted": s["accepted"], "final": {k: v for k, v in s["final"].items() if k in keep},
             "model": str(model) if model else "built-in", "window_s": s.get("window_s")}
+
+
+UNEXPLAINED_NIS = 3.0  # a sensor's mean NIS above this after the loop is a misfit nothing found explains
+
+
+def mean_nis(e: dict) -> float:
+    """The mean over the sensors of a replay's NIS (inf where the filter diverged)."""
+    return float(np.mean(list(e["nis"].values()))) if "nis" in e else float("inf")
+
+
+def worse(after: dict, before: dict) -> str:
+    """Why the model after fits worse than the one before ("" if it does not): it diverges, its mean
+    NIS is higher, or its innovations are larger (the geometric mean of the sensors' rms)."""
+    if "diverged" in after:
+        return f"the filter with it diverges ({after['diverged']})"
+    if "diverged" in before:
+        return ""
+    if mean_nis(after) > mean_nis(before):
+        return f"it raises the mean NIS from {mean_nis(before):.2f} to {mean_nis(after):.2f}"
+    lr = lambda e: float(np.mean(np.log([max(v, 1e-300) for v in e["innovation_rms"].values()])))  # noqa: E731
+    if lr(after) > lr(before):
+        return f"it raises the innovations (rms x {np.exp(lr(after) - lr(before)):.3f})"
+    return ""
+
+
+def unexplained(e: dict) -> list[dict]:
+    """The sensors whose NIS stays above UNEXPLAINED_NIS with the final model: misfits no candidate explains."""
+    if "diverged" in e:
+        return [{"channel": "all", "signature": f"the filter diverges: {e['diverged']}"}]
+    return [{"channel": n, "nis": v, "innovation_rms": e["innovation_rms"][n],
+             "signature": f"NIS {v:.1f} (consistent: 1), innovation rms {e['innovation_rms'][n]:.4g}"}
+            for n, v in e["nis"].items() if v > UNEXPLAINED_NIS]
 
 
 NO_HOUSEKEEPING = "no housekeeping in this recording: no batch intervals; the EKF path alone"
@@ -62,19 +98,34 @@ def diagnose_ekf_only(path: str, output_dir: str | Path | None, body: Body | Non
             d["rotor"] = {"channel": f.effect[len(ekf_path.ROTOR):], "inertia_kg_m2": float(np.linalg.norm(k)),
                           "axis": (k / np.linalg.norm(k)).tolist()}
         out["found"].append(d)
-    added = [d["effect"] for d in out["found"]]
-    out["ekf_model_effects"] = added
     with tempfile.TemporaryDirectory() as tmp:
-        model_out = write_model(model, added, (od if od is not None else Path(tmp)) / "model.toml", er.priors)
+        say("EKF before and after, with the model file")
+        before = _estimates(path, model)
+        # Never worse: a model file that fits worse than the one before (the found effects'
+        # priors differ from those tested, and effects found one by one can spoil each other)
+        # loses its last-found effect until it fits no worse; what was dropped is reported.
+        out["refused"] = []
+        while True:
+            added = [d["effect"] for d in out["found"]]
+            model_out = write_model(model, added, (od if od is not None else Path(tmp)) / "model.toml", er.priors)
+            after = _estimates(path, model_out) if added else before
+            why = worse(after, before) if added else ""
+            if not why:
+                break
+            d = out["found"].pop()
+            say(f"EKF path: {d['effect']} dropped: with it the model file fits worse ({why})")
+            out["refused"].append({"effect": d["effect"], "reason": why, "coefficient": d["coefficient"]})
+        out["ekf_model_effects"] = added
         if od is not None:
             out["model_file"] = str(model_out)
-        say("EKF before and after, with the model file")
-        out["ekf"] = {"before": _estimates(path, model), "after": _estimates(path, model_out)}
+        out["ekf"] = {"before": before, "after": after}
+    out["unexplained"] = unexplained(after)
     accel = list(body.accel_names)
     for k in ("before", "after"):
         e = out["ekf"][k]
-        out[k] = {"residual_rms_m_s2": {n: e["innovation_rms"][n] for n in accel}, "nis": e["nis"],
-                  "innovation_rms": e["innovation_rms"], "rejected": e["rejected"]}
+        out[k] = ({"diverged": e["diverged"]} if "diverged" in e else
+                  {"residual_rms_m_s2": {n: e["innovation_rms"][n] for n in accel}, "nis": e["nis"],
+                   "innovation_rms": e["innovation_rms"], "rejected": e["rejected"]})
     if od is not None:
         raw = out
         return write_report(od, json_safe(out), "diagnose.json", {"report.md": markdown_ekf_only},
@@ -84,7 +135,7 @@ def diagnose_ekf_only(path: str, output_dir: str | Path | None, body: Body | Non
 
 def markdown_ekf_only(r: dict) -> str:
     """The report page of a diagnosis on the EKF alone."""
-    sensors = list(r["before"]["nis"])
+    sensors = list(next((r[k]["nis"] for k in ("before", "after") if "nis" in r[k]), {}))
     L = [f"# Residual diagnosis: {Path(r['sources'][0]).name}", "", r["note"] + ". Each candidate in the EKF's "
          "state, its estimate chi-squared-tested, Bonferroni over the candidates, replicated on each half of the "
          "window.", "", "## Found", ""]
@@ -104,23 +155,32 @@ def markdown_ekf_only(r: dict) -> str:
     for i, rnd in enumerate(r["ekf_path"]["tried"], start=1):
         L += [f"| {i} | {t['effect']} | diverged | | |" if t.get("diverged") else
               f"| {i} | {t['effect']} | {t['chi2']:.1f} | {t['dof']} | {t['p']:.1e} |" for t in rnd]
-    L += ["", "## Before and after (EKF)", "", "| | " + " | ".join(sensors) + " |", "|---|" + "---:|" * len(sensors)]
+    for d in r.get("refused", []):
+        L += ["", f"Not added: {d['effect']}, significant, but {d['reason']} (the model file fits worse with it)."]
+    L += ["", "## Unexplained", ""]
+    L += [f"- {u['channel']}: {u['signature']}" for u in r.get("unexplained", [])] or [
+        f"Nothing: every sensor's NIS is within {UNEXPLAINED_NIS} with the final model."]
+    L += ["", "## Before and after (EKF)", ""]
     for k in ("before", "after"):
-        L.append(f"| NIS {k} | " + " | ".join(f"{r[k]['nis'][s]:.2f}" for s in sensors) + " |")
+        if "diverged" in r[k]:
+            L.append(f"The filter {k} diverges: {r[k]['diverged']}")
+    L += ["", "| | " + " | ".join(sensors) + " |", "|---|" + "---:|" * len(sensors)]
+    cell = lambda k, key, f: ["diverged"] * len(sensors) if "diverged" in r[k] else [f(r[k][key][s]) for s in sensors]  # noqa: E731
     for k in ("before", "after"):
-        L.append(f"| innovation rms {k} (m/s^2, rad/s) | " + " | ".join(
-            f"{r[k]['innovation_rms'][s]:.4f}" for s in sensors) + " |")
+        L.append(f"| NIS {k} | " + " | ".join(cell(k, "nis", lambda v: f"{v:.2f}")) + " |")
     for k in ("before", "after"):
-        L.append(f"| rejected by the gate {k} | " + " | ".join(str(r[k]["rejected"][s]) for s in sensors) + " |")
+        L.append(f"| innovation rms {k} (m/s^2, rad/s) | " + " | ".join(cell(k, "innovation_rms", lambda v: f"{v:.4f}")) + " |")
+    for k in ("before", "after"):
+        L.append(f"| rejected by the gate {k} | " + " | ".join(cell(k, "rejected", str)) + " |")
     L += ["", "| estimate | before | after |", "|---|---|---|"]
-    for name in r["ekf"]["after"]["final"]:
+    for name in r["ekf"]["after"].get("final", r["ekf"]["before"].get("final", {})):
         def fmt(e):
-            v = e.get(name)
+            v = e.get("final", {}).get(name)
             if v is None:
                 return "-"
             if "value" in v:
                 return ", ".join(f"{a:.4g}" for a in v["value"]) + " (+- " + ", ".join(f"{a:.2g}" for a in v["sigma"]) + ")"
             return ", ".join(f"{n} {c['value']:.4g} +- {c['sigma']:.2g}" for n, c in v.items())
-        L.append(f"| {name} | {fmt(r['ekf']['before']['final'])} | {fmt(r['ekf']['after']['final'])} |")
+        L.append(f"| {name} | {fmt(r['ekf']['before'])} | {fmt(r['ekf']['after'])} |")
     L += ["", "## Figures", ""] + [f"![{Path(p).stem}]({Path(p).name})" for p in r.get("outputs", {}).get("figures", [])]
     return "\n".join(L) + "\n"

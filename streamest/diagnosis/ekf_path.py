@@ -285,11 +285,20 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
     current = model
     added: list[str] = []
     t0, t1 = rec.free_flight_s() or _time_span_s(path)
+    # Where a speed channel exists, the rotor's own model is tried first, alone: the flywheel is
+    # the known large effect, and with it unmodelled a smaller candidate (a scale, K2) can take
+    # part of its signature and make the throw worse.
+    rotor_only, limits_done = bool(aux), False
     try:
-        for rnd in range(MAX_ROUNDS):
+        for rnd in range(MAX_ROUNDS + bool(aux)):
             pool = candidates(current, body, aux, housekeeping)
             if not pool:
                 break
+            rotors = [n for n in pool if is_rotor(n)] if rotor_only else []
+            rotor_only = False
+            full_round = not rotors or len(rotors) == len(pool)
+            if not full_round:
+                pool = rotors
             # Without housekeeping there is no batch path to confirm a finding: it must also make
             # the filter fit better (a lower mean NIS, gated updates counted, and lower innovations).
             base_fit = None if housekeeping else _fit_quality(path, current, body)
@@ -302,14 +311,17 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
                 else:
                     tests[name] = t
             if not tests:
+                if not full_round:
+                    continue
                 break
             K = len(pool)
             p_thr = alpha / K
             k_max = max(t.dof for t in tests.values())
             z_thr = float(stats.norm.isf(alpha / (2 * K * k_max)))
-            if rnd == 0:
-                out.detection_limit = {n: dict(zip(t.sensors, ((z_thr + POWER_Z) * t.sigma).tolist()))
-                                       for n, t in tests.items()}
+            if not full_round or not limits_done:  # each candidate's limit from the first round it is tried in
+                limits_done = limits_done or full_round
+                for n, t in tests.items():
+                    out.detection_limit.setdefault(n, dict(zip(t.sensors, ((z_thr + POWER_Z) * t.sigma).tolist())))
             out.tried.append([{"effect": n, "chi2": t.chi2, "dof": t.dof, "p": t.p_value,
                                "max_abs_z": float(np.max(np.abs(t.z())))} for n, t in tests.items()]
                              + [{"effect": n, "diverged": True} for n in diverged])
@@ -345,6 +357,8 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
                 best = (n, t, named, halves, p_thr)
                 break
             if best is None:
+                if not full_round:
+                    continue  # the rotor alone explains nothing: every candidate next
                 break
             n, t, named, halves, p_thr = best
             out.found.append(EkfFinding(

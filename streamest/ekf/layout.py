@@ -124,8 +124,8 @@ class FilterModel:
 
 
 def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
-    """A model file (None: config/filter.toml) for a body: layout and tuning."""
-    t = Table.load(path if path is not None else builtin_path("filter.toml"))
+    """A model file (None: the one the body names, else config/filter.toml) for a body: layout and tuning."""
+    t = Table.load(path if path is not None else (body.model_file or builtin_path("filter.toml")))
     man, meas = t.table("manoeuvre"), t.table("measurement")
     acq = t.table("acquisition", {})
     from ..preprocess.pipeline import SWITCH_ON_S
@@ -181,7 +181,7 @@ def _rotor(t: Table, layout: StateLayout) -> Rotor | None:
 
 
 def load_layout(body: Body, path: str | Path | None = None) -> StateLayout:
-    """The state layout of a model file (None: config/filter.toml)."""
+    """The state layout of a model file (None: the body's, else config/filter.toml)."""
     return load_model(body, path).layout
 
 

@@ -117,22 +117,40 @@ def replay_iterated(rec: Path, model: Path, passes: int = 3) -> tuple[dict, int]
     return best, best_i
 
 
-def run_throws(recordings: list[Path], model: Path, say: Callable[[str], None], passes: int = 3) -> list[Throw]:
-    """Each recording through the iterated EKF; names set__config__LOG as the dataset's."""
+def _name_parts(rec: Path) -> list[str]:
+    parts = rec.stem.split("__")
+    if len(parts) < 3:
+        raise ValueError(f"{rec}: expected a name <set>__<config>__<LOG> (the dataset's file names)")
+    return parts
+
+
+def run_throws(recordings: list[Path], model: Path, say: Callable[[str], None], passes: int = 3,
+               left_out: list[dict] | None = None) -> list[Throw]:
+    """Each recording through the iterated EKF; names set__config__LOG as the dataset's. A throw the
+    filter cannot be run on (it diverges on every pass, too few frames) is left out with its reason
+    in `left_out`, and the others go on: one bad throw never stops the report."""
     from ..telemetry.mcap_io import Recording
 
+    names = [_name_parts(rec) for rec in recordings]  # every name checked before any work
     out = []
-    for rec in recordings:
+    for rec, parts in zip(recordings, names):
         name = rec.stem
-        parts = name.split("__")
-        if len(parts) < 3:
-            raise ValueError(f"{rec}: expected a name <set>__<config>__<LOG> (the dataset's file names)")
         say(f"{name}: the EKF with the flywheel")
-        s, kept = replay_iterated(rec, model, passes)
+        try:
+            s, kept = replay_iterated(rec, model, passes)
+        except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
+            say(f"{name}: left out ({exc})")
+            if left_out is not None:
+                left_out.append({"log": name, "set": parts[0], "config": parts[1], "reason": str(exc)})
+            continue
         f = s["final"]
         k = np.array(f["rotor_momentum_kg_m2"]["value"])
         # The batch path, about the rotor axis the EKF found (the diagnosis' k direction).
-        fit = fit_throw(rec, ROTOR.split(":", 1)[1], k) if np.linalg.norm(k) > 0 else None
+        try:
+            fit = fit_throw(rec, ROTOR.split(":", 1)[1], k) if np.linalg.norm(k) > 0 else None
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            say(f"{name}: no batch fit ({exc})")
+            fit = None
         out.append(Throw(name, parts[0], parts[1], np.array(f["cm_m"]["value"]), np.array(f["cm_m"]["sigma"]),
                          np.array(f["rotor_momentum_kg_m2"]["value"]), np.array(f["rotor_momentum_kg_m2"]["sigma"]),
                          filter_inertia(f, Recording(rec).body()), s["nis"], kept,
@@ -197,10 +215,63 @@ def principal_angle_deg(J_est: np.ndarray, J_true: np.ndarray) -> float:
     return float(np.degrees(np.max(np.arccos(np.clip(np.abs(np.sum(Ve * Vt, axis=0)), 0.0, 1.0)))))
 
 
-def _inertia(est: str, by_config: dict, scaled: dict, followed: dict, truth: dict, configs: dict) -> tuple[dict, dict]:
-    """One estimator's J_r calibration, whole-body tensors (into configs) and object tensors."""
+CALIBRATION_SETS = ("final_calibration", "prelim_calibration")
+
+
+def calibration_set_for(key: str, truth: dict, calibrated: dict) -> str | None:
+    """The calibration set for a configuration's throws, among those calibrated: the one truth.toml
+    names for it; else the one of its own campaign (final_tests -> final_calibration); else either,
+    the final first. None when no calibrated set is left."""
+    named = truth.get("configs", {}).get(key, {}).get("calibration_set")
+    own = key.split("__", 1)[0].rsplit("_", 1)[0] + "_calibration"
+    for cand in (named, own, *CALIBRATION_SETS):
+        if cand in calibrated:
+            return cand
+    return None
+
+
+def object_estimate(est: str, followed: dict, truth: dict, key: str, j_r: float, device_set: str) -> dict | None:
+    """A configuration's object tensor (device removed) from its followed throws, with the flywheel's
+    J_r given (calibrated on any set) and the device as thrown in `device_set` (its device-only
+    throws: G and c.m.; its mass from truth.toml); scored against truth.toml's tensor. None
+    without throws to use."""
+    c = truth["configs"][key]
+    dev, ts = followed.get(f"{device_set}__device_only", []), followed.get(key, [])
+    if not dev or not ts:
+        return None
+    g_dev = _mean_g(dev, est)
+    c_dev = np.mean([t.cm_m for t in dev], axis=0)
+    J_true = np.array(c["object_inertia_kg_m2"])
+    ests = [object_inertia(j_r, t, g_dev, c_dev, truth["calibration"][device_set]["device_mass_kg"],
+                           c["object_mass_kg"], est) for t in ts]
+    J_mean = _wmean(ests, [_w(t, est) for t in ts])
+    # The batch fit's own sigma of the mean diagonal (white-residual LS: a lower bound); None for the EKF.
+    sig = j_r / np.sqrt(np.sum([_w(t, est) for t in ts], axis=0)) if est == "batch" else None
+    return {"throws": len(ts), "inertia_kg_m2": J_mean.tolist(),
+            "diag_error": (np.diag(J_mean) / np.diag(J_true) - 1).tolist(),
+            "diag_sigma_fraction_white_lower_bound": None if sig is None else (sig / np.diag(J_true)).tolist(),
+            "diag_error_per_throw": [(np.diag(e) / np.diag(J_true) - 1).tolist() for e in ests],
+            "principal_axes_error_deg": principal_angle_deg(J_mean, J_true),
+            "principal_moments_error": (np.linalg.eigvalsh(J_mean) / np.linalg.eigvalsh(J_true) - 1).tolist(),
+            "truth_inertia_kg_m2": J_true.tolist()}
+
+
+def usable(throws: list[Throw], est: str) -> dict[str, list[Throw]]:
+    """Per configuration, the throws an estimator's inertia can use: followed by the filter, the
+    flywheel's k measured, and (batch) with a batch fit."""
+    out: dict[str, list[Throw]] = {}
+    for t in throws:
+        out.setdefault(f"{t.set}__{t.config}", [])
+        if t.scaled and t.followed and (est != "batch" or t.G_batch is not None):
+            out[f"{t.set}__{t.config}"].append(t)
+    return out
+
+
+def inertia_tables(est: str, by_config: dict, followed: dict, truth: dict, configs: dict) -> tuple[dict, dict]:
+    """One estimator's J_r calibration, whole-body tensors (into configs) and object tensors
+    (`followed`: the throws it can use, per configuration)."""
     calibration: dict = {}
-    for cal_set in ("final_calibration", "prelim_calibration"):
+    for cal_set in CALIBRATION_SETS:
         dev = followed.get(f"{cal_set}__device_only", [])
         proof = followed.get(f"{cal_set}__proof_body", [])
         if not dev or not proof:
@@ -224,44 +295,26 @@ def _inertia(est: str, by_config: dict, scaled: dict, followed: dict, truth: dic
                                                      / np.diag(J_pb) - 1).tolist()
         calibration[cal_set] = entry
     for key, ts in sorted(followed.items()):  # the whole body's tensor, about its c.m., IMU-frame axes
-        c = truth.get("configs", {}).get(key, {})
-        calib = calibration.get(c.get("calibration_set", ""))
+        cal_set = calibration_set_for(key, truth, calibration)
+        configs[key].setdefault("calibration_set", {})[est] = cal_set
+        calib = calibration.get(cal_set or "")
         if calib is None or not ts:
             continue
         Js = np.array([calib["flywheel_inertia_kg_m2"] * _g(t, est) for t in ts])
         configs[key].setdefault("body_inertia_kg_m2", {})[est] = Js.mean(axis=0).tolist()
         configs[key].setdefault("body_inertia_diag_spread_fraction", {})[est] = (np.ptp([np.diag(J) for J in Js], axis=0)
                                                                     / np.diag(Js.mean(axis=0))).tolist()
-    prelim = calibration.get("prelim_calibration")
     objects = {}
-    for key, ts in sorted(by_config.items()):
+    for key in sorted(by_config):
         c = truth.get("configs", {}).get(key, {})
-        if "object_inertia_kg_m2" not in c or key.endswith("proof_body") or prelim is None:
+        if "object_inertia_kg_m2" not in c or key.endswith("proof_body") or key.endswith("device_only"):
             continue
-        cal = truth["calibration"][c["calibration_set"]]
-        calib = calibration.get(c["calibration_set"])
-        if calib is None:
+        cal_set = calibration_set_for(key, truth, calibration)
+        if cal_set is None:
             continue
-        dev = followed[f"{c['calibration_set']}__device_only"]
-        g_dev = _mean_g(dev, est)
-        ts = followed[key]
-        if not ts:
-            continue
-        c_dev = np.array(calib["device_cm_from_imu_m"])
-        J_true = np.array(c["object_inertia_kg_m2"])
-        ests = [object_inertia(calib["flywheel_inertia_kg_m2"], t, g_dev, c_dev, cal["device_mass_kg"],
-                               c["object_mass_kg"], est) for t in ts]
-        J_mean = _wmean(ests, [_w(t, est) for t in ts])
-        # The batch fit's own sigma of the mean diagonal (white-residual LS: a lower bound); None for the EKF.
-        sig = (calib["flywheel_inertia_kg_m2"] / np.sqrt(np.sum([_w(t, est) for t in ts], axis=0))
-               if est == "batch" else None)
-        objects[key] = {"throws": len(ts), "inertia_kg_m2": J_mean.tolist(),
-                        "diag_error": (np.diag(J_mean) / np.diag(J_true) - 1).tolist(),
-                        "diag_sigma_fraction_white_lower_bound": None if sig is None else (sig / np.diag(J_true)).tolist(),
-                        "diag_error_per_throw": [(np.diag(e) / np.diag(J_true) - 1).tolist() for e in ests],
-                        "principal_axes_error_deg": principal_angle_deg(J_mean, J_true),
-                        "principal_moments_error": (np.linalg.eigvalsh(J_mean) / np.linalg.eigvalsh(J_true) - 1).tolist(),
-                        "truth_inertia_kg_m2": J_true.tolist()}
+        o = object_estimate(est, followed, truth, key, calibration[cal_set]["flywheel_inertia_kg_m2"], cal_set)
+        if o is not None:
+            objects[key] = {"calibration_set": cal_set, **o}
     return calibration, objects
 
 
@@ -279,13 +332,13 @@ def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str
 
     with tempfile.TemporaryDirectory() as tmp:
         m = write_model(base, [ROTOR], (od if od is not None else Path(tmp)) / "model_flywheel.toml")
-        throws = run_throws([Path(r) for r in recordings], m, say)
+        left_out: list[dict] = []
+        throws = run_throws([Path(r) for r in recordings], m, say, left_out=left_out)
     by_config: dict[str, list[Throw]] = {}
     for t in throws:
         by_config.setdefault(f"{t.set}__{t.config}", []).append(t)
-    scaled = {k: [t for t in ts if t.scaled] for k, ts in by_config.items()}
-    followed = {k: [t for t in ts if t.followed] for k, ts in scaled.items()}
-    out: dict = {"model": str(m), "authors": AUTHORS, "configs": {}, "calibration": {}, "objects": {}}
+    out: dict = {"model": str(m), "authors": AUTHORS, "configs": {}, "calibration": {}, "objects": {},
+                 "left_out": left_out}
     for key, ts in sorted(by_config.items()):
         cm = np.array([t.cm_m for t in ts])
         out["configs"][key] = {"throws": [t.log for t in ts], "without_flywheel": [t.log for t in ts if not t.scaled],
@@ -294,7 +347,7 @@ def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str
                                                         "spread_max_minus_min": np.ptp(cm, axis=0).tolist()},
                                "nis_mean": float(np.mean([np.mean(list(t.nis.values())) for t in ts]))}
     for est in ESTIMATORS:
-        out["calibration"][est], out["objects"][est] = _inertia(est, by_config, scaled, followed, truth, out["configs"])
+        out["calibration"][est], out["objects"][est] = inertia_tables(est, by_config, usable(throws, est), truth, out["configs"])
 
     if od is not None:
         from ..outputs import write_report
@@ -316,6 +369,9 @@ def markdown(r: dict, truth: dict) -> str:
         o = c["imu_offset_from_cm_m"]
         L.append(f"| {k} | {len(c['throws'])} | " + ", ".join(f"{1e3 * v:.2f}" for v in o["mean"]) + " | "
                  + ", ".join(f"{1e3 * v:.2f}" for v in o["spread_max_minus_min"]) + f" | {c['nis_mean']:.2f} |")
+    if r.get("left_out"):
+        L += ["", "Left out (the filter could not be run on them): " + "; ".join(
+            f"{d['log']}: {d['reason']}" for d in r["left_out"])]
     L += ["", "## The whole body's inertia, per configuration (about its c.m., IMU axes; 1e-6 kg m^2)", "",
           "Batch: Euler's equations by least squares over the window (interval_method/throw_fit.py); EKF: the "
           "filter's tensor. Spread: max - min over the throws, of the mean.", "",
@@ -346,10 +402,11 @@ def markdown(r: dict, truth: dict) -> str:
                 L.append(f"\n{k}: not used (mean NIS above {NIS_GATE} or over {100 * REJECTED_GATE:.0f} % of the "
                          f"updates gated out): {', '.join(c['not_followed'])}")
     L += ["", "## Objects (device removed), against truth.toml", "", f"Beside: {r['authors']}.", "",
-          "| configuration | throws | batch: diag error (xx, yy, zz) | principal axes (deg) | EKF: diag error | principal axes (deg) |",
-          "|---|---:|---|---:|---|---:|"]
-    for k in r["objects"]["batch"]:
-        row = [k, str(r["objects"]["batch"][k]["throws"])]
+          "| configuration | calibrated on | throws | batch: diag error (xx, yy, zz) | principal axes (deg) | EKF: diag error | principal axes (deg) |",
+          "|---|---|---:|---|---:|---|---:|"]
+    for k in sorted(set(r["objects"]["batch"]) | set(r["objects"]["ekf"])):
+        first = r["objects"]["batch"].get(k) or r["objects"]["ekf"][k]
+        row = [k, first.get("calibration_set", "-"), str(first["throws"])]
         for est in ESTIMATORS:
             o = r["objects"][est].get(k)
             row += ["-", "-"] if o is None else [", ".join(f"{100 * v:+.1f} %" for v in o["diag_error"]),

@@ -88,6 +88,14 @@ class ImportedLog:
     info: dict  # source, sha256, rows, sampling statistics
 
 
+RATE_WARN = 0.02  # a log's rate this far from the body's is imported at its own rate, with a warning
+RATE_REFUSE = 2.0  # and this factor apart is refused (a wrong time_unit or body)
+
+
+class CsvRateWarning(UserWarning):
+    """A log's sample rate differs from the body's nominal one (the log's own rate is used)."""
+
+
 class CsvRecoveryWarning(UserWarning):
     """A log cut off mid-write (its last line, or its gzip stream): the complete rows before the cut were kept."""
 
@@ -196,10 +204,18 @@ def read_csv(path: str | Path, body: Body, cmap: ColumnMap) -> ImportedLog:
                            f"({t_raw[i]} then {t_raw[i + 1]})")
     t_ns = np.round((t_raw - t_raw[0]) * TIME_UNITS_NS[cmap.time_unit]).astype(np.int64)
     dt_s = np.diff(t_ns) * 1e-9
-    rate_hz = 1.0 / float(np.median(dt_s)) if n > 1 else body.sample_rate_hz
-    if abs(rate_hz / body.sample_rate_hz - 1.0) > 0.02:
+    # The timestamps decide the rate; the body's is a prior: a log more than RATE_WARN apart is
+    # imported at its own rate with a warning, one a factor RATE_REFUSE apart is a unit error.
+    rate_hz = body.sample_rate_hz
+    if n > 1:  # the mean interval, dropped frames (gaps over 1.5 median intervals) left out
+        rate_hz = 1.0 / float(np.mean(dt_s[dt_s <= 1.5 * np.median(dt_s)]))
+    ratio = rate_hz / body.sample_rate_hz
+    if not 1.0 / RATE_REFUSE <= ratio <= RATE_REFUSE:
         raise CsvImportError(f"{path}: samples come at {rate_hz:.1f} Hz, the body's mss.sample_rate_hz is "
-                           f"{body.sample_rate_hz} (more than 2 % apart): wrong time_unit or body?")
+                             f"{body.sample_rate_hz} (a factor {max(ratio, 1 / ratio):.1f} apart): wrong time_unit or body?")
+    if abs(ratio - 1.0) > RATE_WARN:
+        warnings.warn(f"{path}: samples come at {rate_hz:.1f} Hz, {100 * (ratio - 1):+.1f} % from the body's "
+                      f"{body.sample_rate_hz} Hz; imported at the log's own rate", CsvRateWarning, stacklevel=2)
     counts = np.empty((n, body.n_accel), dtype=np.int32)
     accel = np.empty((n, body.n_accel))
     to_m_s2 = ACCEL_UNITS_M_S2[cmap.accelerometer_unit]
@@ -225,7 +241,9 @@ def read_csv(path: str | Path, body: Body, cmap: ColumnMap) -> ImportedLog:
     gaps = int(np.sum(dt_s > 1.5 / rate_hz))
     info = {"source_file": path.name, "sha256": sha, "rows": n, "column_map": cmap.source,
             "columns": dict(cmap.columns), "aux": dict(cmap.aux), "sample_rate_hz": rate_hz,
+            "body_sample_rate_hz": body.sample_rate_hz,
             "dt_s_min": float(dt_s.min()) if n > 1 else 0.0, "dt_s_max": float(dt_s.max()) if n > 1 else 0.0,
+            "dt_s_median": float(np.median(dt_s)) if n > 1 else 0.0, "dt_s_std": float(dt_s.std()) if n > 1 else 0.0,
             "gaps": gaps, "first_row_time": float(t_raw[0]), "time_unit": cmap.time_unit}
     return ImportedLog(frames, aux, t_ns * 1e-9, accel, gyro, info)
 

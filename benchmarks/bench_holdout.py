@@ -1,0 +1,148 @@
+"""Hold-out figures on the measured tumbling-body logs (issue 22), the table of docs/method.md.
+    python benchmarks/bench_holdout.py [--data DIR] [-o OUT] [--seed 0]
+Per split (the final and prelim calibration sets, the prelim tests, each grid configuration, and
+variants made from every log: resampled to 4000-4500 Hz with +-20 % jittered intervals, and cut
+0.45 s after release): logs imported, the flywheel found by `diagnose` (where it runs in flight),
+throws whose NIS rose after the diagnosis, and throws with a misfit left unexplained. Then the
+calibration held out: the flywheel's J_r fitted on one set's proof body, the other set's proof
+body reproduced with it; and the grid objects calibrated on their own set and on the other.
+The logs stay in the dataset's folder; imports and variants go to a temporary folder or -o.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+import tomllib
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))  # the variant makers (tests/log_variants.py)
+
+import log_variants as V  # noqa: E402
+
+import streamest  # noqa: E402
+from streamest.diagnosis.ekf_only import mean_nis  # noqa: E402
+from streamest.report import tumbling as T  # noqa: E402
+from streamest.diagnosis.model_file import write_model  # noqa: E402
+from streamest.config.builtin import builtin_path  # noqa: E402
+
+DATA = Path(os.environ.get("STREAMEST_MEASURED", ROOT.parent / "shared" / "measured" / "tumbling-body"))
+ROTOR = "internal_rotor:flywheel_rad_s"
+CUT_S = 0.45  # a log cut this long after release (the flywheel is being driven)
+
+
+def _diagnose_all(csvs: dict, out: Path, truth: dict) -> list[dict]:
+    rows = []
+    for log, csv in csvs.items():
+        row = {"log": log, "set": log.split("__")[0], "config": log.split("__")[1],
+               "runs": truth["logs"][log.split("__v")[0]]["flywheel_running_during_free_flight"]}
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                rec = streamest.import_csv(csv, "tumbling_body", out / f"{log}.mcap", force=True)["output"]
+        except ValueError as exc:
+            rows.append({**row, "imported": False, "reason": str(exc)})
+            continue
+        d = streamest.diagnose(rec, workers=1)
+        nb, na = mean_nis(d["ekf"]["before"]), mean_nis(d["ekf"]["after"])
+        rows.append({**row, "imported": True, "rec": rec, "found": any(f["effect"] == ROTOR for f in d["found"]),
+                     "rose": na > nb, "unexplained": bool(d["unexplained"]), "nis": (nb, na)})
+    return rows
+
+
+def _line(name: str, rows: list[dict]) -> str:
+    imp = [r for r in rows if r["imported"]]
+    run = [r for r in imp if r["runs"]]
+    found = sum(r["found"] for r in run)
+    return (f"| {name} | {len(imp)}/{len(rows)} | {found}/{len(run)} ({100 * found / max(len(run), 1):.0f} %) | "
+            f"{sum(r['rose'] for r in imp)} | {sum(r['unexplained'] for r in imp)} |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=str(DATA), help="the dataset's folder (CSV logs and truth.toml)")
+    ap.add_argument("-o", "--output", help="where the recordings and variants go (default: a temporary folder)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the variants' rates and jitter (default %(default)s)")
+    args = ap.parse_args()
+    data = Path(args.data)
+    if not (data / "truth.toml").is_file():
+        raise SystemExit(f"bench_holdout: error: {data}: no truth.toml (give --data or STREAMEST_MEASURED)")
+    out = Path(args.output or tempfile.mkdtemp(prefix="streamest-holdout-"))
+    out.mkdir(parents=True, exist_ok=True)
+    truth = tomllib.loads((data / "truth.toml").read_text())
+    logs = sorted(p.name[: -len(".csv.gz")] for p in data.glob("*.csv.gz"))
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(args.seed)
+    shared = {log: data / f"{log}.csv.gz" for log in logs}
+    resampled, cut = {}, {}
+    for log in logs:
+        start = truth["logs"][log]["free_flight_start_s"]
+        rate = float(rng.uniform(4000.0, 4500.0))
+        resampled[f"{log}__v{rate:.0f}Hz"] = V.resample(data / f"{log}.csv.gz", out / f"{log}__resampled.csv.gz",
+                                                        rate, 0.2, seed=int(rng.integers(1 << 30)))
+        cut[f"{log}__vcut"] = V.cut(data / f"{log}.csv.gz", out / f"{log}__cut.csv.gz", start + CUT_S)
+    rows = {"shared": _diagnose_all(shared, out, truth), "resampled": _diagnose_all(resampled, out, truth),
+            "cut": _diagnose_all(cut, out, truth)}
+    t1 = time.perf_counter()
+    print(f"{len(logs)} logs and {2 * len(logs)} variants imported and diagnosed in {t1 - t0:.0f} s\n")
+    print("| split | imported | flywheel found (where it runs) | NIS rose after | unexplained misfit |")
+    print("|---|---:|---:|---:|---:|")
+    for s in ("final_calibration", "prelim_calibration", "prelim_tests"):
+        print(_line(s, [r for r in rows["shared"] if r["set"] == s]))
+    for c in sorted({r["config"] for r in rows["shared"] if r["set"] == "prelim_tests"}):
+        print(_line(f"  prelim_tests {c}", [r for r in rows["shared"] if r["set"] == "prelim_tests" and r["config"] == c]))
+    print(_line("all shared logs", rows["shared"]))
+    print(_line("resampled 4000-4500 Hz, +-20 % jitter", rows["resampled"]))
+    print(_line(f"cut {CUT_S} s after release", rows["cut"]))
+
+    # The calibration held out: the throws once through the report's EKF (with the flywheel's k).
+    model = write_model(builtin_path(T.RIGID_MODEL), [ROTOR], out / "model_flywheel.toml")
+    left: list[dict] = []
+    throws = T.run_throws([Path(r["rec"]) for r in rows["shared"] if r["imported"]], model, lambda _s: None,
+                          left_out=left)
+    t2 = time.perf_counter()
+    print(f"\nthe report's EKF over {len(throws)} throws in {t2 - t1:.0f} s; left out: "
+          + (", ".join(f"{d['log']} ({d['reason']})" for d in left) or "none"))
+    sets = T.CALIBRATION_SETS
+    for est in T.ESTIMATORS:
+        use = T.usable(throws, est)
+        calib, _objects = T.inertia_tables(est, {k: v for k, v in use.items()}, use, truth,
+                                     {k: {} for k in use})
+        print(f"\n{est}: J_r (kg m^2) " + ", ".join(f"{s} {calib[s]['flywheel_inertia_kg_m2']:.3e}" for s in calib))
+        print("| proof body of | J_r from | diag error (xx, yy, zz) | principal axes (deg) |")
+        print("|---|---|---|---:|")
+        for b in sets:
+            for a in sets:
+                if a not in calib:
+                    continue
+                o = T.object_estimate(est, use, truth, f"{b}__proof_body", calib[a]["flywheel_inertia_kg_m2"], b)
+                if o is None:
+                    continue
+                kind = "own set (fitted on it)" if a == b else "the other set (held out)"
+                print(f"| {b} | {a}: {kind} | " + ", ".join(f"{100 * v:+.1f} %" for v in o["diag_error"])
+                      + f" | {o['principal_axes_error_deg']:.1f} |")
+        print("| grid object | J_r from | diag error (xx, yy, zz) | principal axes (deg) |")
+        print("|---|---|---|---:|")
+        for key in sorted(k for k in use if k.startswith("prelim_tests__") and "object_inertia_kg_m2" in truth["configs"].get(k, {})):
+            for a in sets:
+                if a not in calib:
+                    continue
+                o = T.object_estimate(est, use, truth, key, calib[a]["flywheel_inertia_kg_m2"], "prelim_calibration")
+                if o is None:
+                    print(f"| {key} | {a} | no usable throw | |")
+                    continue
+                kind = "its own (truth.toml's)" if a == truth["configs"][key]["calibration_set"] else "the other (held out)"
+                print(f"| {key} | {a}: {kind} | " + ", ".join(f"{100 * v:+.1f} %" for v in o["diag_error"])
+                      + f" | {o['principal_axes_error_deg']:.1f} |")
+    print(f"\noutputs in {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,144 @@
+"""Measured logs the shared set does not hold: variants made from it (tests/log_variants.py) at
+other sample rates with jittered intervals, cut short, and reports that lose a throw or lack a
+calibration set (issue 22). Skipped, with the reason, where ../shared/measured is absent.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import log_variants as V
+import streamest
+from streamest.diagnosis import ekf_only
+from streamest.report import tumbling
+from streamest.telemetry.csv_import import CsvRateWarning
+from streamest.telemetry.mcap_io import Recording
+
+ROOT = Path(__file__).resolve().parents[1]
+MEASURED = Path(os.environ.get("STREAMEST_MEASURED", ROOT.parent / "shared" / "measured" / "tumbling-body"))
+pytestmark = pytest.mark.skipif(not MEASURED.is_dir(), reason=f"measured tumbling-body data not found at {MEASURED}")
+ROTOR = "internal_rotor:flywheel_rad_s"
+DEVICE = "final_calibration__device_only__LOG00119"
+
+
+def _import(tmp_path: Path, csv: Path, name: str) -> str:
+    return streamest.import_csv(csv, "tumbling_body", tmp_path / f"{name}.mcap")["output"]
+
+
+@pytest.fixture(scope="module")
+def original(tmp_path_factory):
+    """LOG00119 as shared: its import and its diagnosis (the flywheel found, the c.m. after)."""
+    d = tmp_path_factory.mktemp("orig")
+    info = streamest.import_csv(MEASURED / f"{DEVICE}.csv.gz", "tumbling_body", d / "o.mcap")
+    return info, streamest.diagnose(info["output"], workers=1)
+
+
+@pytest.mark.parametrize("rate_hz, seed", [(4237.0, 2), (4444.0, 3)])
+def test_a_log_at_another_rate_with_jittered_intervals(tmp_path, original, rate_hz, seed):
+    # The rates and interval spread of the throws the shared set lacks (4237-4444 Hz, intervals
+    # 193-283 us): imported at the log's own rate, with a warning, never refused. The recording
+    # says its model, so diagnose needs no --model. Tolerances: the flight's edges within 5 ms
+    # (20 samples: the detector's threshold crossing moves by a few samples on other samples);
+    # the c.m. within 0.5 mm, about 3 of its sigmas (0.07-0.14 mm): measured 0.04-0.21 mm.
+    info0, dg0 = original
+    csv = V.resample(MEASURED / f"{DEVICE}.csv.gz", tmp_path / f"{DEVICE}.csv.gz", rate_hz, jitter=0.2, seed=seed)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        info = streamest.import_csv(csv, "tumbling_body", tmp_path / "r.mcap")
+    assert any(issubclass(w.category, CsvRateWarning) and "own rate" in str(w.message) for w in caught)
+    assert abs(info["sample_rate_hz"] / rate_hz - 1) < 0.01 and info["dt_s_max"] / info["dt_s_min"] > 1.3
+    assert Recording(info["output"]).body().sample_rate_hz == pytest.approx(info["sample_rate_hz"])
+    for edge in ("start_s", "end_s"):
+        assert abs(info["free_flight"][edge] - info0["free_flight"][edge]) < 5e-3, (edge, info["free_flight"])
+    dg = streamest.diagnose(info["output"], workers=1)
+    assert dg["found"][0]["effect"] == ROTOR, dg["found"]
+    assert ekf_only.mean_nis(dg["ekf"]["after"]) < ekf_only.mean_nis(dg["ekf"]["before"])
+    cm, cm0 = (np.array(d["ekf"]["after"]["final"]["cm_m"]["value"]) for d in (dg, dg0))
+    assert np.max(np.abs(cm - cm0)) < 5e-4, (cm, cm0)
+
+
+def test_replay_and_diagnose_take_the_model_the_recording_names(tmp_path, original):
+    info, dg = original
+    assert Recording(info["output"]).body().filter_model == "filter_tumbling.toml"
+    assert streamest.replay(info["output"])["nis"] == streamest.replay(
+        info["output"], model=ROOT / "config" / "filter_tumbling.toml")["nis"]
+    assert dg["found"][0]["effect"] == ROTOR
+
+
+def test_the_flywheel_is_tried_first(tmp_path):
+    # LOG00102: the full candidate pool first took K2 in place of part of the flywheel
+    # (docs/method.md); with the rotor tried alone first, the rotor comes first.
+    rec = _import(tmp_path, MEASURED / "prelim_tests__config_b__LOG00102.csv.gz", "b")
+    dg = streamest.diagnose(rec, workers=1)
+    assert dg["found"][0]["effect"] == ROTOR, dg["found"]
+    assert ekf_only.mean_nis(dg["ekf"]["after"]) <= ekf_only.mean_nis(dg["ekf"]["before"])
+
+
+def test_a_log_cut_in_flight_imports_and_reports_what_it_cannot_explain(tmp_path, original):
+    # Cut 0.3 s after release: the flywheel has barely left idle, nothing is found, and the gyro
+    # whose NIS stays above 3 is listed as unexplained, never dropped in silence.
+    info0, _ = original
+    csv = V.cut(MEASURED / f"{DEVICE}.csv.gz", tmp_path / "cut.csv.gz", info0["free_flight"]["start_s"] + 0.3)
+    info = streamest.import_csv(csv, "tumbling_body", tmp_path / "cut.mcap")
+    assert info["free_flight"]["end_reason"] == "end of log"
+    dg = streamest.diagnose(info["output"], tmp_path / "dg", workers=1)
+    assert ekf_only.mean_nis(dg["ekf"]["after"]) <= ekf_only.mean_nis(dg["ekf"]["before"])
+    high = {n for n, v in dg["ekf"]["after"]["nis"].items() if v > ekf_only.UNEXPLAINED_NIS}
+    assert high and {u["channel"] for u in dg["unexplained"]} == high
+    assert "## Unexplained" in (tmp_path / "dg" / "report.md").read_text()
+
+
+def test_a_model_that_fits_worse_is_never_kept(tmp_path, original, monkeypatch):
+    # Whatever the loop found, a model file that fits worse than the one before loses it.
+    info, _ = original
+    real = ekf_only._estimates
+
+    def spoiled(path, model):
+        e = real(path, model)
+        if model is not None and "model.toml" in str(model):  # the model file with the findings
+            e["nis"] = {k: 100.0 * v for k, v in e["nis"].items()}  # the rigid model's is ~45 here
+        return e
+
+    monkeypatch.setattr(ekf_only, "_estimates", spoiled)
+    dg = streamest.diagnose(info["output"], tmp_path / "dg", workers=1)
+    assert dg["found"] == [] and dg["ekf_model_effects"] == []
+    assert dg["refused"][0]["effect"] == ROTOR and "raises the mean NIS" in dg["refused"][0]["reason"]
+    assert dg["ekf"]["after"]["nis"] == dg["ekf"]["before"]["nis"]
+    model = tomllib.loads((tmp_path / "dg" / "model.toml").read_text())
+    assert "rotor" not in model and "rotor_momentum_kg_m2" not in model["state"]["blocks"]
+
+
+FINAL = ("final_calibration__device_only__LOG00119", "final_calibration__device_only__LOG00120",
+         "final_calibration__proof_body__LOG00122", "final_calibration__proof_body__LOG00124")
+EMPTY = ("prelim_tests__config_empty__LOG00114", "prelim_tests__config_empty__LOG00115")
+
+
+def test_one_bad_throw_never_stops_the_report(tmp_path, monkeypatch):
+    # A throw on which the EKF diverges on every pass is left out with its reason; the report
+    # goes on with the rest. With only the final calibration set, the prelim tests' object is
+    # calibrated on it (truth.toml names the prelim set, absent here) instead of giving no object:
+    # within 15 % (the prelim flywheel's J_r differs from the final's by 6 %, its eRPM poles).
+    recs = [_import(tmp_path, MEASURED / f"{log}.csv.gz", log) for log in FINAL + EMPTY]
+    real = tumbling.replay_iterated
+    bad = Path(recs[-1]).stem
+
+    def diverges_on_one(rec, model, passes=3):
+        if Path(rec).stem == bad:
+            raise FloatingPointError(f"{rec}: the EKF diverges on this throw")
+        return real(rec, model, passes)
+
+    monkeypatch.setattr(tumbling, "replay_iterated", diverges_on_one)
+    r = streamest.tumbling_report(recs, MEASURED / "truth.toml", tmp_path / "rep")
+    assert [d["log"] for d in r["left_out"]] == [bad] and "diverges" in r["left_out"][0]["reason"]
+    o = r["objects"]["batch"]["prelim_tests__config_empty"]
+    assert o["calibration_set"] == "final_calibration" and o["throws"] == 1
+    assert max(abs(e) for e in o["diag_error"]) < 0.15, o["diag_error"]
+    assert bad in (tmp_path / "rep" / "tumbling_report.md").read_text()
+    truth = tomllib.loads((MEASURED / "truth.toml").read_text())
+    assert truth["configs"]["prelim_tests__config_empty"]["calibration_set"] == "prelim_calibration"
