@@ -65,6 +65,28 @@ def _line(name: str, rows: list[dict]) -> str:
             f"{sum(r['rose'] for r in imp)} | {sum(r['unexplained'] for r in imp)} |")
 
 
+def _calibration_tables(throws: list, truth: dict) -> None:
+    """J_r per set and estimator; proof bodies and grid objects with their own set's J_r and the other's."""
+    sets = T.CALIBRATION_SETS
+    for est in T.ESTIMATORS:
+        use = T.usable(throws, est)
+        calib, _objects = T.inertia_tables(est, dict(use), use, truth, {k: {} for k in use})
+        print(f"\n{est}: J_r (kg m^2) " + ", ".join(f"{s} {calib[s]['flywheel_inertia_kg_m2']:.3e}" for s in calib))
+        print("| body | J_r from | diag error (xx, yy, zz) | principal axes (deg) |")
+        print("|---|---|---|---:|")
+        keys = [f"{b}__proof_body" for b in sets] + sorted(
+            k for k in use if k.startswith("prelim_tests__") and "object_inertia_kg_m2" in truth["configs"].get(k, {}))
+        for key in keys:
+            own = truth["configs"][key]["calibration_set"]
+            for a in sets:
+                if a not in calib:
+                    continue
+                o = T.object_estimate(est, use, truth, key, calib[a]["flywheel_inertia_kg_m2"], own)
+                kind = ("own set" + (" (fitted on it)" if key.endswith("proof_body") else "")) if a == own else "the other set (held out)"
+                print(f"| {key} | {a}: {kind} | " + ("no usable throw | |" if o is None else
+                      ", ".join(f"{100 * v:+.1f} %" for v in o["diag_error"]) + f" | {o['principal_axes_error_deg']:.1f} |"))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=str(DATA), help="the dataset's folder (CSV logs and truth.toml)")
@@ -104,43 +126,18 @@ def main() -> None:
 
     # The calibration held out: the throws once through the report's EKF (with the flywheel's k).
     model = write_model(builtin_path(T.RIGID_MODEL), [ROTOR], out / "model_flywheel.toml")
-    left: list[dict] = []
-    throws = T.run_throws([Path(r["rec"]) for r in rows["shared"] if r["imported"]], model, lambda _s: None,
-                          left_out=left)
-    t2 = time.perf_counter()
-    print(f"\nthe report's EKF over {len(throws)} throws in {t2 - t1:.0f} s; left out: "
-          + (", ".join(f"{d['log']} ({d['reason']})" for d in left) or "none"))
-    sets = T.CALIBRATION_SETS
-    for est in T.ESTIMATORS:
-        use = T.usable(throws, est)
-        calib, _objects = T.inertia_tables(est, {k: v for k, v in use.items()}, use, truth,
-                                     {k: {} for k in use})
-        print(f"\n{est}: J_r (kg m^2) " + ", ".join(f"{s} {calib[s]['flywheel_inertia_kg_m2']:.3e}" for s in calib))
-        print("| proof body of | J_r from | diag error (xx, yy, zz) | principal axes (deg) |")
-        print("|---|---|---|---:|")
-        for b in sets:
-            for a in sets:
-                if a not in calib:
-                    continue
-                o = T.object_estimate(est, use, truth, f"{b}__proof_body", calib[a]["flywheel_inertia_kg_m2"], b)
-                if o is None:
-                    continue
-                kind = "own set (fitted on it)" if a == b else "the other set (held out)"
-                print(f"| {b} | {a}: {kind} | " + ", ".join(f"{100 * v:+.1f} %" for v in o["diag_error"])
-                      + f" | {o['principal_axes_error_deg']:.1f} |")
-        print("| grid object | J_r from | diag error (xx, yy, zz) | principal axes (deg) |")
-        print("|---|---|---|---:|")
-        for key in sorted(k for k in use if k.startswith("prelim_tests__") and "object_inertia_kg_m2" in truth["configs"].get(k, {})):
-            for a in sets:
-                if a not in calib:
-                    continue
-                o = T.object_estimate(est, use, truth, key, calib[a]["flywheel_inertia_kg_m2"], "prelim_calibration")
-                if o is None:
-                    print(f"| {key} | {a} | no usable throw | |")
-                    continue
-                kind = "its own (truth.toml's)" if a == truth["configs"][key]["calibration_set"] else "the other (held out)"
-                print(f"| {key} | {a}: {kind} | " + ", ".join(f"{100 * v:+.1f} %" for v in o["diag_error"])
-                      + f" | {o['principal_axes_error_deg']:.1f} |")
+    for split in ("shared", "resampled"):
+        t2 = time.perf_counter()
+        left: list[dict] = []
+        recs = []
+        for r in rows[split]:
+            if r["imported"]:  # the report reads set__config__LOG from the name
+                p = Path(r["rec"])
+                recs.append(p if split == "shared" else p.rename(p.with_name(p.name.split("__v")[0] + ".mcap")))
+        throws = T.run_throws(recs, model, lambda _s: None, left_out=left)
+        print(f"\n## {split} logs: the report's EKF over {len(throws)} throws in {time.perf_counter() - t2:.0f} s; "
+              "left out: " + (", ".join(f"{d['log']} ({d['reason']})" for d in left) or "none"))
+        _calibration_tables(throws, truth)
     print(f"\noutputs in {out}")
 
 

@@ -102,7 +102,7 @@ def test_a_model_that_fits_worse_is_never_kept(tmp_path, original, monkeypatch):
     def spoiled(path, model):
         e = real(path, model)
         if model is not None and "model.toml" in str(model):  # the model file with the findings
-            e["nis"] = {k: 100.0 * v for k, v in e["nis"].items()}  # the rigid model's is ~45 here
+            e["nis"] = {k: 1e6 for k in e["nis"]}  # above any NIS the rigid model gives
         return e
 
     monkeypatch.setattr(ekf_only, "_estimates", spoiled)
@@ -128,10 +128,10 @@ def test_one_bad_throw_never_stops_the_report(tmp_path, monkeypatch):
     real = tumbling.replay_iterated
     bad = Path(recs[-1]).stem
 
-    def diverges_on_one(rec, model, passes=3):
+    def diverges_on_one(rec, model, *args):
         if Path(rec).stem == bad:
             raise FloatingPointError(f"{rec}: the EKF diverges on this throw")
-        return real(rec, model, passes)
+        return real(rec, model, *args)
 
     monkeypatch.setattr(tumbling, "replay_iterated", diverges_on_one)
     r = streamest.tumbling_report(recs, MEASURED / "truth.toml", tmp_path / "rep")

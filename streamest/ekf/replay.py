@@ -555,8 +555,12 @@ def _acquire(run: EkfRun, Q0: np.ndarray) -> np.ndarray | None:
 
 def replay(path: str | Path, model_path: str | Path | None = None, body: Body | None = None,
            progress: Callable[[float], None] | None = None, smooth: bool = False,
-           window_s: tuple[float, float] | None = None, afresh_at: tuple[float, str] | None = None) -> EkfRun:
+           window_s: tuple[float, float] | None = None, afresh_at: tuple[float, str] | None = None,
+           prior_mean: dict[str, np.ndarray] | None = None) -> EkfRun:
     """Run the EKF over a recording (truth topics are never read); smooth=True adds the RTS pass (run.smoothed).
+
+    prior_mean: block name -> the prior's mean for that block instead of initial_state's (an
+    iterated filter re-centring a block the body does not describe, e.g. a rotor's k).
 
     window_s = (start, end), s of recording time: filter only the telemetry in [start, end).
     afresh_at = (t_s, block): at t_s the zero-mean block (an error term) starts again from its
@@ -590,6 +594,10 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
             progress(share * min(1.0, (int(span.frames.t_ns[-1]) - start_ns) / max(end_ns - start_ns, 1)))
         if run is None:
             x0, P0 = initial_state(model, body, span.frames.gyro_rad_s[:30].astype(float).mean(axis=0) @ np.linalg.pinv(body.gyro.axes).T)
+            for name, mean in (prior_mean or {}).items():
+                if not model.layout.has(name):
+                    raise ValueError(f"replay: prior_mean names {name!r}, not a block of the model's state")
+                x0[model.layout.slices[name]] = mean
             run = EkfRun(model, body, x0, P0, window_s=window_s)
             if model.noise_from_data:
                 run.noise_var = measure_noise(rec, run, window_s)

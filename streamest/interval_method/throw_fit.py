@@ -18,9 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
 
 from ..model.rigid_body import inertia_from_elements, inertia_regressor
+from ..preprocess.lowpass import lowpass_with_rate
 
 LOWPASS_HZ = 40.0  # the detector's band: at 20 Hz the heavy grid throws spread 35-50 % (the spin-up is fast), at 40 Hz 4-7 %
 EDGE_S = 0.02  # the zero-phase filter's edges are not used
@@ -53,12 +53,8 @@ def fit_throw(recording: str | Path, rotor_channel: str, rotor_axis: np.ndarray,
     t = tel.frames.t_s
     w = tel.frames.gyro_rad_s.astype(float) @ np.linalg.pinv(body.gyro.axes).T
     speed = np.interp(tel.frames.t_ns, tel.aux.t_ns, tel.aux.value[:, tel.aux.accel_names.index(rotor_channel)])
-    fs = 1.0 / float(np.median(np.diff(t)))
-    sos = butter(4, lowpass_hz, fs=fs, output="sos")
-    w = sosfiltfilt(sos, w, axis=0)
-    speed = sosfiltfilt(sos, speed)
-    wd = np.gradient(w, t, axis=0)
-    sd = np.gradient(speed, t)
+    w, wd = lowpass_with_rate(t, w, lowpass_hz)  # jittered intervals read onto a uniform grid
+    speed, sd = lowpass_with_rate(t, speed, lowpass_hz)
     keep = np.flatnonzero((t >= t[0] + EDGE_S) & (t <= t[-1] - EDGE_S))[::decimate]
     a = np.asarray(rotor_axis, float) / np.linalg.norm(rotor_axis)
     A = inertia_regressor(w[keep], wd[keep])  # (N, 3, 6)

@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
+from .lowpass import lowpass_with_rate
 
 from ..model.kinematics import specific_force
 
@@ -67,26 +67,6 @@ def _longest_run(ok: np.ndarray) -> tuple[int, int]:
     return int(starts[k]), int(stops[k])
 
 
-JITTER_TOLERANCE = 0.01  # intervals whose spread (std / median) is below this are taken as uniform
-
-
-def _lowpassed(t: np.ndarray, w: np.ndarray, f: np.ndarray, fs: float, lowpass_hz: float) -> tuple:
-    """Rate, its derivative and the specific force, low-passed, at the samples' times. A digital
-    filter assumes uniform sampling: a log with jittered intervals (a control loop's) is read onto a
-    uniform grid first, filtered there and read back; filtered as if uniform, the derivative of the
-    rate was off by the intervals' spread (14 % with +-20 % jitter) and the flight ended early."""
-    sos = butter(4, lowpass_hz, fs=fs, output="sos")
-    dt = np.diff(t)
-    if float(np.std(dt)) <= JITTER_TOLERANCE * float(np.median(dt)):
-        w_lp = sosfiltfilt(sos, w, axis=0)
-        return w_lp, np.gradient(w_lp, t, axis=0), sosfiltfilt(sos, f, axis=0)
-    t_u = t[0] + np.arange(int(np.floor((t[-1] - t[0]) * fs)) + 1) / fs
-    on_grid = lambda x: np.column_stack([np.interp(t_u, t, x[:, j]) for j in range(x.shape[1])])  # noqa: E731
-    back = lambda x: np.column_stack([np.interp(t, t_u, x[:, j]) for j in range(x.shape[1])])  # noqa: E731
-    w_u = sosfiltfilt(sos, on_grid(w), axis=0)
-    return back(w_u), back(np.gradient(w_u, t_u, axis=0)), back(sosfiltfilt(sos, on_grid(f), axis=0))
-
-
 def detect_free_flight(t_s: np.ndarray, rate_rad_s: np.ndarray, specific_force_m_s2: np.ndarray, *,
                        threshold_m_s2: float = 2.5, lowpass_hz: float = 40.0, seed_rate_rad_s: float = 5.0,
                        end_guard_s: float = 0.03, min_duration_s: float = 0.1,
@@ -100,7 +80,8 @@ def detect_free_flight(t_s: np.ndarray, rate_rad_s: np.ndarray, specific_force_m
     fs = 1.0 / float(np.median(np.diff(t)))
     if lowpass_hz >= fs / 2:
         raise FreeFlightError(f"lowpass_hz {lowpass_hz} is not below the Nyquist frequency {fs / 2:.1f} Hz")
-    w_lp, dw_lp, f_lp = _lowpassed(t, w, f, fs, lowpass_hz)
+    w_lp, dw_lp = lowpass_with_rate(t, w, lowpass_hz)  # jittered intervals read onto a uniform grid
+    f_lp = lowpass_with_rate(t, f, lowpass_hz)[0]
     A = rigid_body_regressor(w_lp, dw_lp)
     mask = np.linalg.norm(w_lp, axis=1) > seed_rate_rad_s
     if mask.sum() < 32:

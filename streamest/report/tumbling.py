@@ -88,11 +88,28 @@ def filter_inertia(final: dict, body) -> np.ndarray:
     return J
 
 
-def replay_iterated(rec: Path, model: Path, passes: int = 3) -> tuple[dict, int]:
-    """The EKF over the throw, then again with its prior centred on the previous pass's inertia
-    and c.m. (the same prior sigmas): an iterated filter for a 0.6 s window, where the first
-    pass's linearisation about the device's inertia is far off for a heavier body. The pass with
-    the lowest mean NIS is kept (a re-centred pass can also lose the throw). Returns (summary, pass)."""
+def followed_summary(s: dict) -> bool:
+    """Whether a replay summary is of a throw the filter followed (the Throw.followed rule)."""
+    offered = sum(s["rejected"].values()) + sum(s["accepted"].values())
+    return bool(np.mean(list(s["nis"].values())) <= NIS_GATE and sum(s["rejected"].values()) <= REJECTED_GATE * max(offered, 1))
+
+
+def replay_iterated(rec: Path, model: Path, passes: int = 3, k_ref_kg_m2: float | None = None) -> tuple[dict, int, object]:
+    """The EKF over the throw, then again with its prior centred on the kept pass's inertia, c.m.
+    and rotor k (the same prior sigmas): an iterated filter for a 0.6 s window, where the first
+    pass's linearisation about the device's inertia is far off for a heavier body.
+
+    With k_ref_kg_m2 (the flywheel's |k| on the device alone, about J_r), each re-centred pass also
+    puts the filter in the body's own units: Euler's equations are homogeneous in (J, h, tau), so a
+    filter whose major moment is the device's carries a body 20 times heavier at 1/20 of its scale,
+    where the torque state's random walk is as large as the rotor's reaction and takes part of it
+    (the EKF's G = J / J_r came out 5-10 % high on the grid bodies). The inertia and k are scaled
+    by k_ref / |k|, which leaves G unchanged and the torque noise at the device's proportion.
+
+    Without k_ref the pass with the lowest mean NIS is kept. With it, a re-centred pass (in the
+    body's units) is kept when the filter follows it (followed_summary), whatever its NIS against
+    the first pass's, whose torque state could absorb more; else the lowest mean NIS. Returns
+    (summary, pass, the body it ran with)."""
     import dataclasses
 
     from ..ekf.output import summary
@@ -100,21 +117,32 @@ def replay_iterated(rec: Path, model: Path, passes: int = 3) -> tuple[dict, int]
     from ..telemetry.mcap_io import Recording
 
     R = Recording(rec)
-    body = R.body()
-    best, best_i = None, 0
+    body, prior = R.body(), None
+    best, best_i, best_body = None, 0, body
     for i in range(passes):
         try:
-            s = summary(replay(rec, model, body), R)
+            s = summary(replay(rec, model, body, prior_mean=prior), R)
         except FloatingPointError:
+            s = None
+        lower = best is not None and s is not None and np.mean(list(s["nis"].values())) < np.mean(list(best["nis"].values()))
+        if s is not None and (best is None or (lower and (k_ref_kg_m2 is None or not followed_summary(best)))
+                              or (k_ref_kg_m2 is not None and i > 0 and followed_summary(s))):
+            best, best_i, best_body = s, i, body
+        if best is None:
             break
-        if best is None or np.mean(list(s["nis"].values())) < np.mean(list(best["nis"].values())):
-            best, best_i = s, i
-        f = s["final"]
-        body = dataclasses.replace(body, preflight_inertia_kg_m2=filter_inertia(f, R.body()),
+        f = best["final"]
+        k = np.array(f["rotor_momentum_kg_m2"]["value"]) if "rotor_momentum_kg_m2" in f else None
+        scale = 1.0
+        if k_ref_kg_m2 is not None and k is not None and np.linalg.norm(k) > 5.0 * np.linalg.norm(f["rotor_momentum_kg_m2"]["sigma"]):
+            scale = k_ref_kg_m2 / float(np.linalg.norm(k))
+        J = scale * filter_inertia(f, best_body)
+        body = dataclasses.replace(best_body, preflight_inertia_kg_m2=J,
+                                   preflight_major_moment_kg_m2=float(np.linalg.eigvalsh(J)[-1]),
                                    cm_predicted_m=np.array(f["cm_m"]["value"]))
+        prior = None if k is None else {"rotor_momentum_kg_m2": scale * k}
     if best is None:
         raise FloatingPointError(f"{rec}: the EKF diverges on this throw")
-    return best, best_i
+    return best, best_i, best_body
 
 
 def _name_parts(rec: Path) -> list[str]:
@@ -129,34 +157,49 @@ def run_throws(recordings: list[Path], model: Path, say: Callable[[str], None], 
     """Each recording through the iterated EKF; names set__config__LOG as the dataset's. A throw the
     filter cannot be run on (it diverges on every pass, too few frames) is left out with its reason
     in `left_out`, and the others go on: one bad throw never stops the report."""
-    from ..telemetry.mcap_io import Recording
-
     names = [_name_parts(rec) for rec in recordings]  # every name checked before any work
-    out = []
-    for rec, parts in zip(recordings, names):
-        name = rec.stem
-        say(f"{name}: the EKF with the flywheel")
-        try:
-            s, kept = replay_iterated(rec, model, passes)
-        except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
-            say(f"{name}: left out ({exc})")
-            if left_out is not None:
-                left_out.append({"log": name, "set": parts[0], "config": parts[1], "reason": str(exc)})
+    # The device-only throws first, in the filter's units (the body file's): their median |k| is
+    # the flywheel's, which puts every other throw's re-centred passes in its own units.
+    order = sorted(range(len(recordings)), key=lambda i: names[i][1] != "device_only")
+    done: dict[int, Throw] = {}
+    k_dev: list[float] = []
+    for i in order:
+        rec, parts = recordings[i], names[i]
+        k_ref = float(np.median(k_dev)) if k_dev and parts[1] != "device_only" else None
+        t = _throw(rec, parts, model, say, passes, k_ref, left_out)
+        if t is None:
             continue
-        f = s["final"]
-        k = np.array(f["rotor_momentum_kg_m2"]["value"])
-        # The batch path, about the rotor axis the EKF found (the diagnosis' k direction).
-        try:
-            fit = fit_throw(rec, ROTOR.split(":", 1)[1], k) if np.linalg.norm(k) > 0 else None
-        except (ValueError, np.linalg.LinAlgError) as exc:
-            say(f"{name}: no batch fit ({exc})")
-            fit = None
-        out.append(Throw(name, parts[0], parts[1], np.array(f["cm_m"]["value"]), np.array(f["cm_m"]["sigma"]),
-                         np.array(f["rotor_momentum_kg_m2"]["value"]), np.array(f["rotor_momentum_kg_m2"]["sigma"]),
-                         filter_inertia(f, Recording(rec).body()), s["nis"], kept,
-                         sum(s["rejected"].values()) / max(1, sum(s["rejected"].values()) + sum(s["accepted"].values())),
-                         None if fit is None else fit.G, None if fit is None else fit.G_sigma))
-    return out
+        done[i] = t
+        if parts[1] == "device_only" and t.scaled and t.followed:
+            k_dev.append(float(np.linalg.norm(t.k_kg_m2)))
+    return [done[i] for i in sorted(done)]
+
+
+def _throw(rec: Path, parts: list[str], model: Path, say: Callable[[str], None], passes: int,
+           k_ref: float | None, left_out: list[dict] | None) -> Throw | None:
+    """One throw through the iterated EKF and the batch fit; None (and its reason in left_out) if it cannot be run."""
+    name = rec.stem
+    say(f"{name}: the EKF with the flywheel")
+    try:
+        s, kept, body = replay_iterated(rec, model, passes, k_ref)
+    except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
+        say(f"{name}: left out ({exc})")
+        if left_out is not None:
+            left_out.append({"log": name, "set": parts[0], "config": parts[1], "reason": str(exc)})
+        return None
+    f = s["final"]
+    k = np.array(f["rotor_momentum_kg_m2"]["value"])
+    # The batch path, about the rotor axis the EKF found (the diagnosis' k direction).
+    try:
+        fit = fit_throw(rec, ROTOR.split(":", 1)[1], k) if np.linalg.norm(k) > 0 else None
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        say(f"{name}: no batch fit ({exc})")
+        fit = None
+    offered = sum(s["rejected"].values()) + sum(s["accepted"].values())
+    return Throw(name, parts[0], parts[1], np.array(f["cm_m"]["value"]), np.array(f["cm_m"]["sigma"]),
+                 k, np.array(f["rotor_momentum_kg_m2"]["sigma"]), filter_inertia(f, body), s["nis"], kept,
+                 sum(s["rejected"].values()) / max(1, offered),
+                 None if fit is None else fit.G, None if fit is None else fit.G_sigma)
 
 
 ESTIMATORS = ("batch", "ekf")
