@@ -4,7 +4,7 @@ detection rate (right effect and sensor), the coefficient within 3 sigma of the 
 additions, the residual rms after against the clean model on clean data, and the detection
 limits that say which realistic magnitudes a pass can reveal at all.
 Run:  python benchmarks/bench_diagnose.py [--spec SPEC] [--seeds N] [--engine local|dask] [--workers 2] [-o OUT]
-(--seeds 1: the grid's 14 cases on one seed, ~8 min on 2 cores, for a quick look; the full grid's
+(--seeds 1: the grid's 14 cases on one seed, about 13 min on 2 quiet cores, for a quick look; the full grid's
 10 seeds take about 2 h 20 min.)
 """
 

@@ -23,9 +23,9 @@ if TYPE_CHECKING:
 # The simulator (scipy.signal, numba), the estimators and the reports are imported where they are
 # used, so that `streamest --help` and `streamest info` start in a fraction of a second.
 
-DEMO_DIR = "streamest-demo"  # the demo's own folder: its earlier outputs there are replaced
+from .defaults import DEMO_DIR, DEMO_HOURS  # noqa: E402  (the demo's folder and pass length, shown by --help)
+
 DEMO_SCENARIO = "pass"
-DEMO_HOURS = 6.0
 # The demo's undeclared effects, at realistic magnitudes: a thermal lag (the batch intervals find
 # it) and a 2 mrad tilt of Y1's axis (only the EKF path can tell it from a scale factor).
 DEMO_EFFECTS = ("accel_thermal_lag", "accel_misalignment:Y1=2e-3")

@@ -6,20 +6,38 @@ import argparse
 import json
 import math
 
-import numpy as np
 import sys
 import time
 from pathlib import Path
 import warnings
 from typing import Callable, Sequence
 
-from . import __version__, api
-from .config.tables import ConfigError
+from . import __version__
+from .defaults import DEMO_DIR, DEMO_HOURS
 from .outputs import undetermined_as_dash
-from .telemetry.info import format_info
-from .telemetry.mcap_io import RecordingError, RecoveryWarning
 
-EXPECTED_ERRORS = (ConfigError, RecordingError, FileNotFoundError, ValueError)
+
+class _Api:
+    """streamest.api, imported by the first command that uses it: `--help` needs none of numpy,
+    the recordings or the estimators (0.25 s against 0.35 s on 2 quiet cores, 0.7 s against
+    1.1 s loaded)."""
+
+    def __getattr__(self, name: str):
+        from . import api as _api
+
+        return getattr(_api, name)
+
+
+api = _Api()
+
+# ConfigError, RecordingError and OutputError are ValueErrors: a one-line error, not a traceback.
+EXPECTED_ERRORS = (FileNotFoundError, ValueError)
+
+
+def _recovery_warning():
+    from .telemetry.mcap_io import RecoveryWarning
+
+    return RecoveryWarning
 
 
 def _finite(text: str) -> float:
@@ -147,13 +165,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_info(args: argparse.Namespace) -> int:
     """streamest info."""
     with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", RecoveryWarning)
+        warnings.simplefilter("always", _recovery_warning())
         d = api.info(args.file)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     if args.json:
         _print_json(d)
     else:
+        from .telemetry.info import format_info
+
         print(format_info(d))
     return 0
 
@@ -162,7 +182,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
     """streamest batch."""
     say = _say(args)
     with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", RecoveryWarning)
+        warnings.simplefilter("always", _recovery_warning())
         res = api.batch(args.files, args.output, body=args.body, model=args.model, progress=say, force=args.force)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
@@ -188,6 +208,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.json:
         _print_json(res)
         return 0
+    import numpy as np
+
     res = undetermined_as_dash(res)  # a value the data did not determine (null) prints as a dash
     print(f"{args.file}: {res['frames']} frames filtered, {res['duplicates_dropped']} duplicates dropped")
     print("  rejected by the gate: " + ", ".join(f"{k} {v}" for k, v in res["rejected"].items()))
@@ -485,8 +507,8 @@ def build_parser() -> argparse.ArgumentParser:
         return sub.add_parser(name, help=help_text, description=help_text, formatter_class=_Help)
 
     d = command("demo", "the main job on the built-in default: simulate a pass and run everything on it")
-    d.add_argument("-o", "--output", metavar="DIR", default=api.DEMO_DIR, help="output folder")
-    d.add_argument("--hours", type=_positive, default=api.DEMO_HOURS, help="hours of telemetry")
+    d.add_argument("-o", "--output", metavar="DIR", default=DEMO_DIR, help="output folder")
+    d.add_argument("--hours", type=_positive, default=DEMO_HOURS, help="hours of telemetry")
     d.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
     d.add_argument("--force", action="store_true", help="run into a folder that holds an earlier demo's outputs")
     _common(d)
