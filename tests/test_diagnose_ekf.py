@@ -120,7 +120,7 @@ def test_confounded_candidates_are_ranked_given_each_other(tmp_path):
     assert given["gyro_scale"].log_p < given["accel_misalignment"].log_p
 
 
-@pytest.mark.slow
+@pytest.mark.grid  # 36 s; the diagnosis grid (bench_diagnose) has it on every seed
 def test_once_per_revolution_heating_found_on_the_ekf_path(tmp_path):
     # A sun heating at 1e-5 m/s^2 on every sensor on a 3 h pass (limit ~4e-6 per sensor there):
     # the interval means average it out, the EKF regresses it on the revolution phase from the

@@ -15,7 +15,8 @@ from pass_chain import pages, run_chain
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("hours", [0.25, 2.0])
+# The 2 h chain (36 s) is with the grids (python -m pytest -m grid); bench_pass_lengths runs 0.25, 2 and 6 h.
+@pytest.mark.parametrize("hours", [0.25, pytest.param(2.0, marks=pytest.mark.grid)])
 def test_the_chain_runs_on_every_pass_length(tmp_path, hours):
     res = run_chain(hours, tmp_path)
     assert list(res) == ["simulate", "replay", "batch", "compare", "diagnose"]
