@@ -326,9 +326,10 @@ def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = Non
         from .live.foxglove_sink import FoxgloveSink
 
         from .ekf.output import estimate_topics
+        from .telemetry.schema import TOPICS
 
-        sinks.append(FoxgloveSink(foxglove_port, topics={"/mss/frames": "MssFrames", "/mss/housekeeping": "Housekeeping",
-                                                         **estimate_topics(filter_model)}))
+        topics = {t: TOPICS[t] for t in ("/mss/frames", "/mss/housekeeping")} | estimate_topics(filter_model)
+        sinks.append(FoxgloveSink(foxglove_port, topics=topics))
         served["foxglove"] = sinks[-1].url
     if view is not None:
         sinks.append(SnapshotSink(view, settings.view_interval_s))

@@ -61,7 +61,7 @@ class Throw:
     @property
     def followed(self) -> bool:
         """Whether the filter followed the throw: mean NIS and the gate's refusals within bounds."""
-        return bool(np.mean(list(self.nis.values())) <= NIS_GATE and self.rejected_fraction <= REJECTED_GATE)
+        return follows(float(np.mean(list(self.nis.values()))), self.rejected_fraction)
 
     @property
     def scaled(self) -> bool:
@@ -88,10 +88,20 @@ def filter_inertia(final: dict, body) -> np.ndarray:
     return J
 
 
+def follows(nis_mean: float, rejected_fraction: float) -> bool:
+    """Whether the filter followed a throw: its mean NIS and the gate's refusals within bounds."""
+    return bool(nis_mean <= NIS_GATE and rejected_fraction <= REJECTED_GATE)
+
+
+def rejected_fraction(s: dict) -> float:
+    """Of the updates a replay summary's filter was offered, the fraction the gate refused."""
+    rejected = sum(s["rejected"].values())
+    return rejected / max(1, rejected + sum(s["accepted"].values()))
+
+
 def followed_summary(s: dict) -> bool:
-    """Whether a replay summary is of a throw the filter followed (the Throw.followed rule)."""
-    offered = sum(s["rejected"].values()) + sum(s["accepted"].values())
-    return bool(np.mean(list(s["nis"].values())) <= NIS_GATE and sum(s["rejected"].values()) <= REJECTED_GATE * max(offered, 1))
+    """Whether a replay summary is of a throw the filter followed (the rule of Throw.followed)."""
+    return follows(float(np.mean(list(s["nis"].values()))), rejected_fraction(s))
 
 
 def replay_iterated(rec: Path, model: Path, passes: int = 3, k_ref_kg_m2: float | None = None) -> tuple[dict, int, object]:
@@ -195,10 +205,9 @@ def _throw(rec: Path, parts: list[str], model: Path, say: Callable[[str], None],
     except (ValueError, np.linalg.LinAlgError) as exc:
         say(f"{name}: no batch fit ({exc})")
         fit = None
-    offered = sum(s["rejected"].values()) + sum(s["accepted"].values())
     return Throw(name, parts[0], parts[1], np.array(f["cm_m"]["value"]), np.array(f["cm_m"]["sigma"]),
                  k, np.array(f["rotor_momentum_kg_m2"]["sigma"]), filter_inertia(f, body), s["nis"], kept,
-                 sum(s["rejected"].values()) / max(1, offered),
+                 rejected_fraction(s),
                  None if fit is None else fit.G, None if fit is None else fit.G_sigma)
 
 
