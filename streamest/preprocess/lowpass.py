@@ -29,8 +29,11 @@ def lowpass_with_rate(t_s: np.ndarray, x: np.ndarray, cutoff_hz: float, order: i
         fs = 1.0 / float(np.mean(dt))  # the grid at the mean rate: as many samples as the log has
         sos = butter(order, cutoff_hz, fs=fs, output="sos")
         t_u = t[0] + np.arange(int(np.floor((t[-1] - t[0]) * fs)) + 1) / fs
-        y_u = sosfiltfilt(sos, np.column_stack([np.interp(t_u, t, c) for c in x2.T]), axis=0)
-        dy_u = np.gradient(y_u, t_u, axis=0)
-        y = np.column_stack([np.interp(t, t_u, c) for c in y_u.T])
-        dy = np.column_stack([np.interp(t, t_u, c) for c in dy_u.T])
+        y_u = sosfiltfilt(sos, _at(t_u, t, x2), axis=0)
+        y, dy = _at(t, t_u, y_u), _at(t, t_u, np.gradient(y_u, t_u, axis=0))
     return (y[:, 0], dy[:, 0]) if one else (y, dy)
+
+
+def _at(t_new: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Each column of x (samples at t) read at t_new, linearly."""
+    return np.column_stack([np.interp(t_new, t, c) for c in x.T])
