@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 
 import streamest
-from streamest.model.effects import get
+from streamest.effects import get
 
 HERE = Path(__file__).resolve().parent
 

@@ -26,7 +26,7 @@ from streamest.model.inertia import principal_axes
 from streamest.telemetry.mcap_io import Recording
 
 
-NO_ROTOR = np.zeros(11)  # the models' inputs ([h, h', w, w'] of a rotor, a known torque drift): Sloshsat has none
+NO_ROTOR = np.zeros(models.INPUTS)  # the models' inputs ([h, h', w, w'] of a rotor, a known torque drift): Sloshsat has none
 
 
 def filterpy_loop(path: Path, blocks: int) -> float:
@@ -47,18 +47,17 @@ def filterpy_loop(path: Path, blocks: int) -> float:
     g = f.gyro_rad_s[: blocks * nb].astype(float).reshape(blocks, nb, 3).mean(axis=1)
     x0, P0 = initial_state(model, body, g[0])
     p = principal_axes(body.preflight_inertia_kg_m2)
-    pr = p.moments_kg_m2[:2] / body.preflight_major_moment_kg_m2
-    idx = tuple(L.index(b) for b in ("rate_rad_s", "torque_N_m", "nutation_damping_per_s", "inertia_ratios",
-                                     "inertia_axes_rad"))
-    C, Q0 = body.preflight_major_moment_kg_m2, p.axes
-    S, R = body.stack("direction"), body.stack("position_m")
-    ii = [L.index(b) for b in ("rate_rad_s", "cm_m", "accel_bias_m_s2", "accel_scale")]
+    geo = models.Geometry(body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
+                          body.cm_predicted_m, p.axes, body.preflight_major_moment_kg_m2,
+                          p.moments_kg_m2[:2] / body.preflight_major_moment_kg_m2)
+    ix, tm = L.kernel_index(), L.kernel_terms(body)
+    X_lin = np.zeros((body.n_accel, len(L.accel_terms)))
     n, dt = L.n, nb / body.sample_rate_hz
 
     class Ekf(ExtendedKalmanFilter):
         def predict_x(self, u=0):
             out = np.empty(n)
-            models.propagate(self.x, dt, *idx, Q0, C, pr, -1, NO_ROTOR, out)
+            models.propagate(self.x, dt, ix, geo, tm, NO_ROTOR, out)
             self.x = out
 
     ekf = Ekf(dim_x=n, dim_z=1)
@@ -66,7 +65,7 @@ def filterpy_loop(path: Path, blocks: int) -> float:
     A = np.empty((3, n))
     t0 = time.perf_counter()
     for b in range(blocks):
-        models.rate_dot_jacobian(ekf.x, *idx, Q0, C, pr, -1, NO_ROTOR, A)
+        models.rate_dot_jacobian(ekf.x, ix, geo, tm, NO_ROTOR, A)
         F = np.eye(n)
         F[0:3] += A * dt + 0.5 * (A[:, 0:3] * dt) @ (A * dt)
         ekf.F = F
@@ -74,9 +73,9 @@ def filterpy_loop(path: Path, blocks: int) -> float:
         for k in range(body.n_accel):
             def hx(xx, k=k):
                 wd, AA, h = np.empty(3), np.empty((3, n)), np.empty(n)
-                models.rate_dot(xx, *idx, Q0, C, pr, -1, NO_ROTOR, wd)
-                models.rate_dot_jacobian(xx, *idx, Q0, C, pr, -1, NO_ROTOR, AA)
-                return models.accel_measurement(xx, k, S, R, body.cm_predicted_m, *ii, wd, AA, h), h
+                models.rate_dot(xx, ix, geo, tm, NO_ROTOR, wd)
+                models.rate_dot_jacobian(xx, ix, geo, tm, NO_ROTOR, AA)
+                return models.accel_measurement(xx, k, ix, geo, tm, X_lin, wd, AA, h), h
             ekf.update(np.array([a[b, k]]), lambda xx: hx(xx)[1][None, :], lambda xx: np.array([hx(xx)[0]]),
                        R=1e-9)
     return (time.perf_counter() - t0) / blocks

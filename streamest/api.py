@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Callable, Iterable
 
 from .config.body import load_body
 from .config.builtin import scenario_names
-from .model import effects as fx
+from . import effects as fx
 from .outputs import check_dir, check_file
 from .telemetry.info import format_info, info as _info
 from .telemetry.mcap_io import Recording, open_recording

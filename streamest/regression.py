@@ -99,6 +99,12 @@ def compare(actual, expected, rtol: float, atol: float, path: str = "") -> list[
     """Every difference beyond the tolerance, as 'key.path: expected X, got Y'."""
     out: list[str] = []
     if isinstance(expected, dict) and isinstance(actual, dict):
+        if "value" in expected and "sigma" in expected and "value" in actual:
+            # An estimate with its sigma: round-off that moves it by rtol of its own uncertainty is
+            # no change (another CPU moved a scale factor near zero by 1e-8 of itself, 2.5e-12 sigma).
+            out += _compare_scaled(actual["value"], expected["value"], expected["sigma"], rtol, atol, f"{path}value.")
+            expected = {k: v for k, v in expected.items() if k != "value"}
+            actual = {k: v for k, v in actual.items() if k != "value"}
         for k in sorted(set(expected) | set(actual)):
             if k not in actual:
                 out.append(f"{path}{k}: missing")
@@ -121,6 +127,20 @@ def compare(actual, expected, rtol: float, atol: float, path: str = "") -> list[
     elif actual != expected:
         out.append(f"{path[:-1]}: expected {expected!r}, got {actual!r}")
     return out
+
+
+def _compare_scaled(actual, expected, sigma, rtol: float, atol: float, path: str) -> list[str]:
+    """compare() of an estimate whose absolute tolerance is rtol times its sigma, element by element."""
+    if isinstance(expected, list) and isinstance(actual, list) and isinstance(sigma, list) and len(sigma) == len(expected):
+        if len(expected) != len(actual):
+            return [f"{path[:-1]}: {len(expected)} items expected, got {len(actual)}"]
+        out = []
+        for i, (a, e, sg) in enumerate(zip(actual, expected, sigma)):
+            out += _compare_scaled(a, e, sg, rtol, atol, f"{path}{i}.")
+        return out
+    if isinstance(sigma, (int, float)) and not isinstance(sigma, bool) and np.isfinite(sigma):
+        atol = max(atol, rtol * abs(float(sigma)))
+    return compare(actual, expected, rtol, atol, path)
 
 
 def check(case: Path) -> list[str]:

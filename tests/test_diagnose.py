@@ -55,7 +55,7 @@ def test_undeclared_bus_voltage_effect_is_found_named_and_removed(bus_voltage_pa
     ekf = r["ekf"]
     assert ekf["after"]["truth_check_max_abs_z"]["accel_bias_m_s2"] < 0.5 * ekf["before"]["truth_check_max_abs_z"]["accel_bias_m_s2"]
     md = (tmp_path / "dg" / "report.md").read_text()
-    assert f"{c['value']:.4e}" in md and (tmp_path / "dg" / "fig_bus_voltage.png").stat().st_size > 10_000
+    assert f"{c['value']:.4e}" in md and (tmp_path / "dg" / "fig_accel_bias_bus_voltage.png").stat().st_size > 10_000
 
 
 @pytest.fixture(scope="module")

@@ -91,7 +91,7 @@ def test_state_dependent_effects_are_estimated(tmp_path, spec, block_sensor):
     # below them): the EKF with the effect in its state recovers it within 3 sigma, clearly nonzero.
     # The other gyro axes stay at zero; K2 on X3, 12 prior sigmas out, also pulls its pair X5
     # (X3 and X5 read the same a_p^2), so only the gyro case checks the others.
-    from streamest.model.effects import parse_spec
+    from streamest.effects import parse_spec
     from streamest.telemetry.mcap_io import Recording
 
     path = tmp_path / "fx.mcap"

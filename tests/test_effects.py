@@ -155,7 +155,7 @@ def test_sun_heating_is_once_per_revolution_at_each_sensors_side(tmp_path_factor
 
 
 def test_effect_specs_and_listing():
-    from streamest.model import effects as fx
+    from streamest import effects as fx
 
     names = {e["name"] for e in streamest.list_effects()}
     assert {"accel_bias_bus_voltage", "accel_scale_quadratic", "accel_thermal_lag", "accel_misalignment",

@@ -10,14 +10,14 @@ from streamest.ekf import models
 
 from test_ekf_models import setup
 
-ROTOR = np.zeros(11)  # the models' inputs: no internal rotor ([h (3), h' (3), w, w']), no known torque drift
+ROTOR = np.zeros(models.INPUTS)  # the models' inputs: no internal rotor ([h (3), h' (3), w, w']), no known torque drift
 
 
 def test_predict_and_updates_match_filterpy(body):
-    L, x0, idx, Q0, C, pr = setup(body)
+    L, x0, ix, geo, tm = setup(body)
     n = L.n
-    S, R = body.stack("direction"), body.stack("position_m")
-    i_rate, i_cm, i_b, i_s = (L.index(b) for b in ("rate_rad_s", "cm_m", "accel_bias_m_s2", "accel_scale"))
+    i_rate = ix.rate
+    X_lin = np.zeros((body.n_accel, len(L.accel_terms)))
     P0 = np.diag(L.initial_sigma ** 2)
     q_var = np.maximum(L.process_noise_density, 1e-7) ** 2
     dt = 1 / 3
@@ -27,7 +27,7 @@ def test_predict_and_updates_match_filterpy(body):
     class Ekf(ExtendedKalmanFilter):
         def predict_x(self, u=0):
             out = np.empty(n)
-            models.propagate(self.x, dt, *idx, Q0, C, pr, -1, ROTOR, out)
+            models.propagate(self.x, dt, ix, geo, tm, ROTOR, out)
             self.x = out
 
     ref = ExtendedKalmanFilter.__new__(Ekf)
@@ -40,23 +40,23 @@ def test_predict_and_updates_match_filterpy(body):
     for step in range(5):
         # filterpy: F from the same Jacobian (to second order in dt, in the rate rows), then its
         # predict (x = f(x), P = F P F^T + Q).
-        models.rate_dot_jacobian(ref.x, *idx, Q0, C, pr, -1, ROTOR, A)
+        models.rate_dot_jacobian(ref.x, ix, geo, tm, ROTOR, A)
         Arr = A[:, i_rate:i_rate + 3] * dt
         F = np.eye(n)
         F[i_rate:i_rate + 3] += A * dt + 0.5 * Arr @ (A * dt)
         ref.F = F
         ref.predict()
-        kf.predict(x, P, dt, q_var, *idx, Q0, C, pr, -1, ROTOR, A)
+        kf.predict(x, P, dt, q_var, ix, geo, tm, ROTOR, A)
         np.testing.assert_allclose(x, ref.x, rtol=1e-9, atol=1e-9 * np.abs(ref.x).max())
         np.testing.assert_allclose(P, ref.P, rtol=1e-9, atol=1e-9 * np.abs(ref.P).max())
         for k in range(body.n_accel):
             def hx(xx, k=k):
                 wd = np.empty(3)
                 AA = np.empty((3, n))
-                models.rate_dot(xx, *idx, Q0, C, pr, -1, ROTOR, wd)
-                models.rate_dot_jacobian(xx, *idx, Q0, C, pr, -1, ROTOR, AA)
+                models.rate_dot(xx, ix, geo, tm, ROTOR, wd)
+                models.rate_dot_jacobian(xx, ix, geo, tm, ROTOR, AA)
                 h = np.empty(n)
-                z = models.accel_measurement(xx, k, S, R, body.cm_predicted_m, i_rate, i_cm, i_b, i_s, wd, AA, h)
+                z = models.accel_measurement(xx, k, ix, geo, tm, X_lin, wd, AA, h)
                 return z, h
 
             z_pred, h = hx(ref.x)

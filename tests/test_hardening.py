@@ -18,7 +18,7 @@ from streamest import api
 from streamest.cli import main
 from streamest.config.builtin import builtin_path
 from streamest.config.tables import ConfigError
-from streamest.model import effects as fx
+from streamest import effects as fx
 from streamest.outputs import OutputError, RenderWarning, partial_path, write_report
 from streamest.telemetry.csv_import import CsvRecoveryWarning
 

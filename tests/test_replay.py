@@ -33,3 +33,12 @@ def test_a_change_is_caught(tmp_path):
     diffs = regression.check(case)
     assert any("principal_moments_kg_m2.0" in d for d in diffs) and any("counts.intervals" in d for d in diffs)
     assert regression.compare({"a": [1.0]}, {"a": [1.0 + 1e-12]}, 1e-9, 0.0) == []
+
+
+def test_an_estimate_is_compared_within_its_sigma():
+    # Round-off of rtol times the estimate's own sigma passes (another CPU); more is a change.
+    exp = {"value": [[1e-6, 2.0]], "sigma": [[1e-2, 1e-3]]}
+    assert regression.compare({"value": [[1e-6 + 5e-12, 2.0]], "sigma": [[1e-2, 1e-3]]}, exp, 1e-9, 0.0) == []
+    diffs = regression.compare({"value": [[1e-6 + 5e-10, 2.0]], "sigma": [[1e-2, 1e-3]]}, exp, 1e-9, 0.0)
+    assert diffs == ["value.0.0: expected 1e-06, got 1.0005e-06"]
+    assert regression.compare({"value": [[1e-6, 2.0]], "sigma": [[1e-2, 2e-3]]}, exp, 1e-9, 0.0) != []

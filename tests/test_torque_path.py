@@ -19,7 +19,7 @@ from streamest.ekf.layout import load_model
 from streamest.ekf.replay import EkfRun, initial_state, known_torque_rate
 from streamest.interval_method.run import database
 from streamest.interval_method.spin_torque import fit_law, spin_torques, base_columns
-from streamest.model import effects as fx
+from streamest import effects as fx
 from streamest.telemetry.frames import Event, Series, Telemetry
 from streamest.telemetry.mcap_io import Recording
 
@@ -148,17 +148,14 @@ def test_known_torque_drift_enters_the_torque_state_only(body):
     np.testing.assert_allclose(rate[t > 100.0 + 0.34], [[0.0, 1e-6, 0.0]] * int(np.sum(t > 100.34)), rtol=1e-9)
     # In the process model the drift moves the torque and nothing else directly.
     L = fm.layout
-    idx = (L.index("rate_rad_s"), L.index("torque_N_m"), L.index("nutation_damping_per_s"), L.index("inertia_ratios"),
-           L.index("inertia_axes_rad"))
-    from streamest.model.inertia import principal_axes
+    from test_ekf_models import geometry
 
-    p = principal_axes(body.preflight_inertia_kg_m2)
-    pr = p.moments_kg_m2[:2] / body.preflight_major_moment_kg_m2
+    ix, geo, tm = L.kernel_index(), geometry(body), L.kernel_terms(body)
     a, b = np.empty(L.n), np.empty(L.n)
-    inputs = np.zeros(11)
-    models.propagate(x0, 0.5, *idx, p.axes, body.preflight_major_moment_kg_m2, pr, -1, inputs, a)
+    inputs = np.zeros(models.INPUTS)
+    models.propagate(x0, 0.5, ix, geo, tm, inputs, a)
     inputs[8:11] = [1e-6, -2e-6, 3e-6]
-    models.propagate(x0, 0.5, *idx, p.axes, body.preflight_major_moment_kg_m2, pr, -1, inputs, b)
+    models.propagate(x0, 0.5, ix, geo, tm, inputs, b)
     d = b - a
     np.testing.assert_allclose(d[L.slices["torque_N_m"]], [0.5e-6, -1e-6, 1.5e-6], rtol=1e-12)
     d[L.slices["torque_N_m"]] = 0.0

@@ -34,7 +34,7 @@ from pathlib import Path
 from .. import __version__
 from ..config.builtin import builtin_path
 from ..config.tables import ConfigError, Table
-from ..model import effects as fx
+from .. import effects as fx
 
 RUNS = ("replay", "batch", "diagnose")
 TABLES = ("campaign", "cases", "settings")

@@ -10,7 +10,7 @@ import time
 import traceback
 from pathlib import Path
 
-from ..model import effects as fx
+from .. import effects as fx
 from ..report.batch_report import json_safe
 from .spec import Task
 

@@ -67,6 +67,7 @@ class Body:
     source: str = ""
     extra: dict = field(default_factory=dict)
     filter_model: str = ""  # the EKF/batch model that fits this body: a built-in name or a file; "" = filter.toml
+    bus_nominal_V: float = 28.0  # the bus voltage the MSS is calibrated at ([mss] bus_nominal_V)
 
     @property
     def model_file(self) -> Path | None:
@@ -133,6 +134,7 @@ class Body:
                      **self.extra},
             "mss": {"sample_rate_hz": self.sample_rate_hz,
                     "housekeeping_rate_hz": self.housekeeping_rate_hz, "packet_s": self.packet_s,
+                    "bus_nominal_V": self.bus_nominal_V,
                     "geometry_assumed": self.geometry_assumed,
                     "accelerometer": [acc(a) for a in self.accelerometers],
                     "gyro": {"names": list(self.gyro.names), "axes": self.gyro.axes.tolist(),
@@ -240,6 +242,7 @@ def body_from_table(root: Table) -> Body:
                                                positive=True),
         sample_rate_hz=rate,
         housekeeping_rate_hz=hk_rate,
+        bus_nominal_V=mss.float("bus_nominal_V", 28.0, positive=True),
         packet_s=mss.float("packet_s", 1.0, positive=True),
         accelerometers=accs,
         gyro=gyro,

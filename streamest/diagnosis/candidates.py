@@ -3,7 +3,7 @@ estimated state, never from what was simulated.
 
 Each candidate is a regressor per interval and accelerometer (J, M) that the batch path's joint
 Eq. 20 fit can take as one more coefficient per accelerometer (interval_method.global_fit's
-`extra`), or per interval and gyro axis (J, 3) for a gyro error (`extra_gyro`), and, where one exists, the registry effect (model.effects) that has this regressor:
+`extra`), or per interval and gyro axis (J, 3) for a gyro error (`extra_gyro`), and, where one exists, the registry effect (streamest/effects/) that has this regressor:
 the name the EKF's model file and the simulator share. A candidate without a registry effect
 can still be found; it is then reported as an effect the registry lacks.
 
@@ -19,9 +19,10 @@ from typing import Callable
 
 import numpy as np
 
+from .. import effects as fx
 from ..config.body import Body
+from ..interval_method import effect_regressors as er
 from ..interval_method.database import IntervalData
-from ..interval_method.effect_regressors import BUILDERS, cross_axis
 
 
 @dataclass(frozen=True)
@@ -44,25 +45,20 @@ class _Spec:
     kind: str = "accel"
 
 
-SPECS: tuple[_Spec, ...] = (
-    _Spec("bus_voltage", "bus_voltage_V - 28 V", "accel_bias_bus_voltage", BUILDERS["accel_bias_bus_voltage"][1]),
-    _Spec("temperature_rate", "dT/dt of each accelerometer, degC/s", "accel_thermal_lag",
-          BUILDERS["accel_thermal_lag"][1]),
-    _Spec("predicted_reading_squared", "a_p^2, (m/s^2)^2", "accel_scale_quadratic",
-          BUILDERS["accel_scale_quadratic"][1]),
-    _Spec("cross_axis_force", "specific force along the registry's tilt direction, m/s^2", "accel_misalignment",
-          BUILDERS["accel_misalignment"][1]),
-    _Spec("cross_axis_force_2", "specific force across the axis, the other perpendicular, m/s^2", None,
-          lambda db, sols, body, fit: cross_axis(db, sols, body, fit, True)),
+def _registry_specs() -> tuple[_Spec, ...]:
+    """Every registered effect with an interval regressor is a candidate, under its own name."""
+    return tuple(_Spec(e.name, e.regressor_name, e.name,
+                       lambda db, sols, body, fit, name=e.name: er.regressor(name, db, sols, body, fit), e.target)
+                 for e in fx.REGISTRY.values() if er.has_interval_regressor(e.name))
+
+
+SPECS: tuple[_Spec, ...] = _registry_specs() + (
     _Spec("spin_squared", "|Omega|^2, (rad/s)^2", None,
           lambda db, sols, body, fit: np.repeat([[float(np.sum(iv.fit.mean_rate() ** 2))] for iv in db],
                                                 body.n_accel, 1)),
     _Spec("time", "time since the first interval, h", None,
           lambda db, sols, body, fit: np.repeat([[(0.5 * (iv.t0_s + iv.t1_s) - db[0].t0_s) / 3600.0] for iv in db],
                                                 body.n_accel, 1)),
-    # A gyro error: the rate correction of every interval gains k * (its mean rate), per gyro axis.
-    _Spec("gyro_rate", "the interval's mean gyro rate, rad/s (gyro scale factor)", "gyro_scale",
-          BUILDERS["gyro_scale"][1], "gyro"),
     _Spec("spin_rate", "|Omega|, rad/s", None,
           lambda db, sols, body, fit: _common(db, body, lambda iv: float(np.linalg.norm(iv.fit.mean_rate())))),
     _Spec("box_temperature_rate", "dT_b/dt, degC/s", None,

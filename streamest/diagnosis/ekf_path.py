@@ -45,7 +45,7 @@ from scipy import stats
 
 from ..config.body import Body
 from ..ekf.replay import can_estimate, replay
-from ..model import effects as fx
+from .. import effects as fx
 from ..telemetry.mcap_io import AUX_TOPIC, Recording
 from .loop import ALPHA, PLAUSIBLE
 from .model_file import ROTOR, declared, rotor_channel, rotor_prior, write_model
@@ -124,7 +124,7 @@ def candidates(model: str | Path | None, body: Body, aux_channels: tuple[str, ..
     have = set(declared(model))
     out = [e.name for e in sorted(fx.REGISTRY.values(), key=lambda e: e.name)
            if e.target in ("accel", "gyro") and e.name not in have and can_estimate(e.name, body)
-           and (housekeeping or e.state_regressor)]
+           and (housekeeping or e.state_dependent)]
     if rotor_channel(model) is None:
         out += [f"{ROTOR}{ch}" for ch in aux_channels]
     return out

@@ -25,7 +25,7 @@ from ..config.body import Body
 from ..interval_method import global_fit
 from ..interval_method.calibrate import calibrate
 from ..interval_method.database import IntervalData
-from ..model.effects import REGISTRY
+from ..effects import REGISTRY
 from . import candidates as cands
 
 ALPHA = 0.01

@@ -7,7 +7,7 @@ import tomllib
 from pathlib import Path
 
 from ..config.builtin import builtin_path
-from ..model import effects as fx
+from .. import effects as fx
 
 
 ROTOR = "internal_rotor:"  # an internal rotor on an auxiliary channel (diagnosis/ekf_path.py)

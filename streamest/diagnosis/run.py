@@ -16,7 +16,7 @@ from ..interval_method.run import NoIntervalsError, database
 from ..interval_method.spin_torque import law_summary
 from ..report.batch_report import json_safe
 from ..telemetry.mcap_io import Recording
-from ..model import effects as fx
+from .. import effects as fx
 from ..outputs import write_report
 from . import ekf_path, loop, torque_path
 from .model_file import write_model

@@ -37,7 +37,7 @@ from ..interval_method.database import IntervalData, PassData
 from ..interval_method.effect_regressors import torque_column
 from ..interval_method.spin_torque import (SpinTorques, TorqueLaw, base_columns, fit_law, leak_onset,
                                            spin_torques)
-from ..model import effects as fx
+from .. import effects as fx
 from .loop import ALPHA, HALF_T, PLAUSIBLE
 
 MAX_ROUNDS = 3

@@ -15,7 +15,66 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from typing import NamedTuple
+
 from . import models
+from .models import Geometry, Index, Terms
+
+__all__ = ["Frames", "Tuning", "Output", "Store", "Geometry", "Index", "Terms", "run_span", "predict", "update_scalar"]
+
+
+class Frames(NamedTuple):
+    """A span's updates (block means), N of them: times (s), accelerometers (N, M) m/s^2 after Eq. 1
+    and gyros (N, 3) rad/s with their usable masks, the linear terms' regressors X_lin (N, M, K),
+    the manoeuvre boost and switch-on freeze flags, which updates emit an output sample, and the
+    per-update model inputs (N, models.INPUTS + 3 T): rotor [h, h', w, w'], the known torque drift
+    (N m/s), then the telemetry torque terms' g."""
+
+    t_s: np.ndarray
+    accel: np.ndarray
+    accel_ok: np.ndarray
+    gyro: np.ndarray
+    gyro_ok: np.ndarray
+    X_lin: np.ndarray
+    boost: np.ndarray
+    freeze: np.ndarray
+    emit: np.ndarray
+    inputs: np.ndarray
+
+
+class Tuning(NamedTuple):
+    """Process noise densities squared (n,), added during boosts (q_boost), the states a gyro may
+    move through a boost or a switch-on (boost_gain, 0/1), the measurement variances of one update
+    (accelerometers (M,), gyros (3,)), the chi-squared gate and the nominal update interval, s."""
+
+    q_var: np.ndarray
+    q_boost: np.ndarray
+    boost_gain: np.ndarray
+    r_accel: np.ndarray
+    r_gyro: np.ndarray
+    gate: float
+    dt_nominal: float
+
+
+class Output(NamedTuple):
+    """Output samples written where Frames.emit: time, state, sigma, cumulative stats rows 0-2."""
+
+    t: np.ndarray
+    x: np.ndarray
+    sig: np.ndarray
+    stats: np.ndarray
+
+
+class Store(NamedTuple):
+    """For the smoother (0 rows: not stored): per update the predicted and filtered state and
+    covariance, and D, the rate rows of Phi - I of the prediction (N, 3, n)."""
+
+    xp: np.ndarray
+    Pp: np.ndarray
+    xf: np.ndarray
+    Pf: np.ndarray
+    D: np.ndarray
+
 
 RATIO_MIN = 0.05  # A/C and B/C are held in the physical domain (below, J is near singular)
 MAX_REJECTED = 30  # consecutive gated updates of one sensor (10 s of 1/3 s means) before the gate yields
@@ -36,30 +95,30 @@ def transition_rows(A, dt, i_rate):
 
 
 @njit(cache=True)
-def predict(x, P, dt, q_var, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, A):
+def predict(x, P, dt, q_var, ix, geo, tm, inputs, A):
     """x <- f(x), P <- F P F^T + Q (in place); A is scratch (3, n), E (the rate rows of F - I) on return.
 
-    inputs = [h, h', w, w'] of an internal rotor over the step (zeros: none; models.rotor_momentum)
-    and the torque's known drift, N m/s (models.propagate)."""
+    inputs: one update's model inputs (Frames.inputs row: rotor, known torque drift, torque terms)."""
     n = x.shape[0]
-    models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, A)
+    r = ix.rate
+    models.rate_dot_jacobian(x, ix, geo, tm, inputs, A)
     xn = np.empty(n)
-    models.propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, xn)
+    models.propagate(x, dt, ix, geo, tm, inputs, xn)
     x[:] = xn
     # F = I + E with E nonzero only in the three rate rows: F P F^T = P + E P + (E P)^T + E P E^T.
     # E to second order, E = A dt + (A_rr dt)(A dt)/2, still in the rate rows only.
-    transition_rows(A, dt, i_rate)
+    transition_rows(A, dt, r)
     EP = A @ P  # (3, n): the rate rows of E P
     EPE = EP @ A.T  # (3, 3)
     for i in range(3):
         for j in range(n):
-            P[i_rate + i, j] += EP[i, j]
+            P[r + i, j] += EP[i, j]
     for i in range(3):
         for j in range(n):
-            P[j, i_rate + i] += EP[i, j]
+            P[j, r + i] += EP[i, j]
     for i in range(3):
         for k in range(3):
-            P[i_rate + i, i_rate + k] += EPE[i, k]
+            P[r + i, r + k] += EPE[i, k]
     for i in range(n):
         P[i, i] += q_var[i] * dt
 
@@ -122,103 +181,72 @@ def hold_physical(x, i_ratio):
 
 
 @njit(cache=True)
-def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin, q_var, q_boost, boost, boost_gain,
-             freeze,
-             S, R, G, cm_prior, i_rate, i_tau, i_damp, i_cm, i_bias, i_scale, i_ratio, i_axes, i_gbias,
-             Q0, C, prior_ratios, r_accel, r_gyro, gate, t_last, emit, out_t, out_x, out_sig, out_stats, stats,
-             st_xp, st_Pp, st_xf, st_Pf, st_D, P_tilt, i_quad, i_tilt, i_gscale, inputs, i_rot):
-    """Filter the frames of a span; returns (frames done, samples written, t of the last frame).
+def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
+    """Filter the updates of a span (Frames fr); returns (updates done, samples written, t of the last).
 
-    For the smoother, when st_xf has rows: per frame the predicted state and covariance (st_xp,
-    st_Pp), the filtered ones (st_xf, st_Pf) and the rate rows of Phi - I of the prediction (st_D,
-    (N, 3, n); Phi = I + D is the transition, since F differs from I only in the rate rows).
-    accel (N, M) in m/s^2 after Eq. 1, gyro (N, 3) rad/s; r_accel (M,), r_gyro (3,) their noise variances; *_ok masks (saturated, missing); X_lin
-    (N, M, K) regressors of the K linear error terms whose coefficients start at i_lin (term-major,
-    M each); while boost[f] the process noise density q_boost is added (manoeuvres, slosh), and
-    while boost[f] or freeze[f] (switch-on) the gyro updates move only the states where
-    boost_gain is 1. stats (5, M + 3): accepted, rejected by the gate, the sum of NIS of accepted
-    updates, the current run of consecutive rejections (after MAX_REJECTED in a row the gate
-    lets the next one through, so that a filter that has lost track re-acquires instead of
-    coasting away), withheld (not offered to the filter), and the sum of squared innovations of
-    accepted updates. The registry's state-dependent
-    effects, where in the state: K2 at i_quad and the tilt toward P_tilt (M, 3) at i_tilt
-    (models.accel_measurement_terms), the gyro scale at i_gscale (reading G Omega + k_a Omega_a).
-    An output sample (out_t, out_x, out_sig, out_stats) is written after each block where emit is
-    true (the caller marks them by absolute block number, so the output does not depend on how
-    the stream was cut into spans). inputs (N, 11): an internal rotor over the interval that ends at
-    each frame, [h, h', w, w'] (models.rotor_momentum; with its k in the state at i_rot, h = k w),
-    then the torque's known drift (3, N m/s; models.propagate),
-    zeros without one. Returns frames done = -1 - f when the state stops being
-    finite at frame f.
+    x, P carry over from span to span. Per update: predict up to it in steps of at most one
+    nominal interval (gaps are predicted through), then the gyros and the accelerometers as
+    scalar updates (models.gyro_measurement, models.accel_measurement). While fr.boost the
+    process noise tu.q_boost is added (manoeuvres, slosh), and while boost or freeze (switch-on)
+    the gyro updates move only the states where tu.boost_gain is 1. stats (6, M + 3): accepted,
+    rejected by the gate, the sum of NIS of accepted updates, the current run of consecutive
+    rejections (after MAX_REJECTED in a row the gate lets the next one through, so that a filter
+    that has lost track re-acquires instead of coasting away), withheld (not offered to the
+    filter), and the sum of squared innovations of accepted updates. An output sample (Output) is
+    written after each update where fr.emit (the caller marks them by absolute block number, so
+    the output does not depend on how the stream was cut into spans); st (Store) keeps what the
+    smoother needs. Returns updates done = -1 - f when the state stops being finite at update f.
     """
     n = x.shape[0]
-    N, M = accel.shape
-    K = X_lin.shape[2]
+    N, M = fr.accel.shape
     A = np.empty((3, n))
     h = np.empty(n)
     wd = np.empty(3)
     written = 0
     t_prev = t_last
-    store = st_xf.shape[0] > 0
+    store = st.xf.shape[0] > 0
     D = np.zeros((3, n))
+    r = ix.rate
     for f in range(N):
-        # Predict up to this frame, in steps of at most one nominal frame (gaps are predicted through).
         if store:
             D[:] = 0.0
         if not np.isnan(t_prev):
-            gap = t_s[f] - t_prev
-            steps = max(1, int(np.ceil(gap / dt_nominal - 1e-6)))
+            gap = fr.t_s[f] - t_prev
+            steps = max(1, int(np.ceil(gap / tu.dt_nominal - 1e-6)))
             step = gap / steps
-            qs = q_var + q_boost * boost[f]
+            qs = tu.q_var + tu.q_boost * fr.boost[f]
             for _ in range(steps):
-                predict(x, P, step, qs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs[f], A)
+                predict(x, P, step, qs, ix, geo, tm, fr.inputs[f], A)
                 if store:  # Phi <- (I + E) Phi, E (predict's A on return) in the rate rows only
-                    D[:] = D + A + np.ascontiguousarray(A[:, i_rate:i_rate + 3]) @ D
+                    D[:] = D + A + np.ascontiguousarray(A[:, r:r + 3]) @ D
         if store:
-            st_xp[f] = x
-            st_Pp[f] = P
-            st_D[f] = D
-        t_prev = t_s[f]
+            st.xp[f] = x
+            st.Pp[f] = P
+            st.D[f] = D
+        t_prev = fr.t_s[f]
         for a in range(3):
-            if not gyro_ok[f, a]:
+            if not fr.gyro_ok[f, a]:
                 continue
-            for j in range(n):
-                h[j] = 0.0
-            zp = 0.0
-            for c in range(3):
-                h[i_rate + c] = G[a, c]
-                zp += G[a, c] * x[i_rate + c]
-            if i_gscale >= 0:  # the registry's gyro_scale: delta = k_a Omega_a (tank-axis rate)
-                h[i_rate + a] += x[i_gscale + a]
-                h[i_gscale + a] = x[i_rate + a]
-                zp += x[i_gscale + a] * x[i_rate + a]
-            if i_gbias >= 0:
-                h[i_gbias + a] = 1.0
-                zp += x[i_gbias + a]
+            zp = models.gyro_measurement(x, a, ix, geo, tm, h)
             k = M + a
             # Through a manoeuvre the gyros move only the states of boost_gain (rate, torque): the
             # liquid's transient must not teach the filter its inertia or the gyro bias.
-            ok, nis = update_scalar(x, P, h, zp, gyro[f, a], r_gyro[a], gate if stats[3, k] < MAX_REJECTED else 1e300,
-                                    boost_gain if (boost[f] > 0 or freeze[f] > 0) else None)
-            _count(stats, k, ok, nis, (gyro[f, a] - zp) ** 2)
-        models.rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs[f], wd)
-        models.rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs[f], A)
+            ok, nis = update_scalar(x, P, h, zp, fr.gyro[f, a], tu.r_gyro[a],
+                                    tu.gate if stats[3, k] < MAX_REJECTED else 1e300,
+                                    tu.boost_gain if (fr.boost[f] > 0 or fr.freeze[f] > 0) else None)
+            _count(stats, k, ok, nis, (fr.gyro[f, a] - zp) ** 2)
+        models.rate_dot(x, ix, geo, tm, fr.inputs[f], wd)
+        models.rate_dot_jacobian(x, ix, geo, tm, fr.inputs[f], A)
         for k in range(M):
-            if not accel_ok[f, k]:
+            if not fr.accel_ok[f, k]:
                 stats[4, k] += 1  # withheld: saturated, missing, switch-on, manoeuvre
                 continue
-            zp = models.accel_measurement_terms(x, k, S, R, P_tilt, cm_prior, i_rate, i_cm, i_bias, i_scale, i_quad,
-                                                i_tilt, wd, A, h)
-            if i_lin >= 0:
-                for term in range(K):
-                    j = i_lin + term * M + k
-                    h[j] += X_lin[f, k, term]
-                    zp += x[j] * X_lin[f, k, term]
-            ok, nis = update_scalar(x, P, h, zp, accel[f, k], r_accel[k],
-                                    gate if stats[3, k] < MAX_REJECTED else 1e300)
-            _count(stats, k, ok, nis, (accel[f, k] - zp) ** 2)
-        if i_ratio >= 0:  # a model that lacks an effect can push the ratios out of the physical domain
-            hold_physical(x, i_ratio)
+            zp = models.accel_measurement(x, k, ix, geo, tm, fr.X_lin[f], wd, A, h)
+            ok, nis = update_scalar(x, P, h, zp, fr.accel[f, k], tu.r_accel[k],
+                                    tu.gate if stats[3, k] < MAX_REJECTED else 1e300)
+            _count(stats, k, ok, nis, (fr.accel[f, k] - zp) ** 2)
+        if ix.ratio >= 0:  # a model that lacks an effect can push the ratios out of the physical domain
+            hold_physical(x, ix.ratio)
         finite = True
         for i in range(n):
             if not np.isfinite(x[i]):
@@ -232,15 +260,15 @@ def run_span(x, P, t_s, dt_nominal, accel, accel_ok, gyro, gyro_ok, X_lin, i_lin
                 P[i, j] = v
                 P[j, i] = v
         if store:
-            st_xf[f] = x
-            st_Pf[f] = P
-        if emit[f] and written < out_t.shape[0]:
-            out_t[written] = t_s[f]
-            out_x[written] = x
+            st.xf[f] = x
+            st.Pf[f] = P
+        if fr.emit[f] and written < out.t.shape[0]:
+            out.t[written] = fr.t_s[f]
+            out.x[written] = x
             for i in range(n):
-                out_sig[written, i] = np.sqrt(max(P[i, i], 0.0))
-            for r in range(3):
+                out.sig[written, i] = np.sqrt(max(P[i, i], 0.0))
+            for rr in range(3):
                 for c in range(stats.shape[1]):
-                    out_stats[written, r, c] = stats[r, c]
+                    out.stats[written, rr, c] = stats[rr, c]
             written += 1
     return N, written, t_prev

@@ -12,9 +12,15 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import effects as fx
 from ..config.body import Body
 from ..config.builtin import builtin_path
 from ..config.tables import Table
+from ..model.error_model import TERMS
+from ..preprocess.dips import DIP_TERM
+from ..preprocess.pipeline import SWITCH_ON_S
+from ..effects import compiled as generated_terms
+from . import models
 
 
 @dataclass(frozen=True)
@@ -64,7 +70,8 @@ class StateLayout:
         """Whether the block is in the state."""
         return name in self.slices
 
-    state_terms: tuple[str, ...] = ()  # registry effects whose regressor the measurement model computes
+    state_terms: tuple[str, ...] = ()  # effects the measurement or process model carries through the kernel's Terms
+    torque_terms: tuple[str, ...] = ()  # torque effects whose coefficient is in the state (one each)
 
     @property
     def accel_terms(self) -> tuple[str, ...]:
@@ -72,14 +79,34 @@ class StateLayout:
         return tuple(b.name.split(".", 1)[1] for b in self.blocks
                      if b.name.startswith("accel_term.") and b.name.split(".", 1)[1] not in self.state_terms)
 
-    def term_index(self, state_regressor: str) -> int:
-        """Start of the block of the effect with this state regressor (ekf/models.py), -1 if none."""
-        from ..model import effects as fx
+    def kernel_terms(self, body: Body) -> models.Terms:
+        """The effects the filter kernel carries (models.Terms): kinds from the generated terms,
+        coefficient starts from this layout, directions from the body's sensitive axes."""
+        S = body.stack("direction")
+        acc = [fx.get(n) for n in self.state_terms if fx.get(n).target == "accel"]
+        gyr = [fx.get(n) for n in self.state_terms if fx.get(n).target == "gyro"]
+        tq = [fx.get(n) for n in self.torque_terms]
+        dirs = np.zeros((len(acc), body.n_accel, 3))
+        for t, e in enumerate(acc):
+            if e.direction is not None:
+                dirs[t] = e.direction(S)
+        i64 = lambda v: np.array(v, np.int64)  # noqa: E731
+        return models.Terms(
+            i64([generated_terms.ACCEL_KINDS.index(e.name) for e in acc]),
+            i64([self.index(f"accel_term.{e.name}") for e in acc]), dirs,
+            i64([e.direction is not None for e in acc]),
+            i64([generated_terms.GYRO_KINDS.index(e.name) for e in gyr]),
+            i64([self.index(f"gyro_term.{e.name}") for e in gyr]),
+            i64([generated_terms.TORQUE_KINDS.index(e.name) if e.state_dependent else -1 for e in tq]),
+            i64([self.index(f"torque_term.{e.name}") for e in tq]))
 
-        for name in self.state_terms:
-            if fx.get(name).state_regressor == state_regressor:
-                return self.index(f"{fx.get(name).target}_term.{name}")
-        return -1
+    def kernel_index(self) -> models.Index:
+        """The block starts the filter kernel indexes the state by (models.Index)."""
+        terms = self.accel_terms
+        return models.Index(*(self.index(b) for b in (
+            "rate_rad_s", "torque_N_m", "nutation_damping_per_s", "cm_m", "accel_bias_m_s2", "accel_scale",
+            "inertia_ratios", "inertia_axes_rad", "gyro_bias_rad_s", "rotor_momentum_kg_m2")),
+            self.index(f"accel_term.{terms[0]}") if terms else -1)
 
     def index(self, name: str) -> int:
         """Start index of a block, -1 when it is not in the state (for compiled kernels)."""
@@ -128,8 +155,6 @@ def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
     t = Table.load(path if path is not None else (body.model_file or builtin_path("filter.toml")))
     man, meas = t.table("manoeuvre"), t.table("measurement")
     acq = t.table("acquisition", {})
-    from ..preprocess.pipeline import SWITCH_ON_S
-
     layout = _layout(t, body)
     out = FilterModel(layout, man.float("rate_rad_s", min=0.0), man.float("torque_N_m", min=0.0),
                       man.float("cm_m", 0.0, min=0.0),
@@ -146,8 +171,6 @@ def load_model(body: Body, path: str | Path | None = None) -> FilterModel:
 
 
 def _known_torque(t: Table, layout: StateLayout) -> tuple[tuple[str, float], ...]:
-    from ..model import effects as fx
-
     kt = t.table("known_torque", {})
     out = []
     for name in kt.data:
@@ -225,16 +248,15 @@ def _layout(t: Table, body: Body) -> StateLayout:
         s0 += _per_element(sig, b.name, k)
         qd += [q.float(b.name, 0.0, min=0.0)] * k
         i += k
-    from ..model import effects as fx
-    from ..model.error_model import TERMS
-    from ..preprocess.dips import DIP_TERM
-
     known_terms = {tt.key: tt.unit for tt in TERMS if tt.key not in ("bias", "scale")}
     known_terms.update({e.name: e.unit for e in fx.REGISTRY.values() if e.target == "accel"})
     known_terms[DIP_TERM] = "m/s^2/V"
     gyro_terms = st.strings("gyro_terms", [])
-    known_gyro = {e.name: e.unit for e in fx.REGISTRY.values() if e.target == "gyro" and e.state_regressor}
-    for name, known, key in ((terms, known_terms, "accel_terms"), (gyro_terms, known_gyro, "gyro_terms")):
+    known_gyro = {e.name: e.unit for e in fx.of_target("gyro", state_dependent=True)}
+    torque_terms = st.strings("torque_terms", [])
+    known_torque = {e.name: e.unit for e in fx.of_target("torque")}
+    for name, known, key in ((terms, known_terms, "accel_terms"), (gyro_terms, known_gyro, "gyro_terms"),
+                             (torque_terms, known_torque, "torque_terms")):
         for term in name:
             if term not in known:
                 raise st.error(key, f"unknown term {term!r}; known: {', '.join(sorted(known))}")
@@ -247,22 +269,25 @@ def _layout(t: Table, body: Body) -> StateLayout:
         return sig.float(term, default, positive=True)
 
     # Telemetry terms first (contiguous, one regressor array), then the state-dependent effects.
-    stateful = [tm for tm in terms if tm in fx.REGISTRY and fx.get(tm).state_regressor] + list(gyro_terms)
-    ordered = [(tm, "accel") for tm in terms if tm not in stateful] + [(tm, fx.get(tm).target) for tm in stateful]
+    stateful = [tm for tm in terms if tm in fx.REGISTRY and fx.get(tm).state_dependent] + list(gyro_terms)
+    ordered = ([(tm, "accel") for tm in terms if tm not in stateful] + [(tm, fx.get(tm).target) for tm in stateful]
+               + [(tm, "torque") for tm in torque_terms])
     for term, target in ordered:
-        k = body.n_accel if target == "accel" else 3
-        unit = known_terms.get(term) or known_gyro[term]
-        b = Block(f"{target}_term.{term}", "M" if target == "accel" else 3, unit,
-                  "sensor axis" if target == "accel" else "gyro axes", f"coefficient of {term} (Eq. 20 / effect)")
+        k = {"accel": body.n_accel, "gyro": 3, "torque": 1}[target]
+        unit = {**known_terms, **known_gyro, **known_torque}[term]
+        frame = {"accel": "sensor axis", "gyro": "gyro axes", "torque": "tank axes (the effect's term)"}[target]
+        b = Block(f"{target}_term.{term}", "M" if target == "accel" else k, unit, frame,
+                  f"coefficient of {term} (Eq. 20 / effect)")
         blocks.append(b)
         slices[b.name] = slice(i, i + k)
-        names += [f"{b.name}.{n}" for n in (body.accel_names if target == "accel" else fx.GYRO_AXES)]
+        names += ([f"{b.name}.{n}" for n in (body.accel_names if target == "accel" else fx.GYRO_AXES)]
+                  if target != "torque" else [b.name])
         s0 += [prior(term)] * k
         qd += [0.0] * k
         i += k
     # A prior for a known term the state does not carry is harmless (a model file may switch terms
     # off and keep their tuning); an unknown key is still a typo.
-    for term in list(known_terms) + list(known_gyro):
+    for term in list(known_terms) + list(known_gyro) + list(known_torque):
         if sig.has(term):
             sig.float(term, positive=True)
     for b in BLOCKS:  # likewise the tuning of a block the state does not carry (a diagnosis may add it)
@@ -273,4 +298,5 @@ def _layout(t: Table, body: Body) -> StateLayout:
                 q.float(b.name, min=0.0)
     for tb in (sig, q, st):
         tb.finish()
-    return StateLayout(tuple(blocks), slices, tuple(names), np.array(s0), np.array(qd), tuple(stateful))
+    return StateLayout(tuple(blocks), slices, tuple(names), np.array(s0), np.array(qd), tuple(stateful),
+                       tuple(torque_terms))

@@ -1,6 +1,6 @@
 """Process and measurement models of the EKF, compiled, built on model/ (one source per equation).
 
-Process: Euler's equations (model.rigid_body.euler_rate_dot) with J = Q0 R(theta) diag(pA C,
+Process: Euler's equations (model.rigid_body.euler_rate_dot, Eqs. 2-4) with J = Q0 R(theta) diag(pA C,
 pB C, C) R(theta)^T Q0^T, integrated per step by RK4; the other blocks are random walks. Measurements: each accelerometer (1 + scale) * Eq. 16 (model.kinematics.reading) + bias,
 with Omega' from the process model; the gyros G Omega + bias.
 
@@ -9,7 +9,15 @@ d Omega'/d tau = J^-1, d Omega'/d k = -J^-1 M Omega, the five inertia parameters
 dM (rate_dot_jacobian), and the measurements (Eq. 16 is quadratic in Omega, linear in r).
 tests/test_ekf_models.py checks all of them against finite differences.
 
-Index arguments (i_rate, i_tau, i_damp, ...) are block starts from ekf.layout, -1 for a block not in the state.
+The kernels take three bundles (typed NamedTuples, compiled as such):
+
+    Index     block starts in x (ekf.layout), -1 for a block not in the state
+    Geometry  the MSS and the prior inertia: what the body fixes
+    Terms     the effects the state carries (streamest/effects/): per term its kind (the
+              generated effects/compiled.py), where its coefficient is, its direction
+
+The effects' own derivatives come from effects/compiled.py (sympy, from the one term function);
+this module chains them with Eq. 16's and Euler's.
 """
 
 from __future__ import annotations
@@ -17,8 +25,66 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from typing import NamedTuple
+
 from ..model.kinematics import reading
 from ..model.rigid_body import euler_rate_dot
+from ..effects import compiled as gen
+
+
+class Index(NamedTuple):
+    """Block starts in the state vector (ekf.layout), -1 for a block not in the state."""
+
+    rate: int
+    tau: int
+    damp: int
+    cm: int
+    bias: int
+    scale: int
+    ratio: int
+    axes: int
+    gbias: int
+    rot: int
+    lin: int  # the first linear telemetry term's coefficients (term-major, M each)
+
+
+class Geometry(NamedTuple):
+    """What the body fixes: sensitive axes S (M, 3), positions R (M, 3), gyro axes G (3, 3), the
+    predicted c.m., the prior principal axes Q0, the major moment C (kg m^2) and the prior A/C, B/C."""
+
+    S: np.ndarray
+    R: np.ndarray
+    G: np.ndarray
+    cm_prior: np.ndarray
+    Q0: np.ndarray
+    C: float
+    prior_ratios: np.ndarray
+
+
+class Terms(NamedTuple):
+    """The effects the state carries (model file), by target: kind (index into effects/compiled.py
+    ACCEL_KINDS, GYRO_KINDS, TORQUE_KINDS; -1 for a torque term whose g comes from telemetry, in
+    inputs[11 + 3 t:14 + 3 t]), index (its coefficients' start: M per accelerometer term, 3 per
+    gyro term, 1 per torque term), and, for accelerometer terms, the direction per sensor
+    (T, M, 3) of force_along_m_s2 with uses_dir 1 where the term takes it."""
+
+    accel_kind: np.ndarray
+    accel_index: np.ndarray
+    accel_dir: np.ndarray
+    accel_uses_dir: np.ndarray
+    gyro_kind: np.ndarray
+    gyro_index: np.ndarray
+    torque_kind: np.ndarray
+    torque_index: np.ndarray
+
+
+def no_terms(n_accel: int) -> Terms:
+    """Terms with no effect carried (the bare measurement and process models)."""
+    i = np.zeros(0, np.int64)
+    return Terms(i, i, np.zeros((0, n_accel, 3)), i, i, i, i, i)
+
+
+INPUTS = 11  # inputs per frame before the telemetry torque terms: [h (3), h' (3), w, w', known torque drift (3)]
 
 
 
@@ -93,24 +159,19 @@ def inertia(Q0, C, ratios, theta, J, J_inv, M):
 
 
 @njit(cache=True)
-def _params(x, i_ratio, i_axes, prior_ratios, ratios, theta):
-    for k in range(2):
-        ratios[k] = x[i_ratio + k] if i_ratio >= 0 else prior_ratios[k]
-    for k in range(3):
-        theta[k] = x[i_axes + k] if i_axes >= 0 else 0.0
-
-
-@njit(cache=True)
-def state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios):
+def state_inertia(x, ix, geo):
     """J, J^-1 and M of the state x (its inertia parameters, or the prior where not estimated)."""
     ratios = np.empty(2)
-    theta = np.empty(3)
-    _params(x, i_ratio, i_axes, prior_ratios, ratios, theta)
+    theta = np.zeros(3)
+    for k in range(2):
+        ratios[k] = x[ix.ratio + k] if ix.ratio >= 0 else geo.prior_ratios[k]
+    if ix.axes >= 0:
+        theta[:] = x[ix.axes:ix.axes + 3]
     J = np.empty((3, 3))
     Ji = np.empty((3, 3))
     M = np.empty((3, 3))
-    inertia(Q0, C, ratios, theta, J, Ji, M)
-    return J, Ji, M
+    inertia(geo.Q0, geo.C, ratios, theta, J, Ji, M)
+    return J, Ji, M, ratios, theta
 
 
 @njit(cache=True, inline="always")
@@ -127,71 +188,113 @@ def rotor_momentum(x, i_rot, inputs):
 
 
 @njit(cache=True)
-def rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, out):
-    """Omega' of the state x: Euler's equations with the external torque, the liquid's
-    nutation damping -k Q diag(A, B, 0) Q^T Omega (as the simulator models it) and an internal
-    rotor's momentum (rotor_momentum; zeros: none)."""
-    J, Ji, M = state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios)
+def effect_torque(x, w, tm, inputs, dtau_dw):
+    """The torque effects' sum p g (3,), N m, and its derivative in Omega (dtau_dw, 3x3, in place)."""
     tau = np.zeros(3)
-    if i_tau >= 0:
-        tau[:] = x[i_tau:i_tau + 3]
-    w = x[i_rate:i_rate + 3]
-    if i_damp >= 0:
-        tau -= x[i_damp] * mv3(M, w)
-    h, hd = rotor_momentum(x, i_rot, inputs)
+    for i in range(3):
+        for j in range(3):
+            dtau_dw[i, j] = 0.0
+    g = np.empty(3)
+    dg = np.empty((3, 3))
+    for t in range(tm.torque_kind.shape[0]):
+        p = x[tm.torque_index[t]]
+        if tm.torque_kind[t] < 0:
+            for i in range(3):
+                tau[i] += p * inputs[INPUTS + 3 * t + i]
+        else:
+            gen.torque_term(tm.torque_kind[t], w, g, dg)
+            for i in range(3):
+                tau[i] += p * g[i]
+                for j in range(3):
+                    dtau_dw[i, j] += p * dg[i, j]
+    return tau
+
+
+@njit(cache=True)
+def effect_torque_regressor(t, x, w, tm, inputs):
+    """g (3,) of torque term t: d tau / d p."""
+    g = np.empty(3)
+    if tm.torque_kind[t] < 0:
+        for i in range(3):
+            g[i] = inputs[INPUTS + 3 * t + i]
+    else:
+        dg = np.empty((3, 3))
+        gen.torque_term(tm.torque_kind[t], w, g, dg)
+    return g
+
+
+@njit(cache=True)
+def rate_dot(x, ix, geo, tm, inputs, out):
+    """Omega' of the state x: Euler's equations with the external torque, the liquid's
+    nutation damping -k Q diag(A, B, 0) Q^T Omega (as the simulator models it), the torque
+    effects (Terms) and an internal rotor's momentum (rotor_momentum; zeros: none)."""
+    J, Ji, M, _r, _t = state_inertia(x, ix, geo)
+    w = x[ix.rate:ix.rate + 3]
+    dtw = np.empty((3, 3))
+    tau = effect_torque(x, w, tm, inputs, dtw)
+    if ix.tau >= 0:
+        tau += x[ix.tau:ix.tau + 3]
+    if ix.damp >= 0:
+        tau -= x[ix.damp] * mv3(M, w)
+    h, hd = rotor_momentum(x, ix.rot, inputs)
     euler_rate_dot(J, Ji, w, tau, h, hd, out)
 
 
 @njit(cache=True)
-def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, A):
+def rate_dot_jacobian(x, ix, geo, tm, inputs, A):
     """A (3, n) = d Omega'/d x, analytic in every parameter (Omega, tau, k, the inertia ratios and
-    axes, a rotor's k); a rotor's momentum h enters d Omega'/d Omega through Omega x (J Omega + h),
-    and d Omega'/d k_rotor = -J^-1 (w' I + w [Omega x])."""
+    axes, a rotor's k, the torque effects); a rotor's momentum h enters d Omega'/d Omega through
+    Omega x (J Omega + h), and d Omega'/d k_rotor = -J^-1 (w' I + w [Omega x]); a torque effect
+    p g(Omega) adds J^-1 p dg/dOmega there and J^-1 g in its own column."""
     n = x.shape[0]
     for i in range(3):
         for j in range(n):
             A[i, j] = 0.0
-    J, Ji, M = state_inertia(x, i_ratio, i_axes, Q0, C, prior_ratios)
-    w = x[i_rate:i_rate + 3]
+    J, Ji, M, ratios, theta = state_inertia(x, ix, geo)
+    C = geo.C
+    w = x[ix.rate:ix.rate + 3]
     L = mv3(J, w)
-    h_rot, _hd = rotor_momentum(x, i_rot, inputs)
+    h_rot, _hd = rotor_momentum(x, ix.rot, inputs)
     for i in range(3):
         L[i] += h_rot[i]
     Wx = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
     Lx = np.array([[0.0, -L[2], L[1]], [L[2], 0.0, -L[0]], [-L[1], L[0], 0.0]])
-    Dw = -mm3(Ji, mm3(Wx, J) - Lx)
-    if i_damp >= 0:
-        Dw -= x[i_damp] * mm3(Ji, M)
+    dtw = np.empty((3, 3))
+    effect_torque(x, w, tm, inputs, dtw)
+    Dw = -mm3(Ji, mm3(Wx, J) - Lx - dtw)
+    if ix.damp >= 0:
+        Dw -= x[ix.damp] * mm3(Ji, M)
         Dk = -mv3(Ji, mv3(M, w))
         for i in range(3):
-            A[i, i_damp] = Dk[i]
+            A[i, ix.damp] = Dk[i]
     for i in range(3):
         for j in range(3):
-            A[i, i_rate + j] = Dw[i, j]
-            if i_tau >= 0:
-                A[i, i_tau + j] = Ji[i, j]
-    if i_rot >= 0:
+            A[i, ix.rate + j] = Dw[i, j]
+            if ix.tau >= 0:
+                A[i, ix.tau + j] = Ji[i, j]
+    for t in range(tm.torque_kind.shape[0]):
+        col = mv3(Ji, effect_torque_regressor(t, x, w, tm, inputs))
+        for i in range(3):
+            A[i, tm.torque_index[t]] += col[i]
+    if ix.rot >= 0:
         Rk = inputs[7] * np.eye(3) + inputs[6] * Wx
         Dk3 = -mm3(Ji, Rk)
         for i in range(3):
             for j in range(3):
-                A[i, i_rot + j] = Dk3[i, j]
-    if i_ratio < 0 and i_axes < 0:
+                A[i, ix.rot + j] = Dk3[i, j]
+    if ix.ratio < 0 and ix.axes < 0:
         return
     # The inertia parameters p enter through J and M only: J Omega' = g(J, M) gives
     #   d Omega'/dp = -J^-1 (dJ Omega' + Omega x (dJ Omega) + k dM Omega),
     # with dJ = dM = C q_a q_a^T for a ratio, and, for an axis angle, dQ = Q [v x] (v the right
     # Jacobian of the rotation times e_k), dJ = Q ([v x] D - D [v x]) Q^T (D_M for dM).
-    ratios = np.empty(2)
-    theta = np.empty(3)
-    _params(x, i_ratio, i_axes, prior_ratios, ratios, theta)
     Rm = np.empty((3, 3))
     rotation(theta, Rm)
-    Q = mm3(Q0, Rm)
+    Q = mm3(geo.Q0, Rm)
     wd = np.empty(3)
-    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, wd)
-    kd = x[i_damp] if i_damp >= 0 else 0.0
-    if i_ratio >= 0:
+    rate_dot(x, ix, geo, tm, inputs, wd)
+    kd = x[ix.damp] if ix.damp >= 0 else 0.0
+    if ix.ratio >= 0:
         for a in range(2):
             q = Q[:, a]
             dJ = np.empty((3, 3))
@@ -200,8 +303,8 @@ def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ra
                     dJ[i, j] = C * q[i] * q[j]
             col = _inertia_column(Ji, dJ, dJ, w, wd, kd)
             for i in range(3):
-                A[i, i_ratio + a] = col[i]
-    if i_axes >= 0:
+                A[i, ix.ratio + a] = col[i]
+    if ix.axes >= 0:
         Jr = np.empty((3, 3))
         right_jacobian(theta, Jr)
         d = np.array([ratios[0] * C, ratios[1] * C, C])
@@ -219,7 +322,7 @@ def rate_dot_jacobian(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ra
             dM = congruence3(Q, XM)
             col = _inertia_column(Ji, dJ, dM, w, wd, kd)
             for i in range(3):
-                A[i, i_axes + kk] = col[i]
+                A[i, ix.axes + kk] = col[i]
 
 
 @njit(cache=True)
@@ -250,7 +353,7 @@ def right_jacobian(theta, out):
 
 
 @njit(cache=True)
-def propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, x_out):
+def propagate(x, dt, ix, geo, tm, inputs, x_out):
     """One step of the process model: classical Runge-Kutta for Omega, the other blocks (and the
     rotor's h, h' over the step) held, except the torque, which drifts by a known rate
     inputs[8:11] (N m/s, a torque effect the model file declares: ekf/replay.known_torque_rate).
@@ -265,21 +368,22 @@ def propagate(x, dt, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios
     k3 = np.empty(3)
     k4 = np.empty(3)
     xs = x.copy()
-    rate_dot(x, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, k1)
+    r = ix.rate
+    rate_dot(x, ix, geo, tm, inputs, k1)
     for i in range(3):
-        xs[i_rate + i] = x[i_rate + i] + 0.5 * dt * k1[i]
-    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, k2)
+        xs[r + i] = x[r + i] + 0.5 * dt * k1[i]
+    rate_dot(xs, ix, geo, tm, inputs, k2)
     for i in range(3):
-        xs[i_rate + i] = x[i_rate + i] + 0.5 * dt * k2[i]
-    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, k3)
+        xs[r + i] = x[r + i] + 0.5 * dt * k2[i]
+    rate_dot(xs, ix, geo, tm, inputs, k3)
     for i in range(3):
-        xs[i_rate + i] = x[i_rate + i] + dt * k3[i]
-    rate_dot(xs, i_rate, i_tau, i_damp, i_ratio, i_axes, Q0, C, prior_ratios, i_rot, inputs, k4)
+        xs[r + i] = x[r + i] + dt * k3[i]
+    rate_dot(xs, ix, geo, tm, inputs, k4)
     for i in range(3):
-        x_out[i_rate + i] = x[i_rate + i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    if i_tau >= 0:  # a known drift is additive: the Jacobian (rate_dot_jacobian) is unchanged
+        x_out[r + i] = x[r + i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    if ix.tau >= 0:  # a known drift is additive: the Jacobian (rate_dot_jacobian) is unchanged
         for i in range(3):
-            x_out[i_tau + i] += dt * inputs[8 + i]
+            x_out[ix.tau + i] += dt * inputs[8 + i]
 
 
 @njit(cache=True)
@@ -311,64 +415,92 @@ def reading_gradient(s, R, d, w, wdot, g_w, g_wd, g_d):
 
 
 @njit(cache=True)
-def accel_measurement(x, k, S, R, cm_prior, i_rate, i_cm, i_bias, i_scale, wdot, A, h_row):
-    """Predicted output of accelerometer k, and its Jacobian row h_row (n,) given A = d Omega'/d x."""
-    return accel_measurement_terms(x, k, S, R, S, cm_prior, i_rate, i_cm, i_bias, i_scale, -1, -1, wdot, A, h_row)
+def accel_measurement(x, k, ix, geo, tm, x_lin, wdot, A, h_row):
+    """Predicted output of accelerometer k and its Jacobian row h_row (n,), given A = d Omega'/d x:
 
+        z = (1 + scale) a + bias + sum_lin c_l X_l + sum_terms p_t g_t(a, f_t),
 
-@njit(cache=True)
-def accel_measurement_terms(x, k, S, R, P_tilt, cm_prior, i_rate, i_cm, i_bias, i_scale, i_quad, i_tilt, wdot, A,
-                            h_row):
-    """accel_measurement with the state-dependent effects of the registry (model/effects.py):
-
-        z = (1 + scale) a + bias + K2 a^2 + theta p^T f,
-
-    a = Eq. 16 along the sensitive axis, f the specific force of Eq. 16 (its component along the
-    tilt direction p = P_tilt[k]); K2 (accel_scale_quadratic) at i_quad, theta
-    (accel_misalignment) at i_tilt, -1 when not in the state. The linear telemetry terms are
-    added by the caller.
+    a = Eq. 16 along the sensitive axis, f_t along term t's direction (Terms); x_lin (M, K) the
+    linear telemetry terms' regressors at this update. g_t and its partials come from the
+    generated terms, so d z / d (Omega, Omega', d) = (1 + scale + sum p dg/da) grad a + sum p dg/df grad f.
     """
     n = x.shape[0]
-    w = x[i_rate:i_rate + 3]
-    d = x[i_cm:i_cm + 3] if i_cm >= 0 else cm_prior
+    w = x[ix.rate:ix.rate + 3]
+    d = x[ix.cm:ix.cm + 3] if ix.cm >= 0 else geo.cm_prior
     g_w = np.empty(3)
     g_wd = np.empty(3)
     g_d = np.empty(3)
-    a = reading_gradient(S[k], R[k], d, w, wdot, g_w, g_wd, g_d)
-    scale = 1.0 + (x[i_scale + k] if i_scale >= 0 else 0.0)
-    gain = scale + (2.0 * x[i_quad + k] * a if i_quad >= 0 else 0.0)  # d z / d a
-    for i in range(3):
-        g_w[i] *= gain
-        g_wd[i] *= gain
-        g_d[i] *= gain
-    z = scale * a + (x[i_bias + k] if i_bias >= 0 else 0.0)
-    if i_quad >= 0:
-        z += x[i_quad + k] * a * a
-    c = 0.0
-    if i_tilt >= 0:
-        p_w = np.empty(3)
-        p_wd = np.empty(3)
-        p_d = np.empty(3)
-        c = reading_gradient(P_tilt[k], R[k], d, w, wdot, p_w, p_wd, p_d)
-        th = x[i_tilt + k]
-        z += th * c
-        for i in range(3):
-            g_w[i] += th * p_w[i]
-            g_wd[i] += th * p_wd[i]
-            g_d[i] += th * p_d[i]
+    a = reading_gradient(geo.S[k], geo.R[k], d, w, wdot, g_w, g_wd, g_d)
+    scale = 1.0 + (x[ix.scale + k] if ix.scale >= 0 else 0.0)
+    z = scale * a + (x[ix.bias + k] if ix.bias >= 0 else 0.0)
     for j in range(n):
-        h_row[j] = g_wd[0] * A[0, j] + g_wd[1] * A[1, j] + g_wd[2] * A[2, j]
+        h_row[j] = 0.0
+    gain = scale  # d z / d a
+    T = tm.accel_kind.shape[0]
+    c_w = np.zeros(3)  # sum over terms of p dg/df grad f
+    c_wd = np.zeros(3)
+    c_d = np.zeros(3)
+    p_w = np.empty(3)
+    p_wd = np.empty(3)
+    p_d = np.empty(3)
+    for t in range(T):
+        j = tm.accel_index[t] + k
+        p = x[j]
+        c = 0.0
+        if tm.accel_uses_dir[t]:
+            c = reading_gradient(tm.accel_dir[t, k], geo.R[k], d, w, wdot, p_w, p_wd, p_d)
+        g, dg_da, dg_dc = gen.accel_term(tm.accel_kind[t], a, c)
+        z += p * g
+        h_row[j] += g
+        gain += p * dg_da
+        if tm.accel_uses_dir[t]:
+            for i in range(3):
+                c_w[i] += p * dg_dc * p_w[i]
+                c_wd[i] += p * dg_dc * p_wd[i]
+                c_d[i] += p * dg_dc * p_d[i]
     for i in range(3):
-        h_row[i_rate + i] += g_w[i]
-    if i_cm >= 0:
+        g_w[i] = gain * g_w[i] + c_w[i]
+        g_wd[i] = gain * g_wd[i] + c_wd[i]
+        g_d[i] = gain * g_d[i] + c_d[i]
+    for j in range(n):
+        h_row[j] += g_wd[0] * A[0, j] + g_wd[1] * A[1, j] + g_wd[2] * A[2, j]
+    for i in range(3):
+        h_row[ix.rate + i] += g_w[i]
+    if ix.cm >= 0:
         for j in range(3):
-            h_row[i_cm + j] += g_d[j]
-    if i_bias >= 0:
-        h_row[i_bias + k] += 1.0
-    if i_scale >= 0:
-        h_row[i_scale + k] += a
-    if i_quad >= 0:
-        h_row[i_quad + k] += a * a
-    if i_tilt >= 0:
-        h_row[i_tilt + k] += c
+            h_row[ix.cm + j] += g_d[j]
+    if ix.bias >= 0:
+        h_row[ix.bias + k] += 1.0
+    if ix.scale >= 0:
+        h_row[ix.scale + k] += a
+    if ix.lin >= 0:
+        M = geo.S.shape[0]
+        for term in range(x_lin.shape[1]):
+            j = ix.lin + term * M + k
+            h_row[j] += x_lin[k, term]
+            z += x[j] * x_lin[k, term]
     return z
+
+
+@njit(cache=True)
+def gyro_measurement(x, a, ix, geo, tm, h_row):
+    """Predicted output of gyro axis a, G Omega + bias + sum_terms p_t g_t(Omega_a), and its row h_row (n,).
+
+    A gyro term's rate is the tank-axis rate Omega_a (gyro_scale: reading (1 + k_a) along it)."""
+    n = x.shape[0]
+    for j in range(n):
+        h_row[j] = 0.0
+    zp = 0.0
+    for c in range(3):
+        h_row[ix.rate + c] = geo.G[a, c]
+        zp += geo.G[a, c] * x[ix.rate + c]
+    for t in range(tm.gyro_kind.shape[0]):
+        j = tm.gyro_index[t] + a
+        g, dg_dw = gen.gyro_term(tm.gyro_kind[t], x[ix.rate + a])
+        h_row[ix.rate + a] += x[j] * dg_dw
+        h_row[j] += g
+        zp += x[j] * g
+    if ix.gbias >= 0:
+        h_row[ix.gbias + a] = 1.0
+        zp += x[ix.gbias + a]
+    return zp

@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 
 from ..config.body import Body
-from ..model import effects as fx
+from .. import effects as fx
 from ..model import error_model
 from ..model.inertia import principal_axes
 from ..model.sensor_output import lowpass_group_delay_s, lowpass_noise_gain
@@ -77,22 +77,36 @@ def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) 
     return x, np.diag(L.initial_sigma ** 2)
 
 
-def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int, positions_m: np.ndarray,
-                sun_azimuth: Callable[[], np.ndarray] | None = None) -> np.ndarray:
-    """(N, M, K) regressors of the linear terms from housekeeping rows [T (M), T_b, HPT, V, dip, dT/dt (M)] (N, 2M + 4),
-    and the sun's azimuth (N,) from revolution_phase where an effect asks for it.
+def telemetry_context(rows: np.ndarray, m: int, body: Body,
+                      sun_azimuth: Callable[[], np.ndarray] | None = None,
+                      time_since_leak_s: np.ndarray | None = None) -> fx.EffectContext:
+    """The effects' telemetry signals (effects/base.py) from housekeeping rows [T (M), T_b, HPT, V, dip, dT/dt (M)],
+    the sun's azimuth (N,) from revolution_phase and the time since the leak, where a term asks for them.
 
-    Eq. 20's terms come from model.error_model, effects from their registry entry, the dip shift
-    from preprocess.dips (its causal deficit): one definition each.
+    Only what the EKF has before the update: a term that needs the predicted reading or the
+    specific force is carried by the kernel (Terms), not regressed here."""
+    col = lambda v: np.asarray(v, float)[:, None]  # noqa: E731 (per-instant signals are (N, 1) columns)
+    extra = {}
+    if sun_azimuth is not None:
+        extra["sun_azimuth_rad"] = lambda: col(sun_azimuth())
+    if time_since_leak_s is not None:
+        extra["time_since_leak_s"] = col(time_since_leak_s)
+    return fx.EffectContext(accel_temperature_degC=rows[:, :m], accel_temperature_rate_degC_s=rows[:, m + 4:2 * m + 4],
+                            box_temperature_degC=col(rows[:, m]), hpt_bar=col(rows[:, m + 1]),
+                            bus_voltage_V=col(rows[:, m + 2]), bus_voltage_nominal_V=body.bus_nominal_V,
+                            sensor_azimuth_rad=fx.sensor_azimuth_rad(body.stack("position_m")), **extra)
+
+
+def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int, body: Body,
+                sun_azimuth: Callable[[], np.ndarray] | None = None) -> np.ndarray:
+    """(N, M, K) regressors of the linear terms from housekeeping rows (telemetry_context).
+
+    Eq. 20's terms come from model.error_model, effects from their term (streamest/effects/), the
+    dip shift from preprocess.dips (its causal deficit): one definition each.
     """
-    T, Tb, hpt, V, dip = rows[:, :m], rows[:, m], rows[:, m + 1], rows[:, m + 2], rows[:, m + 3]
+    T, Tb, hpt, dip = rows[:, :m], rows[:, m], rows[:, m + 1], rows[:, m + 3]
     eq20 = error_model.regressors(T, Tb[:, None], hpt[:, None], np.zeros_like(T))
-    # Only what the EKF has before the update: an effect whose regressor needs the predicted
-    # reading or the specific force (a_p^2, misalignment) is refused here, not given zeros.
-    ctx = fx.EffectContext(accel_temperature_degC=T, accel_temperature_rate_degC_s=rows[:, m + 4:2 * m + 4],
-                           box_temperature_degC=Tb, hpt_bar=hpt, bus_voltage_V=V,
-                           bus_voltage_nominal_V=NOMINAL_BUS_V, positions_m=positions_m,
-                           **({} if sun_azimuth is None else {"sun_azimuth_rad": sun_azimuth}))
+    ctx = telemetry_context(rows, m, body, sun_azimuth)
     cols = []
     for term in terms:
         if term in error_model.TERM_KEYS:
@@ -102,22 +116,19 @@ def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int, positions_m: n
         else:
             try:
                 cols.append(np.broadcast_to(fx.get(term).regressor(ctx), T.shape))
-            except AttributeError as exc:
+            except fx.SignalError as exc:
                 raise ValueError(f"the EKF cannot compute the regressor of effect {term!r} from telemetry: {exc}") from None
     return np.stack(cols, axis=2) if cols else np.zeros(T.shape + (0,))
 
 
-NOMINAL_BUS_V = 28.0  # the bus-voltage effect's reference, V (its regressor is V - nominal)
-
-
 def can_estimate(term: str, body: Body) -> bool:
     """Whether a model file may declare this error term: the EKF computes its regressor from
-    telemetry, or its measurement model computes it from the state (the effect's state_regressor)."""
+    telemetry, or the kernel carries it from the state (a state-dependent effect)."""
     m = body.n_accel
-    if term in fx.REGISTRY and fx.get(term).state_regressor:
+    if term in fx.REGISTRY and fx.get(term).state_dependent:
         return True
     try:
-        _regressors((term,), np.zeros((1, 2 * m + 4)), m, body.stack("position_m"), lambda: np.zeros(1))
+        _regressors((term,), np.zeros((1, 2 * m + 4)), m, body, lambda: np.zeros(1))
     except (ValueError, KeyError):
         return False
     return True
@@ -275,7 +286,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
     if run.hk_last is None and len(hk_rows):
         run.hk_last = hk_rows[0]
     default = run.hk_last if run.hk_last is not None else np.concatenate(
-        [body.stack("t_ref_degC"), [20.0, 0.0, NOMINAL_BUS_V, 0.0], np.zeros(m)])
+        [body.stack("t_ref_degC"), [20.0, 0.0, body.bus_nominal_V, 0.0], np.zeros(m)])
     rows = np.where((idx >= 0)[:, None], hk_rows[np.maximum(idx, 0)] if len(hk_rows) else default, default)
     if len(hk_rows):  # the latest sample, used or not: the next span's first frames come after it
         run.hk_last = hk_rows[-1]
@@ -335,7 +346,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
     ev_t = np.array([te for te, _ in run.firings])
     ev_d = np.array([de for _, de in run.firings])
     terms = L.accel_terms
-    X = _regressors(terms, rows, m, body.stack("position_m"),
+    X = _regressors(terms, rows, m, body,
                     lambda: revolution_phase.causal_sun_azimuth(t, g @ np.linalg.pinv(body.gyro.axes).T[:, 1],
                                                                 hk.t_s if len(hk) else np.zeros(0),
                                                                 deficit if len(hk) else np.zeros(0), run.phase))
@@ -360,7 +371,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
     boost_gain[L.slices["rate_rad_s"]] = 1.0
     if L.has("torque_N_m"):
         boost_gain[L.slices["torque_N_m"]] = 1.0
-    inputs = _rotor_input(run, tel, f, starts, t, restarted)
+    inputs = np.hstack([_rotor_input(run, tel, f, starts, t, restarted), torque_regressors(run, tel, t, rows)])
     inputs[:, 8:11] = known_torque_rate(run, tel, t)
     a0 = body.accelerometers[0]
     white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)
@@ -374,7 +385,10 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
     emit = (blk[starts] % decim == 0).astype(np.uint8)  # by absolute block number: the same outputs however cut
     if run.stats.shape[1] == 0:
         run.stats = np.zeros((6, m + 3))
-    i_lin = L.index(f"accel_term.{terms[0]}") if terms else -1
+    ix, tm = L.kernel_index(), L.kernel_terms(body)
+    geo = kf.Geometry(body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
+                      body.cm_predicted_m, p.axes, body.preflight_major_moment_kg_m2, prior_ratios)
+    tu = kf.Tuning(q_var, q_boost, boost_gain, r_accel, r_gyro, model.gate_chi2, nb / body.sample_rate_hz)
     a, X = np.ascontiguousarray(a), np.ascontiguousarray(X)
     if restarted:
         run.acquisition.t_s.clear()
@@ -398,17 +412,10 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
         nst = n_blk if run.store is not None else 0
         st = (np.empty((nst, L.n)), np.empty((nst, L.n, L.n)), np.empty((nst, L.n)), np.empty((nst, L.n, L.n)),
               np.empty((nst, 3, L.n)))
-        done, written, run.t_last = kf.run_span(
-            run.x, run.P, t[sl], nb / body.sample_rate_hz, a[sl], a_ok[sl], g[sl], g_ok[sl], X[sl],
-            i_lin, q_var, q_boost, boost[sl], boost_gain, freeze[sl], body.stack("direction"),
-            body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
-            body.cm_predicted_m, L.index("rate_rad_s"), L.index("torque_N_m"), L.index("nutation_damping_per_s"),
-            L.index("cm_m"), L.index("accel_bias_m_s2"),
-            L.index("accel_scale"), L.index("inertia_ratios"), L.index("inertia_axes_rad"), L.index("gyro_bias_rad_s"),
-            p.axes, body.preflight_major_moment_kg_m2, prior_ratios, r_accel, r_gyro,
-            model.gate_chi2, run.t_last, emit[sl], out_t, out_x, out_sig, out_stats, run.stats, *st,
-            fx.tilt_directions(body.stack("direction")), L.term_index("reading_squared"),
-            L.term_index("cross_axis_force"), L.term_index("rate"), inputs[sl], L.index("rotor_momentum_kg_m2"))
+        frames = kf.Frames(t[sl], a[sl], a_ok[sl], g[sl], g_ok[sl], X[sl], boost[sl], freeze[sl], emit[sl],
+                           inputs[sl])
+        done, written, run.t_last = kf.run_span(run.x, run.P, frames, ix, geo, tm, tu, run.t_last, run.stats,
+                                                kf.Output(out_t, out_x, out_sig, out_stats), kf.Store(*st))
         if done < 0:
             raise FloatingPointError(f"the EKF state diverged at t = {t[i0 - 1 - done]:.2f} s (frame block {-1 - done} "
                                      f"of the span starting at {t[0]:.1f} s); the model file's tuning does not fit this pass")
@@ -449,7 +456,7 @@ def _hk_samples(run: EkfRun, hk, hk_rows: np.ndarray, hk_ahead) -> tuple[np.ndar
 
 def known_torque_rate(run: EkfRun, tel: Telemetry, t_blk: np.ndarray) -> np.ndarray:
     """(blocks, 3) N m/s, tank axes: the drift of the model file's known torques ([known_torque]) over
-    the interval ending at each block, value times the registry regressor's change (model.effects).
+    the interval ending at each block, value times the term's change (streamest/effects/).
 
     The torque state stays the whole external torque (the truth check compares it as such); the
     known part of its change is no longer left to the random walk.
@@ -457,19 +464,40 @@ def known_torque_rate(run: EkfRun, tel: Telemetry, t_blk: np.ndarray) -> np.ndar
     out = np.zeros((len(t_blk), 3))
     if not run.model.known_torque or not len(t_blk):
         return out
-    if np.isnan(run.leak_onset_s):
-        hk = tel.housekeeping
-        run.leak_onset_s = leak_onset_s(tel.events, float(hk.hpt_bar[0]) if len(hk) else np.nan, float(t_blk[0]))
-    run.leak_onset_s = min([run.leak_onset_s] + [e.t_s for e in tel.events if e.kind == "tank_open"])
+    _leak_onset(run, tel, t_blk)
     t_prev = np.r_[t_blk[0] if np.isnan(run.known_torque_last_s) else run.known_torque_last_s, t_blk[:-1]]
     dt = t_blk - t_prev
 
     def value(tt: np.ndarray) -> np.ndarray:
-        ctx = fx.EffectContext(time_since_leak_s=tt - run.leak_onset_s)
-        return sum(v * fx.get(name).regressor(ctx) for name, v in run.model.known_torque)
+        ctx = fx.EffectContext(time_since_leak_s=(tt - run.leak_onset_s)[:, None])
+        return sum(v * np.broadcast_to(fx.get(name).regressor(ctx), (len(tt), 3)) for name, v in run.model.known_torque)
 
     out[:] = np.where((dt > 0)[:, None], (value(t_blk) - value(t_prev)) / np.where(dt > 0, dt, 1.0)[:, None], 0.0)
     run.known_torque_last_s = float(t_blk[-1])
+    return out
+
+
+def _leak_onset(run: EkfRun, tel: Telemetry, t_blk: np.ndarray) -> float:
+    """When the leak began (preprocess/leak_onset.py), as far as the telemetry so far tells."""
+    if np.isnan(run.leak_onset_s):
+        hk = tel.housekeeping
+        run.leak_onset_s = leak_onset_s(tel.events, float(hk.hpt_bar[0]) if len(hk) else np.nan, float(t_blk[0]))
+    run.leak_onset_s = min([run.leak_onset_s] + [e.t_s for e in tel.events if e.kind == "tank_open"])
+    return run.leak_onset_s
+
+
+def torque_regressors(run: EkfRun, tel: Telemetry, t_blk: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """(blocks, 3 T): g of each torque term of the state whose term is telemetry (models.Terms; a
+    state-dependent one is computed by the kernel, zeros here), from the blocks' housekeeping rows
+    (telemetry_context) and the time since the leak."""
+    names = run.model.layout.torque_terms
+    out = np.zeros((len(t_blk), 3 * len(names)))
+    telemetry = [(k, fx.get(n)) for k, n in enumerate(names) if not fx.get(n).state_dependent]
+    if not telemetry or not len(t_blk):
+        return out
+    ctx = telemetry_context(rows, run.body.n_accel, run.body, time_since_leak_s=t_blk - _leak_onset(run, tel, t_blk))
+    for k, e in telemetry:
+        out[:, 3 * k:3 * k + 3] = np.broadcast_to(e.regressor(ctx), (len(t_blk), 3))
     return out
 
 

@@ -1,31 +1,25 @@
-"""Registry effects (model/effects.py) as regressors of the joint Eq. 20 fit, one value per interval.
+"""The effects (streamest/effects/) as regressors of the joint Eq. 20 fit, one value per interval.
 
-The batch path's counterpart of the effects' regressors: interval means of the quantity each
-effect is proportional to, per accelerometer (J, M) or per gyro axis (J, 3). A model file that
-declares an effect makes the batch fit estimate it (run.batch(model=...)); the diagnosis tests
-the same builders as candidates.
+The batch path's counterpart of the EKF's terms: each effect's own term evaluated on the
+intervals' signals (interval_context), per accelerometer (J, M) or per gyro axis (J, 3). A model
+file that declares an effect makes the batch fit estimate it (run.batch(model=...)); the
+diagnosis tests the same regressors as candidates. An effect whose signals are not interval
+quantities (a once-per-revolution phase averages out over an interval) has no interval regressor.
 """
 
 from __future__ import annotations
 
-from typing import Callable
-
 import numpy as np
 
+from .. import effects as fx
 from ..config.body import Body
-from ..model.effects import tilt_directions
 from . import cm_rate, global_fit
 from .database import IntervalData
 
-NOMINAL_BUS_V = 28.0
 
-
-def cross_axis(db, sols, body: Body, fit, second: bool = False) -> np.ndarray:
-    """Mean specific force along each sensor's tilt direction (misalignment), m/s^2; second: the other perpendicular."""
-    S, R = body.stack("direction"), body.stack("position_m")
-    P = tilt_directions(S)
-    if second:
-        P = np.cross(S, P)
+def force_along(db: list[IntervalData], body: Body, fit, P: np.ndarray) -> np.ndarray:
+    """Eq. 16's mean specific force along the directions P (M, 3) per interval (J, M), at the fit's c.m. and rate."""
+    R = body.stack("position_m")
     out = []
     for iv in db:
         d = fit.cm_at(float(np.linalg.norm(iv.fit.mean_rate())))
@@ -34,15 +28,46 @@ def cross_axis(db, sols, body: Body, fit, second: bool = False) -> np.ndarray:
     return np.array(out)
 
 
-# effect name -> (kind, builder(db, sols, body, fit) -> (J, M) or (J, 3))
-BUILDERS: dict[str, tuple[str, Callable]] = {
-    "accel_bias_bus_voltage": ("accel", lambda db, sols, body, fit: np.repeat(
-        [[iv.bus_voltage_V - NOMINAL_BUS_V] for iv in db], body.n_accel, 1)),
-    "accel_thermal_lag": ("accel", lambda db, sols, body, fit: np.array([iv.temperature_rate_degC_s for iv in db])),
-    "accel_scale_quadratic": ("accel", lambda db, sols, body, fit: np.array([s.predicted_m_s2 ** 2 for s in sols])),
-    "accel_misalignment": ("accel", lambda db, sols, body, fit: cross_axis(db, sols, body, fit)),
-    "gyro_scale": ("gyro", lambda db, sols, body, fit: np.array([iv.fit.mean_rate() for iv in db])),
-}
+def interval_context(db: list[IntervalData], sols: list, body: Body, fit) -> fx.EffectContext:
+    """The effects' signals as interval means (J rows): Eq. 16's readings at the fitted c.m. and rate,
+    the rate, and the housekeeping (force_along_m_s2 is per effect: see regressor)."""
+    col = lambda f: np.array([[f(iv)] for iv in db], float)  # noqa: E731
+    ctx = fx.EffectContext(
+        reading_m_s2=lambda: np.array([s.predicted_m_s2 for s in sols]),
+        rate_rad_s=lambda: np.array([iv.fit.mean_rate() for iv in db]),
+        accel_temperature_degC=lambda: np.array([iv.temperature_degC for iv in db]),
+        accel_temperature_rate_degC_s=lambda: np.array([iv.temperature_rate_degC_s for iv in db]),
+        box_temperature_degC=lambda: col(lambda iv: iv.box_temperature_degC),
+        hpt_bar=lambda: col(lambda iv: iv.hpt_bar),
+        bus_voltage_V=lambda: col(lambda iv: iv.bus_voltage_V),
+        bus_voltage_nominal_V=body.bus_nominal_V)
+    return ctx
+
+
+def regressor(name: str, db: list[IntervalData], sols: list, body: Body, fit) -> np.ndarray | None:
+    """The effect's interval regressor, (J, M) for an accelerometer effect or (J, 3) for a gyro one;
+    None where its signals are not interval quantities."""
+    e = fx.get(name)
+    if e.target == "torque":
+        return None
+    ctx = interval_context(db, sols, body, fit)
+    if e.direction is not None:
+        P = e.direction(body.stack("direction"))
+        ctx = ctx.with_signals(force_along_m_s2=lambda: force_along(db, body, fit, P))
+    try:
+        g = e.regressor(ctx)
+    except fx.SignalError:
+        return None
+    return np.array(np.broadcast_to(g, (len(db), body.n_accel if e.target == "accel" else 3)), float)
+
+
+def has_interval_regressor(name: str) -> bool:
+    """Whether the batch fit can carry the effect: its target is a sensor and its signals are interval quantities."""
+    e = fx.get(name)
+    known = {"reading_m_s2", "force_along_m_s2", "rate_rad_s", "accel_temperature_degC",
+             "accel_temperature_rate_degC_s", "box_temperature_degC", "hpt_bar", "bus_voltage_V",
+             "bus_voltage_nominal_V"}
+    return e.target != "torque" and set(e.signals) <= known
 
 
 def regressors(effects: list[str], db: list[IntervalData], sols: list, body: Body,
@@ -50,9 +75,8 @@ def regressors(effects: list[str], db: list[IntervalData], sols: list, body: Bod
     """(extra, extra_gyro) for global_fit.fit: the declared effects that have an interval regressor."""
     extra, extra_gyro = {}, {}
     for name in effects:
-        if name in BUILDERS:
-            kind, build = BUILDERS[name]
-            (extra if kind == "accel" else extra_gyro)[name] = np.asarray(build(db, sols, body, fit), float)
+        if has_interval_regressor(name):
+            (extra if fx.get(name).target == "accel" else extra_gyro)[name] = regressor(name, db, sols, body, fit)
     return extra, extra_gyro
 
 
@@ -68,7 +92,7 @@ def fit_carried(effects: list[str], db: list[IntervalData], sols: list, body: Bo
     base = base if base is not None else global_fit.fit(db, body)
     current, carried, not_carried = base, [], {}
     for name in effects:
-        if name not in BUILDERS:
+        if not has_interval_regressor(name):
             continue
         try:
             extra, extra_gyro = regressors(carried + [name], db, sols, body, base)
@@ -85,9 +109,9 @@ def fit_carried(effects: list[str], db: list[IntervalData], sols: list, body: Bo
 
 
 def torque_column(effect: str, st, leak_onset_s: float) -> np.ndarray:
-    """A registry torque effect's regressor about each interval's spin axis (J,): the effect's
-    torque vector per unit coefficient (model.effects), at the interval's middle, along the axis."""
-    from ..model import effects as fx
-
-    ctx = fx.EffectContext(time_since_leak_s=st.t_mid_s - leak_onset_s)
-    return np.einsum("jk,jk->j", np.asarray(fx.get(effect).regressor(ctx), float), st.spin_axis)
+    """A torque effect's regressor about each interval's spin axis (J,): the effect's torque
+    vector per unit coefficient (its term), at the interval's middle, along the axis."""
+    ctx = fx.EffectContext(time_since_leak_s=np.asarray(st.t_mid_s - leak_onset_s, float)[:, None],
+                           **({} if st.rate_rad_s is None else {"rate_rad_s": np.asarray(st.rate_rad_s, float)}))
+    g = np.broadcast_to(fx.get(effect).regressor(ctx), st.spin_axis.shape)
+    return np.einsum("jk,jk->j", g, st.spin_axis)

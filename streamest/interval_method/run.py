@@ -98,8 +98,8 @@ def model_effects(cal, db: list[IntervalData], body: Body, effects: list[str]) -
     from . import effect_regressors as er
 
     chosen = [(iv, s) for iv, s in zip(db, cal.solutions) if s.iterated and np.all(np.isfinite(iv.temperature_degC))]
-    usable = [e for e in effects if e in er.BUILDERS]
-    out: dict = {"declared": effects, "without_interval_regressor": [e for e in effects if e not in er.BUILDERS]}
+    usable = [e for e in effects if er.has_interval_regressor(e)]
+    out: dict = {"declared": effects, "without_interval_regressor": [e for e in effects if e not in usable]}
     if not usable or len(chosen) < 3:
         return out
     ivs, sols = [c[0] for c in chosen], [c[1] for c in chosen]
@@ -135,7 +135,7 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
     declared_effects, known_torque = [], []
     if model is not None:
         from ..ekf.layout import load_model
-        from ..model.effects import REGISTRY
+        from ..effects import REGISTRY
 
         fm = load_model(body, model)  # the same validation as the EKF's: one reader of model files
         declared_effects = [t for t in (*fm.layout.accel_terms, *fm.layout.state_terms) if t in REGISTRY]

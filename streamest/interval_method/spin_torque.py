@@ -25,11 +25,12 @@ class SpinTorques:
     sigma_N_m: np.ndarray  # (J,)
     spin_axis: np.ndarray  # (J, 3) unit, tank axes
     t_mid_s: np.ndarray  # (J,)
+    rate_rad_s: np.ndarray | None = None  # (J, 3) mean rates, tank axes (torque effects of the rate)
 
 
 def spin_torques(db: list[IntervalData], J_kg_m2: np.ndarray, sample_rate_hz: float) -> SpinTorques:
     """s^T J Omega'_mean of each interval, with the rate fit's standard error (see the module)."""
-    tau, sig, axes, tm = [], [], [], []
+    tau, sig, axes, tm, rates = [], [], [], [], []
     for iv in db:
         f = iv.fit
         w = f.mean_rate()
@@ -45,7 +46,8 @@ def spin_torques(db: list[IntervalData], J_kg_m2: np.ndarray, sample_rate_hz: fl
         sig.append(np.sqrt(var))
         axes.append(s)
         tm.append(0.5 * (iv.t0_s + iv.t1_s))
-    return SpinTorques(np.array(tau), np.array(sig), np.array(axes), np.array(tm))
+        rates.append(w)
+    return SpinTorques(np.array(tau), np.array(sig), np.array(axes), np.array(tm), np.array(rates).reshape(-1, 3))
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ The bus voltage dips once per revolution, centred where the -Z side (no solar ar
 sun (sim/power.py). Each dip's centre anchors the azimuth alpha = atan2(s_x, s_z) of the sun
 direction s in tank axes at pi; between anchors the gyros carry it (alpha' = -Omega_y for a
 spin about Y). This is the revolution phase that once-per-revolution effects (sun heating,
-model/effects.py) are regressed on.
+streamest/effects/) are regressed on.
 
 Causal, for the EKF: a dip is known when it ends, so each block uses the latest dip that ended
 before it; the gyro angle since that dip's centre comes from the blocks' rates. Until the first

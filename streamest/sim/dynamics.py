@@ -7,7 +7,9 @@ State x = [Omega (3, rad/s, tank axes), theta (rad), theta' (rad/s), w2 ((rad/s)
   I_s (u.Omega' + theta'') = -k theta - c theta';
 - nutation damping: a transverse torque -k_nd Q diag(A, B, 0) Q^T Omega, which makes the
   principal transverse rates decay as exp(-k_nd t) without changing the nutation frequency;
-- w2, a first-order lag of |Omega|^2 that drives the liquid's quasi-static c.m. shift.
+- w2, a first-order lag of |Omega|^2 that drives the liquid's quasi-static c.m. shift;
+- torque effects of the rate (streamest/effects/, target torque, state-dependent): their
+  compiled terms p g(Omega), evaluated inside the step as the EKF's process model evaluates them.
 
 The implicit midpoint rule keeps the quadratic invariants of the torque-free rigid body
 (energy and |H|^2) to round-off, and its phase error is (w dt)^2/12 (3e-7 at the nutation rate).
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ..effects import compiled
 from ..model.attitude import propagate
 from ..model.inertia import principal_axes
 from ..model.rigid_body import euler_rate_dot
@@ -69,7 +72,7 @@ class DynamicsParams:
 
 
 @njit(cache=True)
-def _rhs(x, tau, J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, scratch, out):
+def _rhs(x, tau, J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, tq_kind, tq_value, scratch, out):
     rate = x[0:3]
     t_tot, h, hd, wd = scratch[0], scratch[1], scratch[2], scratch[3]
     spring = ks * x[3] + cs * x[4]
@@ -79,6 +82,13 @@ def _rhs(x, tau, J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, scratch, out):
         # The spring and damper act on the tank as -h' = u (k theta + c theta'); the rotor's
         # own u (u.Omega') inertia is what Jb = J - Is u u^T leaves out.
         hd[i] = -u[i] * spring
+    if tq_kind.shape[0]:
+        g = np.empty(3)
+        dg = np.empty((3, 3))
+        for t in range(tq_kind.shape[0]):
+            compiled.torque_term(tq_kind[t], rate, g, dg)
+            for i in range(3):
+                t_tot[i] += tq_value[t] * g[i]
     # Jb Omega' = tau - h' - Omega x (J Omega + h): the gyroscopic term takes the total momentum.
     euler_rate_dot(J, Jb_inv, rate, t_tot, h, hd, wd)
     out[0] = wd[0]
@@ -93,7 +103,7 @@ def _rhs(x, tau, J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, scratch, out):
 
 
 @njit(cache=True)
-def integrate(x0, q0, dt, tau_mid, tau_node, J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag,
+def integrate(x0, q0, dt, tau_mid, tau_node, J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, tq_kind, tq_value,
               out_x, out_xdot, out_q):
     """Integrate n steps; record state, its derivative and attitude at each node before stepping.
 
@@ -111,20 +121,20 @@ def integrate(x0, q0, dt, tau_mid, tau_node, J, Jb_inv, Is, ks, cs, u, k_nd, M_n
     rate_mid = np.empty(3)
     scratch = np.empty((4, 3))
     for k in range(n):
-        _rhs(x, tau_node[k], J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, scratch, f)
+        _rhs(x, tau_node[k], J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, tq_kind, tq_value, scratch, f)
         for i in range(N_STATE):
             out_x[k, i] = x[i]
             out_xdot[k, i] = f[i]
         for i in range(4):
             out_q[k, i] = q[i]
         # Implicit midpoint: x1 = x + dt f((x + x1)/2), solved by fixed-point iteration.
-        _rhs(x, tau_mid[k], J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, scratch, f)
+        _rhs(x, tau_mid[k], J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, tq_kind, tq_value, scratch, f)
         for i in range(N_STATE):
             x1[i] = x[i] + dt * f[i]
         for it in range(60):
             for i in range(N_STATE):
                 xm[i] = 0.5 * (x[i] + x1[i])
-            _rhs(xm, tau_mid[k], J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, scratch, f)
+            _rhs(xm, tau_mid[k], J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, tq_kind, tq_value, scratch, f)
             delta = 0.0
             scale = 0.0
             for i in range(N_STATE):
@@ -151,9 +161,12 @@ def integrate(x0, q0, dt, tau_mid, tau_node, J, Jb_inv, Is, ks, cs, u, k_nd, M_n
 class Dynamics:
     """The integrator with its parameters and state, stepped span by span."""
 
-    def __init__(self, params: DynamicsParams, dt: float) -> None:
+    def __init__(self, params: DynamicsParams, dt: float,
+                 torque_terms: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """torque_terms: (kinds, values) of torque effects of the rate (effects/compiled.py TORQUE_KINDS)."""
         self.p = params
         self.dt = dt
+        self.torque_terms = torque_terms or (np.zeros(0, np.int64), np.zeros(0))
         self.x = np.zeros(N_STATE)
         self.q = np.array([1.0, 0.0, 0.0, 0.0])
 
@@ -174,7 +187,7 @@ class Dynamics:
         self.x, self.q = integrate(self.x, self.q, self.dt, np.ascontiguousarray(tau_mid),
                                    np.ascontiguousarray(tau_node), p.J, p.Jb_inv, p.slosh_inertia,
                                    p.slosh_k, p.slosh_c, p.slosh_axis, p.k_nd, p.M_nd, p.cm_lag_s,
-                                   out_x, out_xd, out_q)
+                                   *self.torque_terms, out_x, out_xd, out_q)
         return out_x, out_xd, out_q
 
     def damping_torque(self, rate_rad_s: np.ndarray) -> np.ndarray:

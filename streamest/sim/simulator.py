@@ -17,7 +17,8 @@ import numpy as np
 
 from .. import __version__
 from ..config.tables import ConfigError
-from ..model import effects as fx
+from .. import effects as fx
+from ..effects import compiled
 from ..model import kinematics
 from ..model.error_model import TERM_KEYS
 from ..model.attitude import sun_azimuth_rad
@@ -122,7 +123,12 @@ class Simulator:
         self.rng = RandomStreams(self.seed)
         self.accels = Accelerometers(self.body, self.world, self.rng)
         self.gyros = Gyros(self.body, self.world, self.rng)
-        self.dyn = Dynamics(self.params, 1.0 / self.fs)
+        # Torque effects of the rate act inside the integrator (their compiled terms); the others
+        # are torques of time and telemetry (_torques).
+        of_rate = [sp for sp in self.effects if sp.effect.target == "torque" and sp.effect.state_dependent]
+        self.dyn = Dynamics(self.params, 1.0 / self.fs,
+                            (np.array([compiled.TORQUE_KINDS.index(sp.name) for sp in of_rate], np.int64),
+                             np.array([sp.value for sp in of_rate], float)))
         self.firings: list[Firing] = []
         self.frames_written = 0
         total = sum(self._pass_frames(p)[1] - self._pass_frames(p)[0] for p in self.scenario.passes)
@@ -190,8 +196,10 @@ class Simulator:
         tq_thr, f_thr = propulsion.thrust(t, self.firings)
         tq_leak, f_leak = propulsion.leak(hpt, self.world)
         tau = self.const_torque + tq_thr + tq_leak
-        extra = fx.apply(self.effects, "torque", fx.EffectContext(time_since_leak_s=t - self.leak_onset_s),
-                         self.body.accel_names)
+        of_time = [sp for sp in self.effects if not sp.effect.state_dependent]
+        extra = fx.apply(of_time, "torque", fx.EffectContext(time_since_leak_s=(t - self.leak_onset_s)[:, None],
+                                                             hpt_bar=hpt[:, None]),
+                         self.body.accel_names, (len(t), 3))
         if extra is not None:
             tau = tau + extra
         return tau, f_thr + f_leak, hpt
@@ -212,6 +220,9 @@ class Simulator:
         tau, force, hpt = self._torques(t)
         x, xd, q = self.dyn.run(tau_mid, tau)
         rate, rate_dot = x[:, 0:3], xd[:, 0:3]
+        of_rate = [sp for sp in self.effects if sp.effect.state_dependent]
+        tau_rate = fx.apply(of_rate, "torque", fx.EffectContext(rate_rad_s=rate), b.accel_names, rate.shape)
+        tau_rate = np.zeros_like(rate) if tau_rate is None else tau_rate
         # The liquid's c.m.: quasi-static shift with the lagged |Omega|^2, plus slosh.
         w2, w2d = x[:, 5], xd[:, 5]
         w2dd = (2.0 * np.einsum("ij,ij->i", rate, rate_dot) - w2d) / w.cm_lag_s
@@ -226,17 +237,18 @@ class Simulator:
         valves = [o.t_s for o in self.scenario.tank_openings]
         dip = power.dip_depth(t, q, valves, w)
         V = power.undipped_voltage(t, w) - dip
+        col = lambda v: np.asarray(v, float)[:, None]  # noqa: E731 (per-instant signals are (N, 1))
         ctx = fx.EffectContext(
-            accel_nominal_m_s2=a_n, directions=self.S, accel_temperature_degC=T,
-            accel_temperature_rate_degC_s=T_dot, box_temperature_degC=T_b, bus_voltage_V=V,
-            bus_voltage_nominal_V=w.power["nominal_V"], hpt_bar=hpt, rate_rad_s=rate,
-            time_since_leak_s=t - self.leak_onset_s, positions_m=self.R,
-            sun_azimuth_rad=lambda: sun_azimuth_rad(q, w.sun_direction_inertial),
-            specific_force_m_s2=lambda: kinematics.specific_force(self.R, cm, rate, rate_dot, sigma0, cm_dot,
-                                                                  cm_ddot))
-        a_err = self.accels.in_flight_error(a_n, T, T_b, hpt, fx.apply(self.effects, "accel", ctx, b.accel_names))
+            reading_m_s2=a_n, accel_temperature_degC=T,
+            accel_temperature_rate_degC_s=T_dot, box_temperature_degC=col(T_b), bus_voltage_V=col(V),
+            bus_voltage_nominal_V=w.power["nominal_V"], hpt_bar=col(hpt), rate_rad_s=rate,
+            time_since_leak_s=col(t - self.leak_onset_s), sensor_azimuth_rad=fx.sensor_azimuth_rad(self.R),
+            sun_azimuth_rad=lambda: col(sun_azimuth_rad(q, w.sun_direction_inertial)))
+        specific_force = lambda: kinematics.specific_force(self.R, cm, rate, rate_dot, sigma0, cm_dot, cm_ddot)  # noqa: E731
+        a_err = self.accels.in_flight_error(a_n, T, T_b, hpt, fx.apply(self.effects, "accel", ctx, b.accel_names,
+                                                                       a_n.shape, self.S, specific_force))
         counts = self.accels.counts(a_n, a_err, T, dip, t - self.t_on)
-        gyro = self.gyros.output(rate, fx.apply(self.effects, "gyro", ctx, b.accel_names))
+        gyro = self.gyros.output(rate, fx.apply(self.effects, "gyro", ctx, b.accel_names, rate.shape))
 
         keep = np.ones(len(t), bool)
         for gap in p.gaps:
@@ -250,7 +262,7 @@ class Simulator:
         kin = Series("TruthKinematics", {"t_ns": t_ns, "rate_rad_s": rate, "rate_dot_rad_s2": rate_dot})
         s_i = np.flatnonzero(counters % self.fs == 0)
         state = Series("TruthState", {
-            "t_ns": t_ns[s_i], "cm_m": cm[s_i], "attitude_wxyz": q[s_i], "torque_N_m": tau[s_i],
+            "t_ns": t_ns[s_i], "cm_m": cm[s_i], "attitude_wxyz": q[s_i], "torque_N_m": tau[s_i] + tau_rate[s_i],
             "damping_torque_N_m": self.dyn.damping_torque(rate[s_i]), "force_N": force[s_i],
             "hpt_bar": hpt[s_i], "spin_rad_s": rate[s_i] @ self.principal.axes[:, 2],
             "accel_nominal_m_s2": a_n[s_i], "accel_error_m_s2": a_err[s_i],
