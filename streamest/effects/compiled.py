@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-ACCEL_KINDS = ('accel_misalignment', 'accel_scale_quadratic')
+ACCEL_KINDS = ('accel_misalignment', 'accel_misalignment_2', 'accel_scale_quadratic')
 GYRO_KINDS = ('gyro_scale',)
 TORQUE_KINDS = ()
 
@@ -22,7 +22,9 @@ def accel_term(kind, a, c):
     """(g, dg/da, dg/dc): a = Eq. 16 along the sensitive axis, c = along the effect's direction."""
     if kind == 0:  # accel_misalignment
         return c, 0.0, 1.0
-    if kind == 1:  # accel_scale_quadratic
+    if kind == 1:  # accel_misalignment_2
+        return c, 0.0, 1.0
+    if kind == 2:  # accel_scale_quadratic
         return a**2, 2*a, 0.0
     return 0.0, 0.0, 0.0
 
