@@ -11,6 +11,9 @@ from typing import Callable
 
 import numpy as np
 
+from .. import effects as fx
+from ..effects import compiled
+
 from ..model.inertia import principal_axes
 from .acquisition import axes_rotation
 from ..telemetry.frames import Series
@@ -191,6 +194,25 @@ def derived(layout, body, x: np.ndarray, P: np.ndarray) -> dict:
                                        for j, n in enumerate(body.accel_names)}}
 
 
+def external_torque(layout, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The external torque the state holds, N m, tank axes: torque_N_m plus the torque terms of the
+    rate (their compiled terms), and its Jacobian (3, n) in x."""
+    sl = layout.slices["torque_N_m"]
+    tau, J = x[sl].copy(), np.zeros((3, layout.n))
+    J[:, sl] = np.eye(3)
+    w = x[layout.slices["rate_rad_s"]]
+    g, dg = np.empty(3), np.empty((3, 3))
+    for name in layout.torque_terms:
+        if not fx.get(name).state_dependent:
+            continue
+        i = layout.index(f"torque_term.{name}")
+        compiled.torque_term(compiled.TORQUE_KINDS.index(name), w, g, dg)
+        tau += x[i] * g
+        J[:, i] = g
+        J[:, layout.slices["rate_rad_s"]] += x[i] * dg
+    return tau, J
+
+
 def truth_check(run, rec: Recording) -> dict:
     """Final estimate against the simulation truth: {error, sigma, z} per state (scoring only)."""
     md = rec.metadata("streamest.simulation") or {}
@@ -221,6 +243,14 @@ def truth_check(run, rec: Recording) -> dict:
         sl = L.slices[name]
         e = x[sl] - value
         out[name] = {"error": e.tolist(), "sigma": sig[sl].tolist(), "z": (e / sig[sl]).tolist()}
+    if "torque_N_m" in out and any(fx.get(n).state_dependent for n in L.torque_terms):
+        # The truth's torque is the whole external torque; the model carries a torque of the rate
+        # as its own term, so the state's torque is compared with the truth plus that term.
+        total, Jt = external_torque(L, x)
+        e = total - ref["torque_N_m"]
+        s = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Jt, run.P, Jt), 0.0))
+        out["torque_N_m"] = {"error": e.tolist(), "sigma": s.tolist(), "z": (e / s).tolist(),
+                             "with_terms": list(L.torque_terms)}
     J = bias_at_reference(L, run.body)
     if J is not None and "accel_errors" in md:
         t_ref = run.body.stack("t_ref_degC")
