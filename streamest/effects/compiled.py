@@ -14,7 +14,7 @@ from numba import njit
 
 ACCEL_KINDS = ('accel_misalignment', 'accel_misalignment_2', 'accel_scale_quadratic')
 GYRO_KINDS = ('gyro_scale',)
-TORQUE_KINDS = ()
+TORQUE_KINDS = ('torque_rate_damping',)
 
 
 @njit(cache=True)
@@ -45,3 +45,10 @@ def torque_term(kind, w, g, dg):
         g[i] = 0.0
         for j in range(3):
             dg[i, j] = 0.0
+    if kind == 0:  # torque_rate_damping
+        g[0] = -w0
+        dg[0, 0] = -1.0
+        g[1] = -w1
+        dg[1, 1] = -1.0
+        g[2] = -w2
+        dg[2, 2] = -1.0
