@@ -28,9 +28,9 @@ sys.path.insert(0, str(ROOT / "tests"))  # the variant makers (tests/log_variant
 import log_variants as V  # noqa: E402
 
 import streamest  # noqa: E402
-from streamest.diagnosis.ekf_only import mean_nis  # noqa: E402
-from streamest.report import tumbling as T  # noqa: E402
-from streamest.diagnosis.model_file import write_model  # noqa: E402
+from streamest.workflows.diagnosis.ekf_only import mean_nis  # noqa: E402
+from streamest.workflows import tumbling as T  # noqa: E402
+from streamest.workflows.diagnosis.model_file import write_model  # noqa: E402
 from streamest.config.builtin import builtin_path  # noqa: E402
 
 DATA = Path(os.environ.get("STREAMEST_MEASURED", ROOT.parent / "shared" / "measured" / "tumbling-body"))

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 import streamest
-from streamest.ekf.layout import load_model
+from streamest.spec.model_file import load_model
 from streamest.live.loopback import free_udp_port
 from streamest.live.session import Monitor, Sink, run_loop
 from streamest.live.settings import load_settings

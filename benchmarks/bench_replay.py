@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 import streamest
-from streamest.ekf import models
+from streamest.ekf import kernel_inputs, models
 from streamest.ekf.replay import initial_state
 from streamest.model.inertia import principal_axes
 from streamest.telemetry.mcap_io import Recording
@@ -35,7 +35,7 @@ def filterpy_loop(path: Path, blocks: int) -> float:
 
     rec = Recording(path)
     body = rec.body()
-    from streamest.ekf.layout import load_model
+    from streamest.spec.model_file import load_model
 
     model = load_model(body)
     L = model.layout
@@ -50,7 +50,7 @@ def filterpy_loop(path: Path, blocks: int) -> float:
     geo = models.Geometry(body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
                           body.cm_predicted_m, p.axes, body.preflight_major_moment_kg_m2,
                           p.moments_kg_m2[:2] / body.preflight_major_moment_kg_m2)
-    ix, tm = L.kernel_index(), L.kernel_terms(body)
+    ix, tm = kernel_inputs.index(L), kernel_inputs.terms(L, body)
     X_lin = np.zeros((body.n_accel, len(L.accel_terms)))
     n, dt = L.n, nb / body.sample_rate_hz
 

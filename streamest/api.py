@@ -5,7 +5,6 @@ Each CLI subcommand is a thin layer over one function here, with the same option
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Iterable
@@ -13,7 +12,7 @@ from typing import TYPE_CHECKING, Callable, Iterable
 from .config.body import load_body
 from .config.builtin import scenario_names
 from . import effects as fx
-from .outputs import check_dir, check_file
+from .outputs import check_dir, check_file, inputs_of
 from .telemetry.info import format_info, info as _info
 from .telemetry.mcap_io import Recording, open_recording
 
@@ -43,28 +42,14 @@ def simulate(scenario: str | Path = "steady", output: str | Path | None = None, 
     `body`/`world` override the built-in config/sloshsat.toml and config/sloshsat_sim.toml.
     An existing `output` is replaced only with `force`, and only once the new one is complete.
     """
-    from .sim.scenario import load_scenario
-    from .sim.simulator import Simulator
-    from .sim.world import load_world
+    from .sim.simulator import build
 
-    _check_hours(hours)
-    sc = load_scenario(scenario)
-    if hours is not None:
-        sc = sc.truncated(hours)
-    b = load_body(body) if body is not None else None
-    w = load_world(world if world is not None else sc.world_path, body=b)
-    specs = [fx.check_spec(e, allow_extreme) if isinstance(e, fx.EffectSpec) else fx.parse_spec(e, allow_extreme)
-             for e in effects]
+    sim = build(scenario, hours=hours, seed=seed, effects=effects, body=body, world=world,
+                allow_extreme=allow_extreme)  # checks the effects' sensors, before the output
     if output is None:
-        output = Path(f"{sc.name}.mcap")
-    sim = Simulator(sc, w, specs, seed=seed)  # checks the effects' sensors, before the output
-    check_file(output, inputs=_inputs([], scenario, body, world), force=force)
+        output = Path(f"{sim.scenario.name}.mcap")
+    check_file(output, inputs=inputs_of([], scenario, body, world), force=force)
     return sim.run(output, progress=progress)
-
-
-def _check_hours(hours: float | None) -> None:
-    if hours is not None and not (math.isfinite(hours) and hours > 0):
-        raise ValueError(f"hours: {hours} is not a positive, finite number of hours")
 
 
 def info(path: str | Path) -> dict:
@@ -101,13 +86,14 @@ def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path 
     (std before/after, Eq. 20 coefficients with standard errors), inertia groups, leak, gyro_check.
     """
     from .interval_method.run import batch as _batch
-    from .report.batch_report import json_safe, write
+    from .report.batch_report import write
+    from .serialise import json_safe
 
     paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
     if not paths:
         raise ValueError("batch needs at least one recording")
     if output_dir is not None:
-        check_dir(output_dir, owned=("batch.json", "report.txt"), inputs=_inputs(paths, body, model), force=force)
+        check_dir(output_dir, owned=("batch.json", "report.txt"), inputs=inputs_of(paths, body, model), force=force)
     result = json_safe(_batch(paths, load_body(body) if body is not None else None, progress=progress, model=model))
     if output_dir is not None:
         result["outputs"] = write(result, output_dir)
@@ -128,7 +114,7 @@ def import_csv(log: str | Path, body: str | Path, output: str | Path | None = No
     if output is None:
         name = Path(log).name
         output = Path(name[:-len(".csv.gz")] if name.endswith(".csv.gz") else Path(name).stem).with_suffix(".mcap")
-    check_file(output, inputs=_inputs([log], body, column_map), force=force)
+    check_file(output, inputs=inputs_of([log], body, column_map), force=force)
     return _import(log, body, output, window_s=window_s, column_map=column_map)
 
 
@@ -141,12 +127,12 @@ def tumbling_report(recordings: Iterable[str | Path], truth: str | Path, output_
     EKF with the flywheel in its state (the rigid model, default config/filter_tumbling.toml, plus
     internal_rotor:flywheel_rad_s); J_r is calibrated on the proof body (docs/method.md).
     """
-    from .report.tumbling import report
+    from .workflows.tumbling import report
 
     recordings = list(recordings)
     if output_dir is not None:
         check_dir(output_dir, owned=("tumbling_report.json", "tumbling_report.md"),
-                  inputs=_inputs(recordings, truth, model), force=force)
+                  inputs=inputs_of(recordings, truth, model), force=force)
     return report([Path(r) for r in recordings], truth, output_dir, model, progress or (lambda _s: None))
 
 
@@ -160,7 +146,7 @@ def replay(recording: str | Path, output: str | Path | None = None, *, model: st
     adds the RTS smoother (topics /smoothed/<block>, and "smoothed" in the result).
     """
     if output is not None:
-        check_file(output, inputs=_inputs([recording], body, model), force=force)
+        check_file(output, inputs=inputs_of([recording], body, model), force=force)
     return _replay_run(recording, output, model, body, smooth, progress)[1]
 
 
@@ -168,7 +154,7 @@ def _replay_run(recording, output, model, body, smooth, progress) -> tuple:
     """replay()'s work after its checks: (the EkfRun, the JSON-safe summary); the demo reuses the run."""
     from .ekf.output import summary, write_estimates
     from .ekf.replay import replay as _replay
-    from .report.batch_report import json_safe
+    from .serialise import json_safe
 
     # The bar covers the summary (truth check) and the estimate recording too: a third of a 6 h replay's time.
     share = 0.65 if output is not None else 0.95
@@ -191,18 +177,18 @@ def compare(recordings: str | Path | Iterable[str | Path], output_dir: str | Pat
     z_smoother_batch, and truth/error on simulated data), consistency (pairs, within_3sigma,
     fraction_within_3sigma, by_parameter, larger[] with notes), nees and rms_error_against_truth.
     """
-    from .report.compare import compare as _compare
-    from .report.compare import write
+    from .workflows.compare import compare as _compare
+    from .workflows.compare import write
 
     paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
     if not paths:
         raise ValueError("compare needs at least one recording")
     if output_dir is not None:
-        check_dir(output_dir, owned=("compare.json", "report.md"), inputs=_inputs(paths, body, model), force=force)
+        check_dir(output_dir, owned=("compare.json", "report.md"), inputs=inputs_of(paths, body, model), force=force)
     r = _compare(paths, load_body(body) if body is not None else None, model, progress=progress)
     if output_dir is not None:
         return write(r, output_dir)
-    from .report.batch_report import json_safe
+    from .serialise import json_safe
 
     return json_safe({k: v for k, v in r.items() if k != "_traces"})
 
@@ -220,26 +206,18 @@ def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Pa
     10), and with output_dir the model file (accepted by replay and batch), report.md and figures.
     workers: processes for the EKF path's candidate replays (default: all cores).
     """
-    from .diagnosis import diagnose as _diagnose
+    from .workflows.diagnosis import diagnose as _diagnose
+    from .workflows.diagnosis.run import model_for
 
     paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
     if not paths:
         raise ValueError("diagnose needs at least one recording")
     if output_dir is not None:
-        check_dir(output_dir, owned=("diagnose.json", "report.md", "model.toml"), inputs=_inputs(paths, body, model),
+        check_dir(output_dir, owned=("diagnose.json", "report.md", "model.toml"), inputs=inputs_of(paths, body, model),
                   force=force)
     b = load_body(body) if body is not None else None
-    return _diagnose(paths, output_dir, b, _body_model(model, paths[0], b), progress=progress,
+    return _diagnose(paths, output_dir, b, model_for(model, paths[0], b), progress=progress,
                      ekf=ekf, workers=workers if workers is not None else (os.cpu_count() or 1))
-
-
-def _body_model(model: str | Path | None, recording: str | Path, body=None) -> str | Path | None:
-    """The model file given, else the one the body names (the recording's own body unless one is given)."""
-    if model is not None:
-        return model
-    from .telemetry.mcap_io import Recording
-
-    return (body if body is not None else Recording(recording).body()).model_file
 
 
 def campaign(spec: str | Path, output_dir: str | Path, *, engine: str = "local", workers: int | None = None,
@@ -252,7 +230,7 @@ def campaign(spec: str | Path, output_dir: str | Path, *, engine: str = "local",
     {total, computed, reused, failed}, aggregate {groups, failed, timing}, wall_s, tasks_per_min
     and outputs {report, figures}; output_dir also holds summary.json, tasks.json and results/.
     """
-    from .campaigns import campaign as _campaign
+    from .workflows.campaigns import campaign as _campaign
 
     check_dir(output_dir, inputs=[spec], force=True)  # a folder with results is resumed, not refused
     return _campaign(spec, output_dir, engine, workers, address, progress)
@@ -267,19 +245,10 @@ def play(recording: str | Path, link: str = "udpout:127.0.0.1:14550", *, speed: 
     impair: "loss=0.05,dup=0.01,reorder=0.02,delay=0.1,corrupt=0.01,truncate=0.01" (fractions of
     packets; delay in s of sample time; unsigned/forged need a signing key). Returns what was sent.
     """
-    from .telemetry.mavlink.play import play as _play
+    from .live.run import play as _play
 
-    key = _signing_key(signing_key)
-    return _play(recording, link, speed=speed, impair=impair, signing_key=key, seed=seed, start_s=start_s,
-                 end_s=end_s, progress=progress, stop=stop).to_dict()
-
-
-def _signing_key(key: str | Path | bytes | None) -> bytes | None:
-    from .telemetry.mavlink.link import load_signing_key
-
-    if key is None or isinstance(key, bytes):
-        return key
-    return load_signing_key(key)
+    return _play(recording, link, speed=speed, impair=impair, signing_key=signing_key, seed=seed, start_s=start_s,
+                 end_s=end_s, progress=progress, stop=stop)
 
 
 def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = None, *,
@@ -297,50 +266,11 @@ def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = Non
     with a snapshot about twice a second; `sinks` are further outputs (streamest.live.session.Sink's
     methods: started, telemetry, estimates, tick, close).
     """
-    from .ekf.layout import load_model
-    from .telemetry.mavlink.link import check_link, check_port
-    from .live.session import Monitor, RecordingSink, run_loop
-    from .live.settings import load_settings
-    from .live.views import SnapshotSink
-    from .report.batch_report import json_safe
+    from .live.run import monitor as _monitor
 
-    if output is not None:  # with force, the old file is replaced only by a recording with telemetry in it
-        check_file(output, inputs=_inputs([], body, model, config), force=force)
-    check_link(link)
-    for port in (web_port, foxglove_port):
-        if port is not None:
-            check_port(port)
-    b = load_body(body)
-    settings = load_settings(config)
-    filter_model = load_model(b, model)
-    extra, sinks = list(sinks or []), []
-    if output is not None:
-        sinks.append(RecordingSink(output))
-    served: dict = {}
-    if web_port is not None:
-        from .live.web import WebSink
-
-        sinks.append(WebSink(web_port))
-        served["web"] = sinks[-1].url
-    if foxglove_port is not None:
-        from .live.foxglove_sink import FoxgloveSink
-
-        from .ekf.output import estimate_topics
-        from .telemetry.schema import TOPICS
-
-        topics = {t: TOPICS[t] for t in ("/mss/frames", "/mss/housekeeping")} | estimate_topics(filter_model)
-        sinks.append(FoxgloveSink(foxglove_port, topics=topics))
-        served["foxglove"] = sinks[-1].url
-    if view is not None:
-        sinks.append(SnapshotSink(view, settings.view_interval_s))
-    sinks += extra
-    mon = Monitor(link, b, filter_model, settings, signing_key=_signing_key(signing_key), sinks=sinks)
-    if ready is not None:
-        ready(served)
-    res = run_loop(mon, exit_after_idle_s=exit_after_idle_s, stop=stop)
-    if output is not None and any(getattr(s, "recorded", False) for s in sinks):
-        res["output"] = str(output)
-    return json_safe(res)
+    return _monitor(link, output, body=body, model=model, config=config, signing_key=signing_key,
+                    exit_after_idle_s=exit_after_idle_s, web_port=web_port, foxglove_port=foxglove_port, view=view,
+                    stop=stop, ready=ready, force=force, sinks=sinks)
 
 
 def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: int | None = None,
@@ -356,8 +286,10 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
     """
     import time
 
+    from .sim.scenario import check_hours
+
     t_start = time.perf_counter()
-    _check_hours(hours)
+    check_hours(hours)
     out = Path(output_dir)
     check_dir(out, owned=(f"{DEMO_SCENARIO}.mcap",), force=force or out == Path(DEMO_DIR))
     out.mkdir(parents=True, exist_ok=True)
@@ -414,7 +346,7 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
         return eres
 
     def compare_step() -> dict:
-        from .report.compare import compare as _compare, write
+        from .workflows.compare import compare as _compare, write
 
         prior = bres if "error" not in bres else None  # the batch step's results, when it had any
         cres = write(_compare([path], None, None, progress=stages, batch_result=prior, runs=kept), out / "compare")
@@ -516,11 +448,6 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
              f"(also {pages['summary']})")
     return {"simulation": s, "info": inf, "summary": summ, "batch": bres, "replay": eres, "compare": cres,
             "diagnose": dres, "campaign": kres, "live": lres, "output_dir": str(out), "pages": pages}
-
-
-def _inputs(paths: Iterable[str | Path], *others: str | Path | None) -> list[Path]:
-    """The files a command reads (recordings, body, model, ...): no output may be one of them."""
-    return [Path(p) for p in [*paths, *others] if p is not None and Path(p).exists()]
 
 
 def _demo_step(label: str, say: Callable[[str], None], step: Callable[[], dict]) -> dict:

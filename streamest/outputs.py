@@ -203,3 +203,8 @@ def undetermined_as_dash(data):
 
 __all__ = ["OutputError", "RenderWarning", "check_file", "check_dir", "partial_path", "replacing", "write_json",
            "write_report", "undetermined_as_dash", "UNDETERMINED"]
+
+
+def inputs_of(paths, *others) -> list[Path]:
+    """The files a command reads (recordings, body, model, ...): no output may be one of them."""
+    return [Path(p) for p in [*paths, *others] if p is not None and Path(p).exists()]

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .config.tables import ConfigError
+from .serialise import json_safe
 
 EXPECTED = "expected.json"
 
@@ -55,7 +56,6 @@ def _run_ekf(case: Path, spec: dict) -> dict:
     """The EKF's summary and its estimate trace every `trace_every_s` seconds."""
     from .ekf.output import summary
     from .ekf.replay import replay
-    from .report.batch_report import json_safe
 
     (rec_name,) = spec["recordings"]
     run = replay(case / rec_name)
@@ -73,12 +73,12 @@ def _run_ekf(case: Path, spec: dict) -> dict:
 
 def run_case(case: Path) -> dict:
     """The current results of a case (what expected.json would hold)."""
-    from .api import batch
+    from .interval_method.run import batch
 
     spec = _load_case(case)
     if spec["kind"] == "ekf":
         return _run_ekf(case, spec)
-    res = batch([case / r for r in spec["recordings"]])
+    res = json.loads(json.dumps(json_safe(batch([case / r for r in spec["recordings"]]))))
     res.pop("sources", None)  # paths differ between checkouts
     for p in res.get("preprocessing", []):
         p.pop("source", None)

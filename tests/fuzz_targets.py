@@ -216,9 +216,9 @@ def toml_seeds() -> tuple[bytes, ...]:
 
 def toml_target(data: bytes, which: int = 0) -> str:
     """Load `data` with each of the TOML loaders (body, world, model, monitor settings, scenario, campaign)."""
-    from streamest.campaigns.spec import load as load_campaign
+    from streamest.workflows.campaigns.spec import load as load_campaign
     from streamest.config.body import load_body
-    from streamest.ekf.layout import load_model
+    from streamest.spec.model_file import load_model
     from streamest.live.settings import load_settings
     from streamest.sim.scenario import load_scenario
     from streamest.sim.world import load_world

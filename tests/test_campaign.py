@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 import streamest
-from streamest.campaigns import spec as spec_mod
+from streamest.workflows.campaigns import spec as spec_mod
 from streamest.config.tables import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]

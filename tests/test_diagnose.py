@@ -9,8 +9,8 @@ import pytest
 from scipy import stats
 
 import streamest
-from streamest.diagnosis import diagnose
-from streamest.diagnosis.loop import _rss
+from streamest.workflows.diagnosis import diagnose
+from streamest.workflows.diagnosis.loop import _rss
 from streamest.interval_method import global_fit
 from streamest.interval_method.calibrate import calibrate
 from streamest.interval_method.run import database

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 import streamest
-from streamest.diagnosis import ekf_path
-from streamest.diagnosis.model_file import declared, write_model
+from streamest.workflows.diagnosis import ekf_path
+from streamest.workflows.diagnosis.model_file import declared, write_model
 
 
 def test_model_file_adds_accel_and_gyro_effects(tmp_path, body):
     # Accel effects join accel_terms, gyro effects gyro_terms; the EKF's layout reads both.
-    from streamest.ekf.layout import load_layout
+    from streamest.spec.model_file import load_layout
 
     p = write_model(None, ["accel_misalignment", "gyro_scale"], tmp_path / "m.toml")
     assert declared(p)[-2:] == ["accel_misalignment", "gyro_scale"]
@@ -28,7 +28,7 @@ def test_model_file_adds_accel_and_gyro_effects(tmp_path, body):
 
 def test_unknown_term_in_model_file_is_named(tmp_path, body):
     from streamest.config.builtin import builtin_path
-    from streamest.ekf.layout import load_layout
+    from streamest.spec.model_file import load_layout
 
     p = tmp_path / "bad.toml"
     p.write_text(builtin_path("filter.toml").read_text().replace("[state]\n", '[state]\ngyro_terms = ["gyro_tilt"]\n', 1))

@@ -8,14 +8,15 @@ import pytest
 from streamest.model import analytic
 from streamest.model.inertia import nutation_rate, principal_axes
 from streamest.model.rigid_body import angular_momentum, kinetic_energy
-from streamest.sim.dynamics import Dynamics, DynamicsParams
+from streamest.model.dynamics import Dynamics
+from streamest.sim.liquid import dynamics_params
 
 FS = 30.0
 
 
 def rigid_run(world, rate0, seconds, torque=np.zeros(3)):
     """Integrate the rigid body (liquid frozen) at 30 Hz from rate0 (tank axes) under a constant torque."""
-    dyn = Dynamics(DynamicsParams.from_world(world).rigid(), 1.0 / FS)
+    dyn = Dynamics(dynamics_params(world).rigid(), 1.0 / FS)
     dyn.reset(np.asarray(rate0, float))
     n = int(seconds * FS)
     tau = np.broadcast_to(torque, (n, 3))
@@ -96,7 +97,7 @@ def test_mean_rates_over_whole_cycles(world):
 def test_nutation_damps_and_slosh_settles(world):
     """With the liquid, transverse rates decay with the configured time constant."""
     p = principal_axes(world.inertia_kg_m2)
-    params = DynamicsParams.from_world(world)
+    params = dynamics_params(world)
     dyn = Dynamics(params, 1.0 / FS)
     dyn.reset(p.axes @ np.array([3e-3, 0.0, 0.2]))
     n = int(3600 * FS)

@@ -8,8 +8,8 @@ import pytest
 
 from streamest import effects as fx
 from streamest.config.builtin import builtin_path
-from streamest.ekf import models
-from streamest.ekf.layout import load_layout
+from streamest.ekf import kernel_inputs, models
+from streamest.spec.model_file import load_layout
 from streamest.model import kinematics
 from streamest.model.inertia import principal_axes
 
@@ -38,7 +38,7 @@ def setup(body, L=None):
     x[L.slices["inertia_ratios"]] = geo.prior_ratios + [0.01, -0.005]
     x[L.slices["nutation_damping_per_s"]] = 5e-4
     x[L.slices["inertia_axes_rad"]] = [0.01, -0.02, 0.015]
-    return L, x, L.kernel_index(), geo, L.kernel_terms(body)
+    return L, x, kernel_inputs.index(L), geo, kernel_inputs.terms(L, body)
 
 
 def _columns(f, x, n_out, step=lambda j, xj: 1e-7 * max(1.0, abs(xj))):

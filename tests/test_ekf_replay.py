@@ -86,7 +86,7 @@ def test_small_monte_carlo_nees(tmp_path):
     # prior: the NEES summed over seeds is chi2 with 4 x 23 dof; 99 % bounds [60, 130].
     from scipy.stats import chi2
 
-    from streamest.report.consistency import drawn_world, nees
+    from streamest.workflows.consistency import drawn_world, nees
 
     total, dof = 0.0, 0
     for seed in range(1, 5):
@@ -106,7 +106,7 @@ def test_result_does_not_depend_on_how_the_telemetry_is_cut(pass_recording):
     # averaging blocks, the accelerometers' lag, a firing's lead and the causal housekeeping
     # regressors carry over between spans. The pass has a firing and an 8 s gap. (A new pass after
     # a long gap is in tests/test_monitor.py::test_link_loss_and_gap_then_resume.)
-    from streamest.ekf.layout import load_model
+    from streamest.spec.model_file import load_model
     from streamest.ekf.replay import EkfRun, finish, initial_state, replay, run_span
     from streamest.telemetry.frames import Telemetry
 

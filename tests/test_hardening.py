@@ -83,7 +83,7 @@ def test_existing_output_needs_force_and_is_replaced_only_when_complete(small, t
 
 @pytest.mark.parametrize("target", ["folder", "missing", "file-as-folder"])
 def test_unwritable_outputs_fail_before_any_work(small, tmp_path, capsys, monkeypatch, target):
-    import streamest.report.compare as compare_mod
+    import streamest.workflows.compare as compare_mod
     import streamest.sim.simulator as simulator_mod
 
     def never(*_a, **_k):
@@ -182,7 +182,7 @@ def test_monitor_port_errors_are_one_line(capsys):
 
 # -- specs and configuration ------------------------------------------------------------------------
 def test_campaign_spec_refuses_unknown_tables(tmp_path):
-    from streamest.campaigns.spec import load
+    from streamest.workflows.campaigns.spec import load
 
     spec = tmp_path / "s.toml"
     spec.write_text('[campaign]\nrun = "replay"\nscenarios = ["steady"]\n[casess]\nclean = []\n')

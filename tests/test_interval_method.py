@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 import streamest
-from streamest.interval_method import cm_rate, inertia
-from streamest.interval_method.euler_fit import RateFit, fit_interval
+from streamest.interval_method import cm_rate
+from streamest.model import identification
+from streamest.model.euler_fit import RateFit, fit_interval
 from streamest.model import analytic
 from streamest.model.inertia import principal_axes
 from streamest.telemetry.mcap_io import Recording, RecordingWriter
@@ -23,7 +24,7 @@ def rot(angle):
 def test_eq13_factorisation_is_exact():
     for a, b, D in [(0.1, 0.7, [0.9, 1.2]), (-0.3, 2.0, [1.2, 0.9]), (0.6, -1.0, [0.5, 0.52])]:
         M = rot(a) @ np.diag(D) @ rot(b)
-        th, d1, d2, ph = inertia.factor_2x2(M)
+        th, d1, d2, ph = identification.factor_2x2(M)
         assert abs(th) <= np.pi / 4 + 1e-12
         np.testing.assert_allclose(rot(th) @ np.diag([d1, d2]) @ rot(ph), M, atol=1e-14)
 
@@ -46,7 +47,7 @@ def test_eqs_9_to_15_recover_an_exact_body(body, world, W0):
     tau_p = np.array([-1.19e-3, 0.48e-3, -0.007e-3])
     coef, n, P = synthetic_coefficients(J, np.array([2e-3, -1e-3, W0]), tau_p)
     Q0 = principal_axes(body.preflight_inertia_kg_m2).axes
-    est = inertia.identify(coef, n, Q0, P.C)
+    est = identification.identify(coef, n, Q0, P.C)
     assert est.converged and est.iterations <= 6  # the paper: three cycles
     np.testing.assert_allclose(est.moments_kg_m2, P.moments_kg_m2, rtol=1e-9)
     np.testing.assert_allclose(est.J_kg_m2, J, atol=1e-8)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import streamest
-from streamest.diagnosis.model_file import write_model
+from streamest.workflows.diagnosis.model_file import write_model
 
 ROOT = Path(__file__).resolve().parents[1]
 # The measured logs stay where they are (never copied here); STREAMEST_MEASURED points elsewhere.

@@ -15,8 +15,8 @@ import pytest
 
 import log_variants as V
 import streamest
-from streamest.diagnosis import ekf_only
-from streamest.report import tumbling
+from streamest.workflows.diagnosis import ekf_only
+from streamest.workflows import tumbling
 from streamest.telemetry.csv_import import CsvRateWarning
 from streamest.telemetry.mcap_io import Recording
 

@@ -18,7 +18,7 @@ import pytest
 import streamest
 from streamest.config.builtin import builtin_path
 from streamest.ekf import replay as ekf
-from streamest.ekf.layout import load_model
+from streamest.spec.model_file import load_model
 from streamest.ekf.output import flat_final, summary
 from streamest.live.loopback import free_udp_port, loopback
 from streamest.live.views import render

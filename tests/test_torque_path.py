@@ -12,10 +12,10 @@ import pytest
 
 import streamest
 from streamest.config.tables import ConfigError
-from streamest.diagnosis import torque_path
-from streamest.diagnosis.model_file import write_model
+from streamest.workflows.diagnosis import torque_path
+from streamest.workflows.diagnosis.model_file import write_model
 from streamest.ekf import models
-from streamest.ekf.layout import load_model
+from streamest.spec.model_file import load_model
 from streamest.ekf.replay import EkfRun, initial_state, known_torque_rate
 from streamest.interval_method.run import database
 from streamest.interval_method.spin_torque import fit_law, spin_torques, base_columns
@@ -98,7 +98,7 @@ def test_torque_growing_with_time_is_found_and_measured(leak_passes, tmp_path):
     assert r.leak_onset_s == 3000.0  # from the tank_open event, not from the simulation
     lim = torque_path.detection_limits(r)
     assert 0 < lim[EFFECT] < abs(fx.get(EFFECT).default)
-    from streamest.diagnosis.run import _torque_figures
+    from streamest.workflows.diagnosis.run import _torque_figures
 
     figs = _torque_figures(r, tmp_path)  # the report's residual against regressor, before and after
     assert [Path(f).name for f in figs] == [f"fig_torque_{EFFECT}.png"] and Path(figs[0]).stat().st_size > 5000
@@ -150,7 +150,9 @@ def test_known_torque_drift_enters_the_torque_state_only(body):
     L = fm.layout
     from test_ekf_models import geometry
 
-    ix, geo, tm = L.kernel_index(), geometry(body), L.kernel_terms(body)
+    from streamest.ekf import kernel_inputs
+
+    ix, geo, tm = kernel_inputs.index(L), geometry(body), kernel_inputs.terms(L, body)
     a, b = np.empty(L.n), np.empty(L.n)
     inputs = np.zeros(models.INPUTS)
     models.propagate(x0, 0.5, ix, geo, tm, inputs, a)

@@ -20,7 +20,6 @@ against per-sensor arrays):
 from __future__ import annotations
 
 import inspect
-import math
 from dataclasses import dataclass, field
 from typing import Callable
 

@@ -5,7 +5,7 @@ transverse axes may be far off (case 1's J_mean is 14 deg from it about e3, with
 5 % apart), and from there the filter does not find them: it settles where a transverse torque
 and a tilted e3 explain the gyros together, confidently wrong (NEES 70 per degree of freedom on
 `steady`). So, once the filter has seen `seconds` of gyro data without a firing, the interval
-method's rate fit and Eqs. 9-15 (interval_method.euler_fit, interval_method.inertia: the one
+method's rate fit and Eqs. 9-15 (model.euler_fit, model.identification: the one
 implementation) give A/C, B/C, the axes and the torque from that stretch, and the filter's
 inertia and torque restart from them with the model file's acquisition sigmas and no
 correlation: a re-initialisation from past data only (the smoother treats it as a transition
@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config.body import Body
-from ..interval_method import euler_fit, inertia
+from ..model import euler_fit, identification
 from ..model.inertia import principal_axes
 
 
@@ -53,7 +53,7 @@ def gather(acq: Acquisition, t_s: np.ndarray, rate_rad_s: np.ndarray, quiet: np.
 
 
 def identify(acq: Acquisition, body: Body, Q0: np.ndarray, gyro_bias_rad_s: np.ndarray
-             ) -> tuple[inertia.InertiaEstimate | None, str]:
+             ) -> tuple[identification.InertiaEstimate | None, str]:
     """Eqs. 9-15 on the gathered stretch: (InertiaEstimate or None, reason)."""
     t = np.asarray(acq.t_s)
     w = np.asarray(acq.rate_rad_s) - gyro_bias_rad_s
@@ -66,7 +66,7 @@ def identify(acq: Acquisition, body: Body, Q0: np.ndarray, gyro_bias_rad_s: np.n
         fit = euler_fit.fit_interval(t, w, Q0, guess)
     except (ValueError, np.linalg.LinAlgError) as exc:
         return None, f"rate fit failed: {exc}"
-    est = inertia.identify(fit.coefficients, fit.nutation_rate_rad_s, Q0, C)
+    est = identification.identify(fit.coefficients, fit.nutation_rate_rad_s, Q0, C)
     if not est.converged:
         return None, est.reason
     return est, ""

@@ -11,7 +11,7 @@ tests/test_ekf_models.py checks all of them against finite differences.
 
 The kernels take three bundles (typed NamedTuples, compiled as such):
 
-    Index     block starts in x (ekf.layout), -1 for a block not in the state
+    Index     block starts in x (spec/model_file.py), -1 for a block not in the state
     Geometry  the MSS and the prior inertia: what the body fixes
     Terms     the effects the state carries (streamest/effects/): per term its kind (the
               generated effects/compiled.py), where its coefficient is, its direction
@@ -33,7 +33,7 @@ from ..effects import compiled as gen
 
 
 class Index(NamedTuple):
-    """Block starts in the state vector (ekf.layout), -1 for a block not in the state."""
+    """Block starts in the state vector (spec/model_file.py), -1 for a block not in the state."""
 
     rate: int
     tau: int

@@ -25,7 +25,8 @@ from ..preprocess.leak_onset import leak_onset_s
 from ..preprocess.pipeline import RESTART_GAP_S
 from . import acquisition
 from . import filter as kf
-from .layout import FilterModel, load_model
+from . import kernel_inputs
+from ..spec.model_file import FilterModel, load_model
 
 
 @dataclass
@@ -385,7 +386,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
     emit = (blk[starts] % decim == 0).astype(np.uint8)  # by absolute block number: the same outputs however cut
     if run.stats.shape[1] == 0:
         run.stats = np.zeros((6, m + 3))
-    ix, tm = L.kernel_index(), L.kernel_terms(body)
+    ix, tm = kernel_inputs.index(L), kernel_inputs.terms(L, body)
     geo = kf.Geometry(body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
                       body.cm_predicted_m, p.axes, body.preflight_major_moment_kg_m2, prior_ratios)
     tu = kf.Tuning(q_var, q_boost, boost_gain, r_accel, r_gyro, model.gate_chi2, nb / body.sample_rate_hz)

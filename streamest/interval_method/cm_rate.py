@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model import kinematics
-from .euler_fit import RateFit
+from ..model.euler_fit import RateFit
 
 RCOND = 1e-6  # singular values below this fraction of the largest are dropped
 MAX_ITERATIONS = 10

@@ -17,7 +17,7 @@ from ..model.sensor_output import lowpass_group_delay_s
 from ..preprocess import PreprocessReport, preprocess
 from ..telemetry.frames import Telemetry
 from . import intervals as sel
-from .euler_fit import RateFit, fit_interval
+from ..model.euler_fit import RateFit, fit_interval
 
 PASS_GAP_S = 60.0  # a gap this long separates passes
 

@@ -12,7 +12,8 @@ import numpy as np
 from ..config.body import Body
 from ..model.error_model import TERM_KEYS
 from ..telemetry.mcap_io import Recording
-from . import global_fit, gyro_check, inertia, leak, spin_torque
+from ..model import identification
+from . import global_fit, gyro_check, leak, spin_torque
 from .effect_regressors import torque_column
 from .calibrate import calibrate
 from .database import IntervalData, PassData, build
@@ -134,7 +135,7 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
     cal = calibrate(db, body)
     declared_effects, known_torque = [], []
     if model is not None:
-        from ..ekf.layout import load_model
+        from ..spec.model_file import load_model
         from ..effects import REGISTRY
 
         fm = load_model(body, model)  # the same validation as the EKF's: one reader of model files
@@ -152,17 +153,17 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
     for iv, sol in zip(db, cal.solutions):
         coef = iv.fit.coefficients.copy()
         coef[:, 0] += sol.rate_correction_rad_s  # the accelerometer-iterated rate (Eq. 18), not the raw gyro
-        est = inertia.identify(coef, iv.fit.nutation_rate_rad_s, Q0, C)
+        est = identification.identify(coef, iv.fit.nutation_rate_rad_s, Q0, C)
         estimates.append(est)
         if est.converged:
             dw = sol.rate_correction_rad_s
             t = iv.t0_s + np.arange(0.0, iv.t1_s - iv.t0_s, 1.0 / body.sample_rate_hz)
-            checks.append(inertia.check_by_integration(est, lambda ts: iv.fit.rates(ts) + dw, t))
+            checks.append(identification.check_by_integration(est, lambda ts: iv.fit.rates(ts) + dw, t))
         else:
             checks.append(None)
     groups = []
     for g in _groups(db):
-        agg = inertia.aggregate([estimates[j] for j in g], [db[j].nutation_magnitude_rad_s for j in g])
+        agg = identification.aggregate([estimates[j] for j in g], [db[j].nutation_magnitude_rad_s for j in g])
         agg.update({"interval_indices": [db[j].index for j in g], "source": db[g[0]].source,
                     "start_s": db[g[0]].t0_s, "end_s": db[g[-1]].t1_s,
                     "spin_rad_s": float(np.mean([np.linalg.norm(db[j].fit.mean_rate()) for j in g])),

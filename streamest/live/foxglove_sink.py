@@ -8,7 +8,7 @@ from __future__ import annotations
 from ..telemetry.frames import Series, Telemetry
 from ..telemetry.mcap_io import encode_packet
 from ..telemetry.schema import descriptor_set_bytes
-from ..report.batch_report import json_safe
+from ..serialise import json_safe
 from .session import Sink
 
 

@@ -7,6 +7,8 @@ import socket
 import threading
 from pathlib import Path
 
+from .run import monitor, play
+
 
 def free_udp_port(kind: int = socket.SOCK_DGRAM) -> int:
     """A UDP (or, with kind=SOCK_STREAM, TCP) port on 127.0.0.1 that nothing holds now."""
@@ -22,8 +24,6 @@ def loopback(recording: str | Path, plays: list[dict], monitor_kw: dict | None =
     """Play `recording` (once per entry of plays: play()'s options, plus silence_before_s of wall
     time) into monitor(**monitor_kw) on a free port; returns (the monitor's summary, what each play sent).
     transport "tcp": the monitor listens (tcpin:) and each play is a new connection (tcp:)."""
-    from .. import api
-
     if transport not in ("udp", "tcp"):
         raise ValueError(f"loopback: transport must be udp or tcp, got {transport!r}")
     tcp = transport == "tcp"
@@ -40,7 +40,7 @@ def loopback(recording: str | Path, plays: list[dict], monitor_kw: dict | None =
                 silence_s = kw.pop("silence_before_s", 0.0)
                 if silence_s:  # the link falls silent for this long (the condition being shown)
                     threading.Event().wait(silence_s)
-                sent.append(api.play(recording, send, **{"speed": speed, **kw}))
+                sent.append(play(recording, send, **{"speed": speed, **kw}))
         except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread
             box["error"] = exc
 
@@ -56,7 +56,7 @@ def loopback(recording: str | Path, plays: list[dict], monitor_kw: dict | None =
             user_ready(served)
         ready(served)
 
-    res = api.monitor(listen, ready=both, **kw)
+    res = monitor(listen, ready=both, **kw)
     box["thread"].join()
     if "error" in box:
         raise box["error"]

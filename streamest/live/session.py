@@ -20,7 +20,7 @@ import numpy as np
 
 from ..config.body import Body
 from ..ekf import replay as ekf
-from ..ekf.layout import FilterModel
+from ..spec.model_file import FilterModel
 from ..ekf.output import OBSERVED_FRACTION, summary, trace_series
 from ..telemetry.frames import Telemetry
 from ..telemetry.mavlink import codec

@@ -13,7 +13,7 @@ from urllib.parse import parse_qs, urlparse
 
 import numpy as np
 
-from ..report.batch_report import json_safe
+from ..serialise import json_safe
 from .session import Sink
 
 PAGE = Path(__file__).with_name("page.html")

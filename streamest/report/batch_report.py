@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..interval_method.euler_fit import RateFit
+from ..model.euler_fit import RateFit
+from ..serialise import json_safe
 
 
 def _fmt(x: float, scale: float = 1e6, nd: int = 2) -> str:
@@ -183,7 +184,7 @@ def figures(r: dict, out: Path) -> list[Path]:
     # Fig. 9: one interval's fitted rates against the integration of the identified system.
     ok = [x for x in rows if x["inertia"]["converged"]]
     if ok:
-        from ..interval_method.inertia import integrate
+        from ..model.identification import integrate
         from ..model.inertia import principal_axes
 
         x = ok[len(ok) // 2]
@@ -227,23 +228,6 @@ def figures(r: dict, out: Path) -> list[Path]:
             fig.savefig(paths[-1], dpi=110)
             plt.close(fig)
     return paths
-
-
-def json_safe(x):
-    """The results with NaN and infinities as null (strict JSON), numpy scalars and arrays as Python numbers and lists."""
-    if isinstance(x, dict):
-        return {k: json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [json_safe(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return json_safe(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return float(x) if np.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x
 
 
 def write(r: dict, out_dir: str | Path) -> dict:

@@ -6,6 +6,8 @@ Times are seconds of mission time (the recording's clock) unless a key is relati
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -189,3 +191,9 @@ def scenario_from_table(root: Table) -> Scenario:
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """A built-in scenario by name ('pass', 'case1', ...) or a scenario TOML file."""
     return scenario_from_table(Table.load(resolve_scenario(name_or_path)))
+
+
+def check_hours(hours: float | None) -> None:
+    """Refuse a pass length that is not a positive, finite number of hours (None: the scenario's own)."""
+    if hours is not None and not (math.isfinite(hours) and hours > 0):
+        raise ValueError(f"hours: {hours} is not a positive, finite number of hours")

@@ -11,11 +11,12 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterable
 
 import numpy as np
 
 from .. import __version__
+from ..config.body import load_body
 from ..config.tables import ConfigError
 from .. import effects as fx
 from ..effects import compiled
@@ -26,11 +27,12 @@ from ..model.inertia import principal_axes
 from ..telemetry.frames import Event, Series
 from ..telemetry.mcap_io import RecordingWriter
 from . import power, propulsion, thermal
-from .dynamics import Dynamics, DynamicsParams
+from ..model.dynamics import Dynamics
+from .liquid import dynamics_params
 from .propulsion import Firing
-from .scenario import Pass, Scenario
+from .scenario import Pass, Scenario, check_hours, load_scenario
 from .sensors import Accelerometers, Gyros, RandomStreams, housekeeping_values
-from .world import World, check_thruster
+from .world import World, check_thruster, load_world
 
 
 @dataclass
@@ -74,7 +76,7 @@ class Simulator:
         self.fpp = self.body.frames_per_packet
         self.chunk_frames = max(1, int(chunk_s * self.fs) // self.fpp) * self.fpp
         self.principal = principal_axes(self.world.inertia_kg_m2)
-        self.params = DynamicsParams.from_world(self.world)
+        self.params = dynamics_params(self.world)
         self.const_torque = scenario.torque_N_m + self.principal.axes @ scenario.torque_principal_N_m
         self.leak_onset_s = 0.0 if scenario.hpt_initial_bar > 0 else (
             scenario.tank_openings[0].t_s if scenario.tank_openings else math.inf)
@@ -276,3 +278,19 @@ class Simulator:
         self.writer.write_span({"/mss/housekeeping": hk, "/mss/frames": frames, "/truth/kinematics": kin,
                                 "/truth/state": state}, events)
         self.frames_written += len(frames)
+
+
+def build(scenario: str | Path = "steady", *, hours: float | None = None, seed: int | None = None,
+          effects: Iterable[str | fx.EffectSpec] = (), body: str | Path | None = None,
+          world: str | Path | None = None, allow_extreme: bool = False) -> Simulator:
+    """A simulator of a scenario (built-in name or TOML path), truncated to `hours`, with extra
+    effects ("NAME[:SENSOR][=VALUE]") and overrides of the body and world files."""
+    check_hours(hours)
+    sc = load_scenario(scenario)
+    if hours is not None:
+        sc = sc.truncated(hours)
+    b = load_body(body) if body is not None else None
+    w = load_world(world if world is not None else sc.world_path, body=b)
+    specs = [fx.check_spec(e, allow_extreme) if isinstance(e, fx.EffectSpec) else fx.parse_spec(e, allow_extreme)
+             for e in effects]
+    return Simulator(sc, w, specs, seed=seed)

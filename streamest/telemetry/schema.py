@@ -102,7 +102,7 @@ _EST_NAMES = Field("names", "string", "names", "element names, the order of valu
 MESSAGES.update({m.name: m for m in (
     MessageType("Estimate", "EKF estimate of one state block with its 1-sigma, one sample per message", (
         _T_NS,
-        Field("value", "double", "M", "estimate, in the block's unit (see ekf/layout.py)"),
+        Field("value", "double", "M", "estimate, in the block's unit (see spec/model_file.py)"),
         Field("sigma", "double", "M", "1-sigma uncertainty, same unit"),
         _EST_NAMES)),
     MessageType("Innovations", "EKF innovation statistics per sensor since the previous message", (

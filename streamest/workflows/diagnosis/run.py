@@ -10,21 +10,21 @@ from typing import Callable
 
 import numpy as np
 
-from ..config.body import Body
-from ..ekf.replay import can_estimate
-from ..interval_method.run import NoIntervalsError, database
-from ..interval_method.spin_torque import law_summary
-from ..report.batch_report import json_safe
-from ..telemetry.mcap_io import Recording
-from .. import effects as fx
-from ..outputs import write_report
+from ...config.body import Body
+from ...ekf.replay import can_estimate
+from ...interval_method.run import NoIntervalsError, database
+from ...interval_method.spin_torque import law_summary
+from ...serialise import json_safe
+from ...telemetry.mcap_io import Recording
+from ... import effects as fx
+from ...outputs import write_report
 from . import ekf_path, loop, torque_path
 from .model_file import write_model
 
 
 def _ekf_summary(path, model) -> dict:
-    from ..ekf.output import summary
-    from ..ekf.replay import replay
+    from ...ekf.output import summary
+    from ...ekf.replay import replay
 
     run = replay(path, model)
     s = summary(run, Recording(path))
@@ -81,7 +81,7 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
                   "residual_std_m_s2": r.after.residual_std_m_s2},
     }
     say("the loop on the torque about the spin axis")
-    from ..ekf.layout import load_model
+    from ...spec.model_file import load_model
 
     tr = torque_path.run(_passes, db, body, alpha, tuple(n for n, _v in load_model(body, model).known_torque))
     out["before"]["torque_residual_rms_N_m"] = tr.before.residual_rms_N_m
@@ -344,3 +344,10 @@ def markdown(r: dict) -> str:
                 L.append(f"| {k} | {v:.1f} | {r['ekf']['after']['truth_check_max_abs_z'].get(k, float('nan')):.1f} |")
     L += ["", "## Figures", ""] + [f"![{Path(p).stem}]({Path(p).name})" for p in r.get("outputs", {}).get("figures", [])]
     return "\n".join(L) + "\n"
+
+
+def model_for(model: str | Path | None, recording: str | Path, body=None) -> str | Path | None:
+    """The model file given, else the one the body names (the recording's own body unless one is given)."""
+    if model is not None:
+        return model
+    return (body if body is not None else Recording(recording).body()).model_file

@@ -31,10 +31,10 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from .. import __version__
-from ..config.builtin import builtin_path
-from ..config.tables import ConfigError, Table
-from .. import effects as fx
+from ... import __version__
+from ...config.builtin import builtin_path
+from ...config.tables import ConfigError, Table
+from ... import effects as fx
 
 RUNS = ("replay", "batch", "diagnose")
 TABLES = ("campaign", "cases", "settings")

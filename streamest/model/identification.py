@@ -15,8 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model import analytic
-from ..model.inertia import ratios_from_r_s
+from . import analytic
+from .dynamics import Dynamics, DynamicsParams
+from .inertia import ratios_from_r_s
 
 R_TOLERANCE = 1e-6  # the paper's iteration criterion on r
 MAX_ITERATIONS = 50
@@ -136,11 +137,7 @@ def identify(coefficients_tank: np.ndarray, nutation_rate_rad_s: float, Q0: np.n
 def integrate(J_kg_m2: np.ndarray, torque_tank_N_m: np.ndarray, rate0_rad_s: np.ndarray, n_steps: int,
               dt_s: float) -> np.ndarray:
     """Rates (n_steps, 3), tank axes, of the rigid body J under a constant torque from rate0 (Euler's equations)."""
-    from ..sim.dynamics import Dynamics, DynamicsParams
-
-    J = np.asarray(J_kg_m2, float)
-    p = DynamicsParams(J, np.linalg.inv(J), 0.0, 0.0, 0.0, np.array([0.0, 1.0, 0.0]), 0.0, np.zeros((3, 3)), 60.0)
-    dyn = Dynamics(p, dt_s)
+    dyn = Dynamics(DynamicsParams.rigid_body(J_kg_m2), dt_s)
     dyn.reset(np.asarray(rate0_rad_s, float))
     tau = np.broadcast_to(np.asarray(torque_tank_N_m, float), (n_steps, 3))
     x, _, _ = dyn.run(tau, tau)

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config.body import Body
-from ..outputs import write_report
-from ..report.batch_report import json_safe
-from ..telemetry.mcap_io import Recording
+from ...config.body import Body
+from ...outputs import write_report
+from ...serialise import json_safe
+from ...telemetry.mcap_io import Recording
 from . import ekf_path, loop
 from .model_file import write_model
 from .run import _ekf_figures, _finding
@@ -24,8 +24,8 @@ from .run import _ekf_figures, _finding
 def _estimates(path: str, model) -> dict:
     """The EKF's summary with its final estimates (inertia, c.m., rotor) for the before/after table;
     {"diverged": reason} where the filter with this model loses the data."""
-    from ..ekf.output import summary
-    from ..ekf.replay import replay
+    from ...ekf.output import summary
+    from ...ekf.replay import replay
 
     try:
         s = summary(replay(path, model), Recording(path))

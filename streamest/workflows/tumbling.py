@@ -373,7 +373,7 @@ def inertia_tables(est: str, by_config: dict, followed: dict, truth: dict, confi
 def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str | Path | None = None,
            model: str | Path | None = None, say: Callable[[str], None] = lambda _s: None) -> dict:
     """The report over the recordings (imported logs of the dataset), against truth.toml."""
-    from ..diagnosis.model_file import write_model
+    from .diagnosis.model_file import write_model
 
     truth = Table.load(truth_path).data
     od = Path(output_dir) if output_dir is not None else None
@@ -403,7 +403,7 @@ def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str
 
     if od is not None:
         from ..outputs import write_report
-        from .batch_report import json_safe
+        from ..serialise import json_safe
 
         return write_report(od, json_safe(out), "tumbling_report.json",
                             {"tumbling_report.md": lambda d: markdown(d, truth)})

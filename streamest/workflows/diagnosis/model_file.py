@@ -6,8 +6,8 @@ import re
 import tomllib
 from pathlib import Path
 
-from ..config.builtin import builtin_path
-from .. import effects as fx
+from ...config.builtin import builtin_path
+from ... import effects as fx
 
 
 ROTOR = "internal_rotor:"  # an internal rotor on an auxiliary channel (diagnosis/ekf_path.py)

@@ -24,7 +24,7 @@ from ..config.body import Body
 from ..ekf.output import OBSERVED_FRACTION
 from ..model.inertia import principal_axes
 from ..telemetry.mcap_io import Recording
-from .batch_report import json_safe
+from ..serialise import json_safe
 
 Z_LIMIT = 3.0
 

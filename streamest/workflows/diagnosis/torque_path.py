@@ -32,12 +32,12 @@ import numpy as np
 from scipy import stats
 from scipy.optimize import brentq
 
-from ..config.body import Body
-from ..interval_method.database import IntervalData, PassData
-from ..interval_method.effect_regressors import torque_column
-from ..interval_method.spin_torque import (SpinTorques, TorqueLaw, base_columns, fit_law, leak_onset,
+from ...config.body import Body
+from ...interval_method.database import IntervalData, PassData
+from ...interval_method.effect_regressors import torque_column
+from ...interval_method.spin_torque import (SpinTorques, TorqueLaw, base_columns, fit_law, leak_onset,
                                            spin_torques)
-from .. import effects as fx
+from ... import effects as fx
 from .loop import ALPHA, HALF_T, PLAUSIBLE
 
 MAX_ROUNDS = 3

@@ -30,7 +30,7 @@ Each candidate's posterior sigma on the first round is also the pass's detection
 Beside the registry's effects, each auxiliary channel of the recording (a flywheel's speed) is a
 candidate internal rotor, `internal_rotor:<channel>`: its momentum per unit speed k (kg m^2,
 J_r times the axis, three components in the body axes) in the state, h = k w in Euler's
-equations (ekf/layout.py rotor_momentum_kg_m2), tested the same way on 3 dof.
+equations (spec/model_file.py rotor_momentum_kg_m2), tested the same way on 3 dof.
 """
 
 from __future__ import annotations
@@ -43,10 +43,10 @@ from typing import Callable
 import numpy as np
 from scipy import stats
 
-from ..config.body import Body
-from ..ekf.replay import can_estimate, replay
-from .. import effects as fx
-from ..telemetry.mcap_io import AUX_TOPIC, Recording
+from ...config.body import Body
+from ...ekf.replay import can_estimate, replay
+from ... import effects as fx
+from ...telemetry.mcap_io import AUX_TOPIC, Recording
 from .loop import ALPHA, PLAUSIBLE
 from .model_file import ROTOR, declared, rotor_channel, rotor_prior, write_model
 

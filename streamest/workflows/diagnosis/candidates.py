@@ -19,10 +19,10 @@ from typing import Callable
 
 import numpy as np
 
-from .. import effects as fx
-from ..config.body import Body
-from ..interval_method import effect_regressors as er
-from ..interval_method.database import IntervalData
+from ... import effects as fx
+from ...config.body import Body
+from ...interval_method import effect_regressors as er
+from ...interval_method.database import IntervalData
 
 
 @dataclass(frozen=True)

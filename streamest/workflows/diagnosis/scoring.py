@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import effects as fx
+from ... import effects as fx
 
 def score(r: dict, effects: tuple[str, ...], clean: dict | None = None) -> dict:
     """Per injected effect: found with its sensor, coefficient within 3 sigma; other effects added;

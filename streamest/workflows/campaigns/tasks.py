@@ -10,8 +10,8 @@ import time
 import traceback
 from pathlib import Path
 
-from .. import effects as fx
-from ..report.batch_report import json_safe
+from ... import effects as fx
+from ...serialise import json_safe
 from .spec import Task
 
 
@@ -22,20 +22,20 @@ def _recording(task: Task, tmp: Path) -> Path:
         if not p.is_file():
             raise FileNotFoundError(f"{p}: recording not found")
         return p
-    from .. import api
-    from ..report.consistency import drawn_world
+    from ...sim.simulator import build
+    from ..consistency import drawn_world
 
     world = drawn_world(task.seed, tmp) if task.draw_truth else None
     path = tmp / f"{task.case}_{task.seed}.mcap"
-    api.simulate(task.scenario, path, seed=task.seed, effects=list(task.effects), hours=task.hours, world=world)
+    build(task.scenario, seed=task.seed, effects=list(task.effects), hours=task.hours, world=world).run(path)
     return path
 
 
 def _replay(task: Task, path: Path) -> dict:
-    from ..ekf.output import summary
-    from ..ekf.replay import replay
-    from ..report.consistency import nees_of
-    from ..telemetry.mcap_io import Recording
+    from ...ekf.output import summary
+    from ...ekf.replay import replay
+    from ..consistency import nees_of
+    from ...telemetry.mcap_io import Recording
 
     run = replay(path, task.model)
     rec = Recording(path)
@@ -51,9 +51,9 @@ def _replay(task: Task, path: Path) -> dict:
 
 
 def _batch(task: Task, path: Path) -> dict:
-    from .. import api
+    from ...interval_method.run import batch
 
-    r = api.batch(path, model=task.model)
+    r = json_safe(batch([path], model=task.model))
     acc = {n: {k: v for k, v in a.items() if k in ("std_before_m_s2", "std_after_m_s2")}
            for n, a in r.get("accelerometers", {}).items()}
     return {"intervals": len(r.get("intervals", [])), "accelerometers": acc}
@@ -63,7 +63,7 @@ def _true_effects(task: Task, path: Path) -> tuple[str, ...] | None:
     """The undeclared effects to score against: the task's, or a simulated recording's own (None: no truth)."""
     if not task.recording:
         return task.effects
-    from ..telemetry.mcap_io import Recording
+    from ...telemetry.mcap_io import Recording
 
     md = Recording(path).metadata("streamest.simulation")
     if not md:
@@ -73,10 +73,12 @@ def _true_effects(task: Task, path: Path) -> tuple[str, ...] | None:
 
 
 def _diagnose(task: Task, path: Path, tmp: Path) -> dict:
-    from .. import api
+    from ..diagnosis import diagnose
+    from ..diagnosis.run import model_for
     from ..diagnosis.scoring import score
 
-    r = api.diagnose(path, tmp / "diagnose", model=task.model, workers=1)  # the campaign's pool has the cores
+    # The campaign's pool has the cores: one worker per task.
+    r = diagnose([path], tmp / "diagnose", None, model_for(task.model, path), ekf=True, workers=1)
     out = {"found": [{"path": f["path"], "effect": f["effect"], "sensors": f["sensors"]} for f in r["found"]],
            "before": r["before"], "after": r["after"],
            "detection_limit": {**r.get("ekf_path", {}).get("detection_limit", {}),

@@ -23,17 +23,15 @@ import numpy as np
 from numba import njit
 
 from ..effects import compiled
-from ..model.attitude import propagate
-from ..model.inertia import principal_axes
-from ..model.rigid_body import euler_rate_dot
-from .world import World
+from .attitude import propagate
+from .rigid_body import euler_rate_dot
 
 N_STATE = 6
 
 
 @dataclass(frozen=True)
 class DynamicsParams:
-    """Numeric parameters of the integrator, derived from a World."""
+    """Numeric parameters of the integrator (the simulator derives them from its World: sim/liquid.py)."""
 
     J: np.ndarray
     Jb_inv: np.ndarray
@@ -46,24 +44,10 @@ class DynamicsParams:
     cm_lag_s: float
 
     @classmethod
-    def from_world(cls, world: World) -> "DynamicsParams":
-        """Integrator parameters: rotor spring/damper from the slosh period and damping ratio."""
-        J = np.asarray(world.inertia_kg_m2, float)
-        u = world.slosh_axis if world.slosh_axis is not None else principal_axes(world.inertia_kg_m2).axes[:, 2]
-        Is = world.slosh_inertia_kg_m2
-        Jb = J - Is * np.outer(u, u)
-        if Is > 0:
-            # Relative rotor coordinate: effective inertia mu = Is*Jb_u/(Is + Jb_u).
-            jbu = float(u @ Jb @ u)
-            mu = Is * jbu / (Is + jbu)
-            w_s = 2 * np.pi / world.slosh_period_s
-            k, c = mu * w_s ** 2, 2 * world.slosh_damping_ratio * w_s * mu
-        else:
-            k = c = 0.0
-        p = principal_axes(J)
-        M = p.axes @ np.diag([p.A, p.B, 0.0]) @ p.axes.T
-        k_nd = 1.0 / world.nutation_damping_time_s if world.nutation_damping_time_s > 0 else 0.0
-        return cls(J, np.linalg.inv(Jb), Is, k, c, u.copy(), k_nd, M, world.cm_lag_s)
+    def rigid_body(cls, J_kg_m2: np.ndarray) -> "DynamicsParams":
+        """A rigid body J with nothing inside (no liquid, no nutation damping)."""
+        J = np.asarray(J_kg_m2, float)
+        return cls(J, np.linalg.inv(J), 0.0, 0.0, 0.0, np.array([0.0, 1.0, 0.0]), 0.0, np.zeros((3, 3)), 60.0)
 
     def rigid(self) -> "DynamicsParams":
         """The same body with the liquid frozen (no slosh, no nutation damping)."""

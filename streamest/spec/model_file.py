@@ -1,8 +1,10 @@
-"""The EKF state layout, declared once in a table (as PX4's EKF2 does).
+"""The model file: the state layout, declared once in a table (as PX4's EKF2 does), and the tuning.
 
 Every block has a name, a size (an int, or "M" for one element per accelerometer), a unit and a
 frame. The filter, its models, the outputs and the truth check all index the state through this
-table; a model file (config/filter.toml) says which blocks are in the state and their tuning.
+table; a model file (config/filter.toml) says which blocks are in the state, which effects
+(streamest/effects/) it carries, and their tuning. Both estimators read model files through
+this module; neither owns it.
 """
 
 from __future__ import annotations
@@ -19,8 +21,6 @@ from ..config.tables import Table
 from ..model.error_model import TERMS
 from ..preprocess.dips import DIP_TERM
 from ..preprocess.pipeline import SWITCH_ON_S
-from ..effects import compiled as generated_terms
-from . import models
 
 
 @dataclass(frozen=True)
@@ -78,35 +78,6 @@ class StateLayout:
         """The linear telemetry error terms in the state, in order (their blocks are contiguous)."""
         return tuple(b.name.split(".", 1)[1] for b in self.blocks
                      if b.name.startswith("accel_term.") and b.name.split(".", 1)[1] not in self.state_terms)
-
-    def kernel_terms(self, body: Body) -> models.Terms:
-        """The effects the filter kernel carries (models.Terms): kinds from the generated terms,
-        coefficient starts from this layout, directions from the body's sensitive axes."""
-        S = body.stack("direction")
-        acc = [fx.get(n) for n in self.state_terms if fx.get(n).target == "accel"]
-        gyr = [fx.get(n) for n in self.state_terms if fx.get(n).target == "gyro"]
-        tq = [fx.get(n) for n in self.torque_terms]
-        dirs = np.zeros((len(acc), body.n_accel, 3))
-        for t, e in enumerate(acc):
-            if e.direction is not None:
-                dirs[t] = e.direction(S)
-        i64 = lambda v: np.array(v, np.int64)  # noqa: E731
-        return models.Terms(
-            i64([generated_terms.ACCEL_KINDS.index(e.name) for e in acc]),
-            i64([self.index(f"accel_term.{e.name}") for e in acc]), dirs,
-            i64([e.direction is not None for e in acc]),
-            i64([generated_terms.GYRO_KINDS.index(e.name) for e in gyr]),
-            i64([self.index(f"gyro_term.{e.name}") for e in gyr]),
-            i64([generated_terms.TORQUE_KINDS.index(e.name) if e.state_dependent else -1 for e in tq]),
-            i64([self.index(f"torque_term.{e.name}") for e in tq]))
-
-    def kernel_index(self) -> models.Index:
-        """The block starts the filter kernel indexes the state by (models.Index)."""
-        terms = self.accel_terms
-        return models.Index(*(self.index(b) for b in (
-            "rate_rad_s", "torque_N_m", "nutation_damping_per_s", "cm_m", "accel_bias_m_s2", "accel_scale",
-            "inertia_ratios", "inertia_axes_rad", "gyro_bias_rad_s", "rotor_momentum_kg_m2")),
-            self.index(f"accel_term.{terms[0]}") if terms else -1)
 
     def index(self, name: str) -> int:
         """Start index of a block, -1 when it is not in the state (for compiled kernels)."""
