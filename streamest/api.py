@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Callable, Iterable
 from .config.body import load_body
 from .config.builtin import scenario_names
 from . import effects as fx
+from .live.run import monitor, play  # noqa: F401 (the live path's two ends, re-exported as the API)
 from .outputs import check_dir, check_file, inputs_of
 from .telemetry.info import format_info, info as _info
 from .telemetry.mcap_io import Recording, open_recording
@@ -234,43 +235,6 @@ def campaign(spec: str | Path, output_dir: str | Path, *, engine: str = "local",
 
     check_dir(output_dir, inputs=[spec], force=True)  # a folder with results is resumed, not refused
     return _campaign(spec, output_dir, engine, workers, address, progress)
-
-
-def play(recording: str | Path, link: str = "udpout:127.0.0.1:14550", *, speed: float = 1.0,
-         impair: str | dict | None = None, signing_key: str | Path | bytes | None = None, seed: int = 0,
-         start_s: float | None = None, end_s: float | None = None,
-         progress: Callable[[float], None] | None = None, stop: Callable[[], bool] | None = None) -> dict:
-    """Send a recording's telemetry over a MAVLink link at `speed` x real time, optionally impaired.
-
-    impair: "loss=0.05,dup=0.01,reorder=0.02,delay=0.1,corrupt=0.01,truncate=0.01" (fractions of
-    packets; delay in s of sample time; unsigned/forged need a signing key). Returns what was sent.
-    """
-    from .live.run import play as _play
-
-    return _play(recording, link, speed=speed, impair=impair, signing_key=signing_key, seed=seed, start_s=start_s,
-                 end_s=end_s, progress=progress, stop=stop)
-
-
-def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = None, *,
-            body: str | Path | None = None, model: str | Path | None = None, config: str | Path | None = None,
-            signing_key: str | Path | bytes | None = None, exit_after_idle_s: float | None = None,
-            web_port: int | None = None, foxglove_port: int | None = None, view: Callable[[dict], None] | None = None,
-            stop: Callable[[], bool] | None = None, ready: Callable[[dict], None] | None = None,
-            force: bool = False, sinks: list | None = None) -> dict:
-    """Consume a live MAVLink link, run the EKF causally, record to `output` (MCAP) and serve the views.
-
-    Returns the same summary as `replay()` (without truth) plus link.* statistics (received,
-    bad_crc, bad_signature, truncated, unknown, duplicates, reordered, late, lost, gaps, latency) and
-    the alarm log. web_port / foxglove_port serve the live page / Foxglove WebSocket on 127.0.0.1
-    (0 picks a free port); `ready` is called once with the addresses being served; `view` is called
-    with a snapshot about twice a second; `sinks` are further outputs (streamest.live.session.Sink's
-    methods: started, telemetry, estimates, tick, close).
-    """
-    from .live.run import monitor as _monitor
-
-    return _monitor(link, output, body=body, model=model, config=config, signing_key=signing_key,
-                    exit_after_idle_s=exit_after_idle_s, web_port=web_port, foxglove_port=foxglove_port, view=view,
-                    stop=stop, ready=ready, force=force, sinks=sinks)
 
 
 def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: int | None = None,

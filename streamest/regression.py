@@ -13,6 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from .config.tables import ConfigError
+from .ekf.output import summary
+from .ekf.replay import replay
+from .interval_method.run import batch
 from .serialise import json_safe
 
 EXPECTED = "expected.json"
@@ -54,9 +57,6 @@ def _load_case(case: Path) -> dict:
 
 def _run_ekf(case: Path, spec: dict) -> dict:
     """The EKF's summary and its estimate trace every `trace_every_s` seconds."""
-    from .ekf.output import summary
-    from .ekf.replay import replay
-
     (rec_name,) = spec["recordings"]
     run = replay(case / rec_name)
     res = summary(run)
@@ -73,8 +73,6 @@ def _run_ekf(case: Path, spec: dict) -> dict:
 
 def run_case(case: Path) -> dict:
     """The current results of a case (what expected.json would hold)."""
-    from .interval_method.run import batch
-
     spec = _load_case(case)
     if spec["kind"] == "ekf":
         return _run_ekf(case, spec)

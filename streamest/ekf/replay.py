@@ -13,20 +13,19 @@ from typing import Callable
 
 import numpy as np
 
-from ..config.body import Body
 from .. import effects as fx
+from ..config.body import Body
 from ..model import error_model
 from ..model.inertia import principal_axes
 from ..model.sensor_output import lowpass_group_delay_s, lowpass_noise_gain
 from ..preprocess import convert, dips, rates, revolution_phase
-from ..telemetry.frames import Telemetry
-from ..telemetry.mcap_io import Recording
 from ..preprocess.leak_onset import leak_onset_s
 from ..preprocess.pipeline import RESTART_GAP_S
-from . import acquisition
-from . import filter as kf
-from . import kernel_inputs
 from ..spec.model_file import FilterModel, load_model
+from ..telemetry.frames import Telemetry
+from ..telemetry.mcap_io import Recording
+from . import acquisition, filter as kf, kernel_inputs, smoother
+from .noise import block_mean_noise
 
 
 @dataclass
@@ -541,8 +540,6 @@ def _rotor_input(run: EkfRun, tel: Telemetry, f, starts: np.ndarray, t_blk: np.n
 
 def measure_noise(rec: Recording, run: EkfRun, window_s: tuple | None) -> tuple[np.ndarray, np.ndarray]:
     """The variances of one update measured on the data (ekf/noise.py): accelerometers (M,), gyros (3,)."""
-    from .noise import block_mean_noise
-
     body, nb = run.body, run.model.average_frames
     tel = rec.read(*(window_s if window_s is not None else (None, None)))
     f = tel.frames
@@ -597,8 +594,6 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
     before. The block's final estimate then rests on the data after t_s alone (the diagnosis'
     replication on the second half, without a cold start).
     """
-    from . import smoother
-
     rec = Recording(path)
     body = body or rec.body()
     model = load_model(body, model_path)

@@ -10,14 +10,17 @@ from typing import Callable
 import numpy as np
 
 from ..config.body import Body
-from ..model.error_model import TERM_KEYS
-from ..telemetry.mcap_io import Recording
 from ..model import identification
-from . import global_fit, gyro_check, leak, spin_torque
-from .effect_regressors import torque_column
+from ..model.error_model import TERM_KEYS
+from ..model.inertia import principal_axes
+from ..model.sensor_output import lowpass_noise_gain
+from ..telemetry.mcap_io import Recording
+from . import effect_regressors as er, global_fit, gyro_check, leak, spin_torque
 from .calibrate import calibrate
 from .database import IntervalData, PassData, build
+from .effect_regressors import torque_column
 from .intervals import MIN_S, TARGET_CYCLES
+from .regression import residual_projector
 
 GROUP_GAP_S = 1.0  # intervals tiled from one quiet segment touch; a larger gap starts a new group
 
@@ -96,8 +99,6 @@ class NoIntervalsError(ValueError):
 def model_effects(cal, db: list[IntervalData], body: Body, effects: list[str]) -> dict:
     """The declared registry effects in the joint Eq. 20 fit over the calibration's iterated
     intervals: their coefficients per sensor with standard errors, the residual spread with them."""
-    from . import effect_regressors as er
-
     chosen = [(iv, s) for iv, s in zip(db, cal.solutions) if s.iterated and np.all(np.isfinite(iv.temperature_degC))]
     usable = [e for e in effects if er.has_interval_regressor(e)]
     out: dict = {"declared": effects, "without_interval_regressor": [e for e in effects if e not in usable]}
@@ -135,8 +136,8 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
     cal = calibrate(db, body)
     declared_effects, known_torque = [], []
     if model is not None:
-        from ..spec.model_file import load_model
         from ..effects import REGISTRY
+        from ..spec.model_file import load_model
 
         fm = load_model(body, model)  # the same validation as the EKF's: one reader of model files
         declared_effects = [t for t in (*fm.layout.accel_terms, *fm.layout.state_terms) if t in REGISTRY]
@@ -145,7 +146,6 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
     iterated = np.array([s.iterated for s in cal.solutions])
 
     say("inertia and torque (Eqs. 9-15)")
-    from ..model.inertia import principal_axes
 
     Q0 = principal_axes(body.preflight_inertia_kg_m2).axes
     C = body.preflight_major_moment_kg_m2
@@ -198,8 +198,6 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
 
     # The spread the noise alone would leave: an interval mean of white noise (the 30 Hz output
     # noise undone by the low-pass's noise gain, at unit DC gain) through Eq. 18's projection.
-    from ..model.sensor_output import lowpass_noise_gain
-    from .regression import residual_projector
 
     a0 = body.accelerometers[0]
     white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..model.rigid_body import inertia_from_elements, inertia_regressor
 from ..preprocess.lowpass import lowpass_with_rate
+from ..telemetry.mcap_io import Recording
 
 LOWPASS_HZ = 40.0  # the detector's band: at 20 Hz the heavy grid throws spread 35-50 % (the spin-up is fast), at 40 Hz 4-7 %
 EDGE_S = 0.02  # the zero-phase filter's edges are not used
@@ -40,8 +41,6 @@ class ThrowFit:
 def fit_throw(recording: str | Path, rotor_channel: str, rotor_axis: np.ndarray, lowpass_hz: float = LOWPASS_HZ,
               decimate: int = 4) -> ThrowFit:
     """Least-squares J / J_r (and a constant torque) over the recording's free-flight window."""
-    from ..telemetry.mcap_io import Recording
-
     rec = Recording(recording)
     window = rec.free_flight_s()
     if window is None:

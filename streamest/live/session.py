@@ -20,13 +20,14 @@ import numpy as np
 
 from ..config.body import Body
 from ..ekf import replay as ekf
-from ..spec.model_file import FilterModel
 from ..ekf.output import OBSERVED_FRACTION, summary, trace_series
+from ..spec.model_file import FilterModel
 from ..telemetry.frames import Telemetry
 from ..telemetry.mavlink import codec
 from ..telemetry.mavlink.link import Link, parse, parser, reset
 from .alarms import Alarms
 from .receiver import Receiver
+from .recorder import LiveRecorder
 from .reorder import ReorderBuffer
 from .settings import MonitorSettings
 
@@ -252,8 +253,6 @@ class RecordingSink(Sink):
     """The live MCAP recording (telemetry and estimates)."""
 
     def __init__(self, path: str | Path) -> None:
-        from .recorder import LiveRecorder
-
         self.rec = LiveRecorder(path)
 
     def telemetry(self, mon: Monitor, tel: Telemetry) -> None:

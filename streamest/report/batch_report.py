@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model.euler_fit import RateFit
+from ..outputs import write_report
 from ..serialise import json_safe
 
 
@@ -232,8 +233,6 @@ def figures(r: dict, out: Path) -> list[Path]:
 
 def write(r: dict, out_dir: str | Path) -> dict:
     """Write batch.json, report.txt and the figures into out_dir; returns their paths."""
-    from ..outputs import write_report
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     res = write_report(out, json_safe(r), "batch.json", {"report.txt": tables},

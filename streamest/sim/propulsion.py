@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..model.inertia import nutation_ratio, principal_axes
 from .scenario import Scenario
 from .world import World
 
@@ -65,8 +66,6 @@ def plan_spin_change(world: World, spin_now: float, spin_to: float, t_s: float,
     way to change spin without exciting nutation: the transverse part of the thrusters' torque
     (they are aligned with tank axes, not with the principal axes) cancels between the halves.
     """
-    from ..model.inertia import nutation_ratio, principal_axes
-
     p = principal_axes(world.inertia_kg_m2)
     e3 = p.axes[:, 2]
     dw = spin_to - spin_now

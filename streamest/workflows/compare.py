@@ -22,9 +22,12 @@ import numpy as np
 
 from ..config.body import Body
 from ..ekf.output import OBSERVED_FRACTION
+from ..ekf.replay import replay
+from ..interval_method.run import batch
 from ..model.inertia import principal_axes
-from ..telemetry.mcap_io import Recording
+from ..outputs import write_report
 from ..serialise import json_safe
+from ..telemetry.mcap_io import Recording
 
 Z_LIMIT = 3.0
 
@@ -144,9 +147,6 @@ def compare(paths: list[str | Path], body: Body | None = None, model: str | Path
 
     batch_result (the batch's JSON-safe results) and runs (recording -> smoothed EkfRun) are taken
     as given when a caller has them already for these recordings and this model (the demo)."""
-    from ..ekf.replay import replay
-    from ..interval_method.run import batch
-
     say = progress or (lambda _s: None)
     if batch_result is None:
         say("batch: the paper's interval method")
@@ -377,8 +377,6 @@ def figures(r: dict, out: Path, params: list[Param]) -> list[Path]:
 
 def write(r: dict, out_dir: str | Path) -> dict:
     """compare.json, report.md and the figures in out_dir; returns the result without its traces."""
-    from ..outputs import write_report
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     any_run = next(iter(r["_traces"].values()))

@@ -31,7 +31,13 @@ import numpy as np
 
 from ..config.builtin import builtin_path
 from ..config.tables import Table
+from ..ekf.models import inertia
+from ..ekf.output import summary
+from ..ekf.replay import replay
 from ..interval_method.throw_fit import fit_throw
+from ..model.inertia import principal_axes
+from ..telemetry.mcap_io import Recording
+from .diagnosis.model_file import write_model
 
 RIGID_MODEL = "filter_tumbling.toml"
 ROTOR = "internal_rotor:flywheel_rad_s"
@@ -78,9 +84,6 @@ def pa(r: np.ndarray) -> np.ndarray:
 
 def filter_inertia(final: dict, body) -> np.ndarray:
     """J_filter from a replay summary's final inertia ratios and axes (ekf.models.inertia)."""
-    from ..ekf.models import inertia
-    from ..model.inertia import principal_axes
-
     ratios = np.array([final["inertia_ratios"]["A_over_C"]["value"], final["inertia_ratios"]["B_over_C"]["value"]])
     theta = np.array(final["inertia_axes_rad"]["value"]) if "inertia_axes_rad" in final else np.zeros(3)
     J, Ji, M = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
@@ -122,9 +125,6 @@ def replay_iterated(rec: Path, model: Path, passes: int = 3, k_ref_kg_m2: float 
     (summary, pass, the body it ran with)."""
     import dataclasses
 
-    from ..ekf.output import summary
-    from ..ekf.replay import replay
-    from ..telemetry.mcap_io import Recording
 
     R = Recording(rec)
     body, prior = R.body(), None
@@ -373,8 +373,6 @@ def inertia_tables(est: str, by_config: dict, followed: dict, truth: dict, confi
 def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str | Path | None = None,
            model: str | Path | None = None, say: Callable[[str], None] = lambda _s: None) -> dict:
     """The report over the recordings (imported logs of the dataset), against truth.toml."""
-    from .diagnosis.model_file import write_model
-
     truth = Table.load(truth_path).data
     od = Path(output_dir) if output_dir is not None else None
     if od is not None:

@@ -11,7 +11,16 @@ import traceback
 from pathlib import Path
 
 from ... import effects as fx
+from ...ekf.output import summary
+from ...ekf.replay import replay
+from ...interval_method.run import batch
 from ...serialise import json_safe
+from ...sim.simulator import build
+from ...telemetry.mcap_io import Recording
+from ..consistency import drawn_world, nees_of
+from ..diagnosis import diagnose
+from ..diagnosis.run import model_for
+from ..diagnosis.scoring import score
 from .spec import Task
 
 
@@ -22,8 +31,6 @@ def _recording(task: Task, tmp: Path) -> Path:
         if not p.is_file():
             raise FileNotFoundError(f"{p}: recording not found")
         return p
-    from ...sim.simulator import build
-    from ..consistency import drawn_world
 
     world = drawn_world(task.seed, tmp) if task.draw_truth else None
     path = tmp / f"{task.case}_{task.seed}.mcap"
@@ -32,11 +39,6 @@ def _recording(task: Task, tmp: Path) -> Path:
 
 
 def _replay(task: Task, path: Path) -> dict:
-    from ...ekf.output import summary
-    from ...ekf.replay import replay
-    from ..consistency import nees_of
-    from ...telemetry.mcap_io import Recording
-
     run = replay(path, task.model)
     rec = Recording(path)
     s = summary(run, rec)
@@ -51,8 +53,6 @@ def _replay(task: Task, path: Path) -> dict:
 
 
 def _batch(task: Task, path: Path) -> dict:
-    from ...interval_method.run import batch
-
     r = json_safe(batch([path], model=task.model))
     acc = {n: {k: v for k, v in a.items() if k in ("std_before_m_s2", "std_after_m_s2")}
            for n, a in r.get("accelerometers", {}).items()}
@@ -63,7 +63,6 @@ def _true_effects(task: Task, path: Path) -> tuple[str, ...] | None:
     """The undeclared effects to score against: the task's, or a simulated recording's own (None: no truth)."""
     if not task.recording:
         return task.effects
-    from ...telemetry.mcap_io import Recording
 
     md = Recording(path).metadata("streamest.simulation")
     if not md:
@@ -73,10 +72,6 @@ def _true_effects(task: Task, path: Path) -> tuple[str, ...] | None:
 
 
 def _diagnose(task: Task, path: Path, tmp: Path) -> dict:
-    from ..diagnosis import diagnose
-    from ..diagnosis.run import model_for
-    from ..diagnosis.scoring import score
-
     # The campaign's pool has the cores: one worker per task.
     r = diagnose([path], tmp / "diagnose", None, model_for(task.model, path), ekf=True, workers=1)
     out = {"found": [{"path": f["path"], "effect": f["effect"], "sensors": f["sensors"]} for f in r["found"]],

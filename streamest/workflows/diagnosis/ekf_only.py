@@ -13,7 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from ...config.body import Body
+from ...ekf.output import summary
+from ...ekf.replay import replay
 from ...outputs import write_report
+from ...report.diagnose_report import found_table
 from ...serialise import json_safe
 from ...telemetry.mcap_io import Recording
 from . import ekf_path, loop
@@ -24,9 +27,6 @@ from .run import _ekf_figures, _finding
 def _estimates(path: str, model) -> dict:
     """The EKF's summary with its final estimates (inertia, c.m., rotor) for the before/after table;
     {"diverged": reason} where the filter with this model loses the data."""
-    from ...ekf.output import summary
-    from ...ekf.replay import replay
-
     try:
         s = summary(replay(path, model), Recording(path))
     except FloatingPointError as exc:
@@ -139,18 +139,7 @@ def markdown_ekf_only(r: dict) -> str:
     L = [f"# Residual diagnosis: {Path(r['sources'][0]).name}", "", r["note"] + ". Each candidate in the EKF's "
          "state, its estimate chi-squared-tested, Bonferroni over the candidates, replicated on each half of the "
          "window.", "", "## Found", ""]
-    if r["found"]:
-        L += ["| effect | component | regressor | coefficient | sigma | evidence |", "|---|---|---|---:|---:|---|"]
-        for f in r["found"]:
-            for s, c in f["coefficient"].items():
-                L.append(f"| {f['effect']} | {s} | {f['regressor']} | {c['value']:.4e} | {c['sigma']:.2e} | "
-                         f"{f['evidence']} |")
-            if "rotor" in f:
-                ro = f["rotor"]
-                L += ["", f"Internal rotor on `{ro['channel']}`: J_r = {ro['inertia_kg_m2']:.4e} kg m^2 about "
-                      f"[{', '.join(f'{v:+.4f}' for v in ro['axis'])}] (body axes).", ""]
-    else:
-        L.append("Nothing significant.")
+    L += found_table(r["found"], path_column=False, sensor_label="component")
     L += ["", "## Tried (round by round)", "", "| round | effect | chi2 | dof | p |", "|---:|---|---:|---:|---:|"]
     for i, rnd in enumerate(r["ekf_path"]["tried"], start=1):
         L += [f"| {i} | {t['effect']} | diverged | | |" if t.get("diverged") else

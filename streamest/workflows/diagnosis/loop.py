@@ -22,10 +22,11 @@ import numpy as np
 from scipy import stats
 
 from ...config.body import Body
+from ...effects import REGISTRY
 from ...interval_method import global_fit
 from ...interval_method.calibrate import calibrate
 from ...interval_method.database import IntervalData
-from ...effects import REGISTRY
+from ...interval_method.effect_regressors import fit_carried
 from . import candidates as cands
 
 ALPHA = 0.01
@@ -66,8 +67,6 @@ class LoopResult:
     def refit(self, body: Body, effects: list[str]) -> tuple[global_fit.GlobalFit, dict[str, str]]:
         """The joint fit over this loop's intervals with the registry effects it can carry (and no
         others), and why it leaves out the rest (effect_regressors.fit_carried)."""
-        from ...interval_method.effect_regressors import fit_carried
-
         return fit_carried(effects, [c[0] for c in self.intervals_used], [c[1] for c in self.intervals_used], body,
                            self.before)
 

@@ -10,22 +10,22 @@ from typing import Callable
 
 import numpy as np
 
+from ... import effects as fx
 from ...config.body import Body
-from ...ekf.replay import can_estimate
+from ...ekf.output import summary
+from ...ekf.replay import can_estimate, replay
 from ...interval_method.run import NoIntervalsError, database
 from ...interval_method.spin_torque import law_summary
-from ...serialise import json_safe
-from ...telemetry.mcap_io import Recording
-from ... import effects as fx
 from ...outputs import write_report
+from ...report.diagnose_report import found_table
+from ...serialise import json_safe
+from ...spec.model_file import load_model
+from ...telemetry.mcap_io import Recording
 from . import ekf_path, loop, torque_path
 from .model_file import write_model
 
 
 def _ekf_summary(path, model) -> dict:
-    from ...ekf.output import summary
-    from ...ekf.replay import replay
-
     run = replay(path, model)
     s = summary(run, Recording(path))
     out = {"nis": s["nis"], "innovation_rms": s["innovation_rms"], "model": str(model) if model else "built-in"}
@@ -81,7 +81,6 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
                   "residual_std_m_s2": r.after.residual_std_m_s2},
     }
     say("the loop on the torque about the spin axis")
-    from ...spec.model_file import load_model
 
     tr = torque_path.run(_passes, db, body, alpha, tuple(n for n, _v in load_model(body, model).known_torque))
     out["before"]["torque_residual_rms_N_m"] = tr.before.residual_rms_N_m
@@ -291,14 +290,7 @@ def markdown(r: dict) -> str:
          "each half of the pass. A batch finding counts where the EKF confirms it. Torque path: the torque about "
          "the spin axis per interval against the torque law (constant and leak per bar), candidates F-tested, "
          "Bonferroni, replicated on even and odd intervals.", "", "## Found", ""]
-    if r["found"]:
-        L += ["| path | effect | sensor | regressor | coefficient | sigma | evidence |", "|---|---|---|---|---:|---:|---|"]
-        for f in r["found"]:
-            for s, c in f["coefficient"].items():
-                L.append(f"| {f['path']} | {f['effect']} | {s} | {f['regressor']} | {c['value']:.4e} | "
-                         f"{c['sigma']:.2e} | {f['evidence']} |")
-    else:
-        L.append("Nothing significant.")
+    L += found_table(r["found"], path_column=True)
     for key, title in (("unconfirmed", "Batch findings the EKF did not confirm (not added)"),
                        ("indications", "Batch indications without a registry effect (not added)")):
         if r.get(key):
