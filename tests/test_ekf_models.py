@@ -222,3 +222,12 @@ def test_kernel_terms_equal_the_effects_terms(body, tmp_path):
             got = (models.gyro_measurement(xx, a, ix, geo, tm, np.empty(L.n))
                    - models.gyro_measurement(x, a, ix, geo, tm, np.empty(L.n)))
             np.testing.assert_allclose(got, fx.get(name).regressor(ctx)[0, a], rtol=1e-12)
+
+
+def test_generated_jacobians_are_up_to_date():
+    # Eq. 16's and Euler's partials are generated from model.kinematics.reading and
+    # model.rigid_body.euler_rate_dot (python -m streamest.ekf.codegen); regenerating changes nothing.
+    pytest.importorskip("sympy")
+    from streamest.ekf import codegen
+
+    assert codegen.TARGET.read_text() == codegen.generate()
