@@ -90,7 +90,7 @@ def main() -> None:
     else:
         path = Path(tempfile.mkdtemp(prefix="streamest-bench-replay-")) / "mission.mcap"
         streamest.simulate("mission", path)
-    streamest.replay(streamest.simulate("steady", path.with_name("warm.mcap"), hours=0.05).path)  # compile
+    streamest.replay(streamest.simulate("steady", path.with_name("warm.mcap"), hours=0.05, force=True).path)  # compile
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     t0 = time.perf_counter()
     r = streamest.replay(path)

@@ -17,8 +17,9 @@ from .. import effects as fx
 from ..config.body import Body
 from ..model import error_model
 from ..model.inertia import principal_axes
-from ..model.sensor_output import lowpass_group_delay_s, lowpass_noise_gain
-from ..preprocess import convert, dips, rates, revolution_phase
+from ..model.sensor_output import lowpass_noise_gain
+from ..preprocess import convert, dips
+from ..preprocess.blocks import BlockBuilder, lag_frames
 from ..preprocess.leak_onset import leak_onset_s
 from ..preprocess.pipeline import RESTART_GAP_S
 from ..spec.model_file import FilterModel, load_model
@@ -41,15 +42,8 @@ class EkfRun:
     trace_t: list = field(default_factory=list)
     trace_x: list = field(default_factory=list)
     trace_sig: list = field(default_factory=list)
-    hk_last: np.ndarray | None = None  # [T (M), T_b, HPT, V, dip, dT/dt (M)] of the latest housekeeping sample
-    dip_history: tuple | None = None  # the bus-voltage tail that the causal dip baseline needs
-    hk_prev: tuple | None = None  # (t_s, row) of the latest housekeeping sample, for the interpolation
-    temperature_history: tuple | None = None  # the temperature tail that the causal dT/dt needs
     frames: int = 0
-    switch_on_s: float = np.nan  # the latest MSS switch-on (accelerometers withheld for SWITCH_ON_S)
-    firings: list = field(default_factory=list)  # (t_s, duration_s) of firings whose settling is not over
     trace_stats: list = field(default_factory=list)  # cumulative (3, sensors) counters at each output sample
-    duplicates: int = 0  # frames dropped as duplicated or out of order
     restarts: int = 0  # new passes after long gaps
     store: list | None = None  # the smoother's second pass: per piece, what each filter step did
     smoothed: object = None  # smoother.Smoothed after replay(smooth=True)
@@ -58,10 +52,20 @@ class EkfRun:
     before_afresh: tuple | None = None  # (x, P) just before replay(afresh_at=...) restarted a block
     noise_var: tuple | None = None  # measured (accel (M,), gyro (3,)) variances of one update (ekf/noise.py)
     rotor_last: tuple | None = None  # (t_s, rotor speed) of the last block, for w' across spans
-    phase: revolution_phase.PhaseTracker = field(default_factory=revolution_phase.PhaseTracker)  # the sun's azimuth
     leak_onset_s: float = np.nan  # when the leak began (preprocess/leak_onset.py); nan: not yet known
     known_torque_last_s: float = np.nan  # the last block's time, for the known torque drift across spans
     window_s: tuple | None = None  # the window filtered (given, or the recording's free flight)
+    blocks: BlockBuilder | None = None  # the causal block builder (preprocess/blocks.py), made from model and body
+
+    def __post_init__(self) -> None:
+        if self.blocks is None:
+            self.blocks = BlockBuilder(self.body, self.model.average_frames, self.model.switch_on_s,
+                                       self.model.settle_s, self.model.use_accelerometers)
+
+    @property
+    def duplicates(self) -> int:
+        """Frames dropped as duplicated or out of order."""
+        return self.blocks.duplicates
 
 
 def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -173,12 +177,6 @@ def restart(run: EkfRun, gyro_mean_rad_s: np.ndarray) -> np.ndarray:
 HOLD_S = 1.0  # a firing's settling starts 1 s before its event: frames this close to a span's end wait
 
 
-def _lag_frames(body: Body) -> int:
-    """The 3 Hz low-pass's group delay in frames: each gyro frame pairs with the accelerometers this many later."""
-    a0 = body.accelerometers[0]
-    return int(round(lowpass_group_delay_s(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order) * body.sample_rate_hz))
-
-
 def _hold_from_ns(run: EkfRun, frames) -> float:
     """Where the span's held-back tail starts (ns): the averaging block that holds the last frame
     whose accelerometer partner (the lag) or whose firing (HOLD_S) may still be in the next span."""
@@ -186,7 +184,7 @@ def _hold_from_ns(run: EkfRun, frames) -> float:
     if n == 0:
         return -np.inf
     t = frames.t_ns
-    j = min(n - _lag_frames(run.body), int(np.searchsorted(t, t[-1] - HOLD_S * 1e9)))
+    j = min(n - lag_frames(run.body), int(np.searchsorted(t, t[-1] - HOLD_S * 1e9)))
     if j <= 0:
         return -np.inf
     blk = frames.counter.astype(np.int64) // run.model.average_frames
@@ -236,7 +234,7 @@ def run_span(run: EkfRun, tel: Telemetry, final: bool = False) -> None:
     held = run.pending.frames if run.pending is not None else None
     lookahead = hk_ahead = None
     if held is not None and len(held) and len(t_all) and held.t_ns[0] - t_all[-1] <= RESTART_GAP_S * 1e9:
-        lookahead = held.accel_counts[:_lag_frames(run.body)]
+        lookahead = held.accel_counts[:lag_frames(run.body)]
         hk_ahead = run.pending.housekeeping
     cuts = np.flatnonzero(np.diff(t_all) > RESTART_GAP_S * 1e9) + 1 if len(t_all) > 1 else []
     if len(cuts):
@@ -257,107 +255,17 @@ def finish(run: EkfRun) -> None:
 
 def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None, hk_ahead=None) -> None:
     body, model, L = run.body, run.model, run.model.layout
-    f, hk = tel.frames, tel.housekeeping
-    # Duplicated or out-of-order frames (at or before the last one filtered) are dropped and counted.
-    if len(f):
-        keep = np.ones(len(f), bool)
-        if not np.isnan(run.t_last):
-            keep &= f.t_s > run.t_last + 1e-6
-        keep[1:] &= np.diff(f.t_ns) > 0
-        if not keep.all():
-            run.duplicates += int((~keep).sum())
-            f = f.take(keep)
-    if not len(f):
+    b = run.blocks.build(tel, run.t_last, lookahead, hk_ahead)
+    if b is None:
         return
     m = body.n_accel
-    t = f.t_s
-    # Housekeeping held from its latest sample at or before each frame (causal).
-    if len(hk):
-        deficit, run.dip_history = dips.causal_deficit(hk.t_s, hk.bus_voltage_V, run.dip_history)
-        # dT/dt from past samples only (the trailing slope, the dips' imprint on the readouts
-        # fitted alongside), for the thermal-lag effect
-        slope, run.temperature_history = rates.causal_slope(hk.t_s, hk.accel_temperature_degC, deficit,
-                                                            run.temperature_history)
-        hk_rows = _hk_row(hk, deficit, slope)
-        hk_t, hk_all = _hk_samples(run, hk, hk_rows, hk_ahead)
-    else:
-        hk_rows = np.zeros((0, 2 * m + 4))
-    idx = np.searchsorted(hk.t_ns, f.t_ns, side="right") - 1 if len(hk) else np.full(len(t), -1)
-    if run.hk_last is None and len(hk_rows):
-        run.hk_last = hk_rows[0]
-    default = run.hk_last if run.hk_last is not None else np.concatenate(
-        [body.stack("t_ref_degC"), [20.0, 0.0, body.bus_nominal_V, 0.0], np.zeros(m)])
-    rows = np.where((idx >= 0)[:, None], hk_rows[np.maximum(idx, 0)] if len(hk_rows) else default, default)
-    if len(hk_rows):  # the latest sample, used or not: the next span's first frames come after it
-        run.hk_last = hk_rows[-1]
-    # The 3 Hz low-pass delays the accelerometers by ~0.07 s (lag frames): pair each gyro frame
-    # with the accelerometer counts that many frames later, the last ones from `lookahead` (the
-    # first counts of the tail run_span holds back); converted with the gyro frame's housekeeping.
-    lag = _lag_frames(body)
-    limit = np.array([x.counts_limit for x in body.accelerometers])
-    counts = f.accel_counts
-    have = np.ones(len(t), bool)
-    if lag:
-        ahead = np.zeros((0, m), counts.dtype) if lookahead is None else np.asarray(lookahead)[:lag]
-        counts = np.vstack([counts[lag:], ahead, np.zeros((lag, m), counts.dtype)])[:len(t)]
-        have[min(len(t), max(len(t) - lag, 0) + len(ahead)):] = False
-    a = convert.to_m_s2(counts, rows[:, :m], body)
-    a_ok = (np.abs(counts) < limit[None, :]) & have[:, None]
-    # The switch-on heating transient is not in the model: no accelerometer updates during it.
-    ons = [e.t_s for e in tel.events if e.kind == "mss_on"]
-    if np.isnan(run.t_last) or (len(t) and t[0] - run.t_last > RESTART_GAP_S):
-        ons.append(float(t[0]))
-    restarted = not np.isnan(run.t_last) and t[0] - run.t_last > RESTART_GAP_S
+    f, t, a, a_ok, g, g_ok = b.frames, b.t_s, b.accel_m_s2, b.accel_ok, b.gyro_rad_s, b.gyro_ok
+    rows, boost, freeze, starts, blk, restarted = b.hk_rows, b.boost, b.freeze, b.starts, b.block, b.restarted
     reset = None
     if restarted:
         reset = restart(run, f.gyro_rad_s[: int(body.sample_rate_hz)].astype(float).mean(axis=0))
-    for t_on in ons:
-        run.switch_on_s = max(t_on, run.switch_on_s) if not np.isnan(run.switch_on_s) else t_on
-    switching_on = np.zeros(len(t), bool)
-    if not np.isnan(run.switch_on_s):
-        switching_on = (t >= run.switch_on_s) & (t < run.switch_on_s + model.switch_on_s)
-        a_ok &= ~switching_on[:, None]
-    g = f.gyro_rad_s.astype(float)
-    g_ok = np.isfinite(g)
-    # Average blocks of `average_frames` frames: the 3 Hz low-pass leaves 30 Hz samples correlated,
-    # so block means are nearly independent (consistent NIS) at a tenth of the updates.
     nb = model.average_frames
-    blk = (f.counter.astype(np.int64) // nb)
-    starts = np.flatnonzero(np.r_[True, blk[1:] != blk[:-1]])
-    ends = np.r_[starts[1:], len(t)]
-    cnt_a = np.add.reduceat(a_ok.astype(float), starts, axis=0)
-    a = np.add.reduceat(np.where(a_ok, a, 0.0), starts, axis=0) / np.maximum(cnt_a, 1)
-    a_ok = cnt_a >= max(1, nb // 2)
-    cnt_g = np.add.reduceat(g_ok.astype(float), starts, axis=0)
-    g = np.add.reduceat(np.where(g_ok, g, 0.0), starts, axis=0) / np.maximum(cnt_g, 1)
-    g_ok = cnt_g >= max(1, nb // 2)
-    t = np.add.reduceat(t, starts) / (ends - starts)
-    rows = rows[starts]
-    if len(hk):
-        # The regressors at each block's middle, interpolated between the housekeeping samples
-        # (the next one from the held-back tail). Held from the block's first sample, the dip
-        # shift came 0.15 s late: at 0.6 rad/s its late edges left a once-per-revolution residual
-        # of 1-2e-6 m/s^2 (docs/method.md, the sun heating). All columns alike, so that the dips
-        # in V - nominal keep the dip term's timing.
-        rows = np.column_stack([np.interp(t, hk_t, hk_all[:, k]) for k in range(hk_all.shape[1])])
-    freeze = switching_on[starts].astype(float)
-    run.firings += [(e.t_s, e.duration_s) for e in tel.events if e.kind == "thruster"]
-    run.firings = [(te, de) for te, de in run.firings if te + de + model.settle_s > t[0] - 1.0]
-    ev_t = np.array([te for te, _ in run.firings])
-    ev_d = np.array([de for _, de in run.firings])
-    terms = L.accel_terms
-    X = _regressors(terms, rows, m, body,
-                    lambda: revolution_phase.causal_sun_azimuth(t, g @ np.linalg.pinv(body.gyro.axes).T[:, 1],
-                                                                hk.t_s if len(hk) else np.zeros(0),
-                                                                deficit if len(hk) else np.zeros(0), run.phase))
-    boost = np.zeros(len(t))
-    for te, de in zip(ev_t, ev_d):
-        boost[(t >= te - 1.0) & (t < te + de + model.settle_s)] = 1.0
-    # Through a firing and the slosh after it the accelerometers see what the model lacks (the
-    # liquid's motion): the gyros carry the rate, and the c.m. is free to move to its new place.
-    a_ok &= (boost == 0)[:, None]
-    if not model.use_accelerometers:
-        a_ok[:] = False
+    X = _regressors(L.accel_terms, rows, m, body, lambda: run.blocks.sun_azimuth(b))
     q_var = L.process_noise_density ** 2
     q_boost = np.zeros(L.n)
     q_boost[L.slices["rate_rad_s"]] = model.manoeuvre_rate_density ** 2
@@ -382,7 +290,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
     p = principal_axes(body.preflight_inertia_kg_m2)
     prior_ratios = p.moments_kg_m2[:2] / body.preflight_major_moment_kg_m2
     decim = max(1, int(round(body.sample_rate_hz / nb)))  # about one output per second
-    emit = (blk[starts] % decim == 0).astype(np.uint8)  # by absolute block number: the same outputs however cut
+    emit = (blk % decim == 0).astype(np.uint8)  # by absolute block number: the same outputs however cut
     if run.stats.shape[1] == 0:
         run.stats = np.zeros((6, m + 3))
     ix, tm = kernel_inputs.index(L), kernel_inputs.terms(L, body)
@@ -429,29 +337,6 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
                               "consider": (boost[sl] > 0) | (freeze[sl] > 0)})
         reset = None
     run.frames += len(f)
-
-
-def _hk_row(hk, deficit: np.ndarray, slope: np.ndarray) -> np.ndarray:
-    """Housekeeping rows [T (M), T_b, HPT, V, dip, dT/dt (M)] (N, 2M + 4)."""
-    return np.column_stack([hk.accel_temperature_degC, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V,
-                            deficit, slope]).astype(float)
-
-
-def _hk_samples(run: EkfRun, hk, hk_rows: np.ndarray, hk_ahead) -> tuple[np.ndarray, np.ndarray]:
-    """(t_s, rows) to interpolate the housekeeping on: the previous piece's last sample, these, and
-    the next one (its deficit and dT/dt from the histories these leave, as the next span will
-    compute them)."""
-    t, rows = hk.t_s, hk_rows
-    near = 2.0  # s: samples further apart are not interpolated across (a gap)
-    if run.hk_prev is not None and t[0] - run.hk_prev[0] < near:
-        t, rows = np.r_[run.hk_prev[0], t], np.vstack([run.hk_prev[1], rows])
-    run.hk_prev = (float(hk.t_s[-1]), hk_rows[-1])
-    if hk_ahead is not None and len(hk_ahead) and hk_ahead.t_s[0] - t[-1] < near:
-        a = hk_ahead.take(np.arange(len(hk_ahead)) < 1)
-        d, _ = dips.causal_deficit(a.t_s, a.bus_voltage_V, run.dip_history)
-        slope, _ = rates.causal_slope(a.t_s, a.accel_temperature_degC, d, run.temperature_history)
-        t, rows = np.r_[t, a.t_s], np.vstack([rows, _hk_row(a, d, slope)])
-    return t, rows
 
 
 def known_torque_rate(run: EkfRun, tel: Telemetry, t_blk: np.ndarray) -> np.ndarray:

@@ -48,7 +48,7 @@ def checkpoint(run: "EkfRun") -> "EkfRun":
     c = copy.copy(run)
     c.trace_t, c.trace_x, c.trace_sig, c.trace_stats = [], [], [], []
     c.x, c.P, c.stats = run.x.copy(), run.P.copy(), run.stats.copy()
-    c.firings = list(run.firings)
+    c.blocks = run.blocks.copy()
     c.acquisition = copy.deepcopy(run.acquisition)
     c.store = None
     return c
