@@ -15,12 +15,15 @@ from streamest.interval_method import global_fit
 from streamest.interval_method.calibrate import calibrate
 from streamest.interval_method.run import database
 
+HOURS = 3.0  # the default run's passes: half the 6 h pass keeps the test run within its 10 min
+
 
 @pytest.fixture(scope="module")
 def bus_voltage_pass(tmp_path_factory):
-    """The 6 h pass with an undeclared bus-voltage bias on Z2 (2e-4 m/s^2/V)."""
+    """The pass's first 3 h (plateaus 0.2, 0.3, 0.6 rad/s) with an undeclared bus-voltage bias on Z2
+    (2e-4 m/s^2/V); the whole 6 h pass runs in benchmarks/bench_diagnose.py."""
     path = tmp_path_factory.mktemp("dg") / "pass_bv.mcap"
-    streamest.simulate("pass", path, effects=["accel_bias_bus_voltage:Z2=2e-4"])
+    streamest.simulate("pass", path, hours=HOURS, effects=["accel_bias_bus_voltage:Z2=2e-4"])
     return path
 
 
@@ -41,13 +44,17 @@ def test_f_test_is_calibrated_on_noise_regressors(bus_voltage_pass):
 
 
 @pytest.mark.slow
-def test_undeclared_bus_voltage_effect_is_found_named_and_removed(bus_voltage_pass, tmp_path):
+def test_undeclared_bus_voltage_effect_is_found_named_and_removed(bus_voltage_pass, clean_result, tmp_path):
     r = streamest.diagnose(bus_voltage_pass, tmp_path / "dg")
     first = r["found"][0]
     assert first["effect"] == "accel_bias_bus_voltage" and first["sensors"] == ["Z2"], first
     c = first["coefficient"]["Z2"]
     assert abs(c["value"] - 2e-4) < 3 * c["sigma"], c  # the truth, within 3 sigma
-    assert r["after"]["residual_rms_m_s2"]["Z2"] < 0.4 * r["before"]["residual_rms_m_s2"]["Z2"]
+    # Removed: Z2's residual falls to the floor of the same pass without the effect (same seed, same
+    # noise), within 15 % (the intervals the loop uses differ a little with the effect in them).
+    floor = clean_result["before"]["residual_rms_m_s2"]["Z2"]
+    assert r["after"]["residual_rms_m_s2"]["Z2"] < 1.15 * floor < 0.6 * r["before"]["residual_rms_m_s2"]["Z2"], (
+        r["after"]["residual_rms_m_s2"]["Z2"], floor, r["before"]["residual_rms_m_s2"]["Z2"])
     assert "replicated on even and odd intervals" in first["evidence"]
     # The model file declares the effect for the EKF, which then fits the truth better.
     model = (tmp_path / "dg" / "model.toml").read_text()
@@ -62,8 +69,8 @@ def test_undeclared_bus_voltage_effect_is_found_named_and_removed(bus_voltage_pa
 def clean_result(tmp_path_factory):
     """The diagnosis of the same pass without any extra effect."""
     path = tmp_path_factory.mktemp("dg") / "pass.mcap"
-    streamest.simulate("pass", path)
-    return diagnose([path])
+    streamest.simulate("pass", path, hours=HOURS)
+    return diagnose([path], workers=2)  # the two cores CI has, as streamest.diagnose would take
 
 
 @pytest.mark.slow

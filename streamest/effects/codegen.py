@@ -93,21 +93,25 @@ def generate() -> str:
     return text.replace("IMPORTS\n", imports + ("\n" if imports else ""), 1)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Write compiled.py; --check: exit 1 if it differs from what the registry gives."""
-    text = generate()
+def write_or_check(target: Path, text: str, argv: list[str] | None, command: str) -> int:
+    """Write a generated file (clearing numba's cached compilations, which key a function on its own
+    file only, so that callers compiled against the old code are recompiled), or with --check exit 1
+    where it differs."""
     if argv and "--check" in argv:
-        same = TARGET.is_file() and TARGET.read_text() == text
-        print(f"{TARGET}: {'up to date' if same else 'differs from the registry; run python -m streamest.effects.codegen'}")
+        same = target.is_file() and target.read_text() == text
+        print(f"{target}: {'up to date' if same else f'out of date; run {command}'}")
         return 0 if same else 1
-    TARGET.write_text(text)
-    # numba's cache keys a function on its own file only: the filter and the integrator, cached
-    # against the previous terms, would keep calling them. Clear the package's compiled caches.
-    stale = [p for p in TARGET.parents[1].rglob("__pycache__/*") if p.suffix in (".nbi", ".nbc")]
+    target.write_text(text)
+    stale = [p for p in Path(__file__).resolve().parents[1].rglob("__pycache__/*") if p.suffix in (".nbi", ".nbc")]
     for p in stale:
         p.unlink()
-    print(f"wrote {TARGET}; cleared {len(stale)} cached compilations")
+    print(f"wrote {target}; cleared {len(stale)} cached compilations")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Write compiled.py; --check: exit 1 if it differs from what the registry gives."""
+    return write_or_check(TARGET, generate(), argv, "python -m streamest.effects.codegen")
 
 
 if __name__ == "__main__":

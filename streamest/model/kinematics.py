@@ -47,9 +47,14 @@ def _readings(S, R, cm, rate, rate_dot, sigma0, cm_dot, cm_ddot, out):
 
 
 def _rows(x, n: int) -> np.ndarray:
+    """(n, 3) contiguous rows: x itself, or one vector repeated (None: zeros)."""
+    if x is None:
+        return np.zeros((n, 3))
     x = np.asarray(x, dtype=float)
-    if x.ndim == 1:
-        x = np.broadcast_to(x, (n, 3))
+    if x.ndim == 1:  # filled, not broadcast: np.broadcast_to costs ~7 us a call, and the batch calls this 1e5 times
+        out = np.empty((n, 3))
+        out[:] = x
+        return out
     return np.ascontiguousarray(x)
 
 
@@ -59,13 +64,10 @@ def readings(directions: np.ndarray, positions_m: np.ndarray, cm_m: np.ndarray,
     """Eq. 16 for many accelerometers (M, 3) at many instants (N, 3): readings (N, M), m/s^2."""
     rate = np.atleast_2d(np.asarray(rate_rad_s, float))
     n = rate.shape[0]
-    zero = np.zeros(3)
     out = np.empty((n, len(directions)))
     _readings(np.ascontiguousarray(directions, dtype=float), np.ascontiguousarray(positions_m, dtype=float),
-              _rows(cm_m, n), np.ascontiguousarray(rate), _rows(rate_dot_rad_s2, n),
-              _rows(zero if sigma0_m_s2 is None else sigma0_m_s2, n),
-              _rows(zero if cm_dot_m_s is None else cm_dot_m_s, n),
-              _rows(zero if cm_ddot_m_s2 is None else cm_ddot_m_s2, n), out)
+              _rows(cm_m, n), np.ascontiguousarray(rate), _rows(rate_dot_rad_s2, n), _rows(sigma0_m_s2, n),
+              _rows(cm_dot_m_s, n), _rows(cm_ddot_m_s2, n), out)
     return out
 
 
