@@ -102,3 +102,19 @@ def test_scenario_errors(tmp_path):
     bad = replace_once(text, "duration_h = 6.0", "duration_h = -6.0")
     with pytest.raises(ConfigError, match="duration_h"):
         load_scenario(write(tmp_path, bad, "neg.toml"))
+
+
+@pytest.mark.parametrize("state_line, match", [
+    ('torque_terms = ["torque_rate_damping"]', "either known or estimated"),
+    ("", "declare it in \\[state\\] torque_terms"),
+])
+def test_a_torque_effect_is_known_or_estimated_once(tmp_path, body, state_line, match):
+    from streamest.spec.model_file import load_model
+
+    text = builtin_path("filter.toml").read_text().replace(
+        'accel_terms = ["temperature", "box_temperature", "hpt", "bus_voltage_dip"]',
+        'accel_terms = ["temperature", "box_temperature", "hpt", "bus_voltage_dip"]\n' + state_line)
+    p = tmp_path / "m.toml"
+    p.write_text(text + "\n[known_torque]\ntorque_rate_damping = 1e-6\n")
+    with pytest.raises(ConfigError, match=match):
+        load_model(body, p)

@@ -36,7 +36,7 @@ def test_unknown_term_in_model_file_is_named(tmp_path, body):
         load_layout(body, p)
 
 
-@pytest.mark.slow
+@pytest.mark.grid  # a whole 3 h diagnosis (~55 s): the default run keeps its margin under 10 min
 def test_tilted_axis_found_on_the_ekf_path(tmp_path):
     # A 3 mrad tilt of Y1's axis on a 3 h pass: the batch interval means cannot tell it from a
     # scale factor (both grow as spin^2); the EKF sees it through the nutation. Found on Y1 alone,

@@ -65,10 +65,6 @@ class EffectContext:
             self._cache[name] = p() if callable(p) else p
         return self._cache[name]
 
-    def has(self, name: str) -> bool:
-        """Whether the stage supplies this signal."""
-        return name in self._providers
-
     def with_signals(self, **providers) -> "EffectContext":
         """A context with some signals added or replaced (an effect's own force_along_m_s2)."""
         out = EffectContext(**{**self._providers, **providers})

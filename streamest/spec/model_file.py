@@ -148,6 +148,11 @@ def _known_torque(t: Table, layout: StateLayout) -> tuple[tuple[str, float], ...
         if name not in fx.REGISTRY or fx.get(name).target != "torque":
             known = [e.name for e in fx.REGISTRY.values() if e.target == "torque"]
             raise kt.error(name, f"not a torque effect of the registry; known: {', '.join(known)}")
+        if name in layout.torque_terms:
+            raise kt.error(name, "also in [state] torque_terms: a torque effect is either known or estimated, not both")
+        if fx.get(name).state_dependent:
+            raise kt.error(name, "a torque of the state drifts with it, not with time: declare it in [state] "
+                                 "torque_terms (its coefficient estimated) instead")
         out.append((name, kt.float(name)))
     if out and not layout.has("torque_N_m"):
         raise kt.error(out[0][0], "a known torque drift needs torque_N_m in the state's blocks")
