@@ -80,12 +80,6 @@ class Terms(NamedTuple):
     torque_index: np.ndarray
 
 
-def no_terms(n_accel: int) -> Terms:
-    """Terms with no effect carried (the bare measurement and process models)."""
-    i = np.zeros(0, np.int64)
-    return Terms(i, i, np.zeros((0, n_accel, 3)), i, i, i, i, i)
-
-
 INPUTS = 11  # inputs per frame before the telemetry torque terms: [h (3), h' (3), w, w', known torque drift (3)]
 
 
@@ -196,6 +190,8 @@ def effect_torque(x, w, tm, inputs, dtau_dw):
     for i in range(3):
         for j in range(3):
             dtau_dw[i, j] = 0.0
+    if tm.torque_kind.shape[0] == 0:  # the common model: no scratch on the per-step path
+        return tau
     g = np.empty(3)
     dg = np.empty((3, 3))
     for t in range(tm.torque_kind.shape[0]):
@@ -407,12 +403,13 @@ def accel_measurement(x, k, ix, geo, tm, x_lin, wdot, A, h_row):
         h_row[j] = 0.0
     gain = scale  # d z / d a
     T = tm.accel_kind.shape[0]
-    c_w = np.zeros(3)  # sum over terms of p dg/df grad f
-    c_wd = np.zeros(3)
-    c_d = np.zeros(3)
-    p_w = np.empty(3)
-    p_wd = np.empty(3)
-    p_d = np.empty(3)
+    n_w = 3 if T else 0  # scratch only where the model carries terms (this runs per scalar update)
+    c_w = np.zeros(n_w)  # sum over terms of p dg/df grad f
+    c_wd = np.zeros(n_w)
+    c_d = np.zeros(n_w)
+    p_w = np.empty(n_w)
+    p_wd = np.empty(n_w)
+    p_d = np.empty(n_w)
     for t in range(T):
         j = tm.accel_index[t] + k
         p = x[j]
@@ -429,9 +426,13 @@ def accel_measurement(x, k, ix, geo, tm, x_lin, wdot, A, h_row):
                 c_wd[i] += p * dg_dc * p_wd[i]
                 c_d[i] += p * dg_dc * p_d[i]
     for i in range(3):
-        g_w[i] = gain * g_w[i] + c_w[i]
-        g_wd[i] = gain * g_wd[i] + c_wd[i]
-        g_d[i] = gain * g_d[i] + c_d[i]
+        g_w[i] *= gain
+        g_wd[i] *= gain
+        g_d[i] *= gain
+    for i in range(n_w):
+        g_w[i] += c_w[i]
+        g_wd[i] += c_wd[i]
+        g_d[i] += c_d[i]
     for j in range(n):
         h_row[j] += g_wd[0] * A[0, j] + g_wd[1] * A[1, j] + g_wd[2] * A[2, j]
     for i in range(3):
