@@ -86,8 +86,9 @@ def test_rate_dot_is_eulers_equations(body):
     from streamest.model.rigid_body import rate_dot as euler
 
     L, x, ix, geo, tm = setup(body)
-    J, Ji, M = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
-    models.inertia(geo.Q0, geo.C, x[L.slices["inertia_ratios"]], x[L.slices["inertia_axes_rad"]], J, Ji, M)
+    J, Ji, M, Q = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    models.inertia(geo.Q0, geo.C, x[L.slices["inertia_ratios"]], x[L.slices["inertia_axes_rad"]], J, Ji, M, Q)
+    np.testing.assert_allclose(Q @ Q.T, np.eye(3), atol=1e-12)
     np.testing.assert_allclose(J @ Ji, np.eye(3), atol=1e-12)
     out = np.empty(3)
     models.rate_dot(x, ix, geo, tm, ROTOR, out)

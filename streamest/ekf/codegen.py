@@ -23,6 +23,8 @@ model.rigid_body.euler_rate_dot (Eqs. 2-4): do not edit.
 reading_gradient: Eq. 16's reading along s and its partials in Omega, Omega' and the c.m. d.
 euler_partials: d Omega'/d Omega, d Omega'/d tau, d Omega'/d h and d Omega'/d h' of Euler's
 equations at fixed J (J^-1 given beside it).
+inertia_partials: d Omega'/d (A/C, B/C) and d Omega'/d delta of Euler's equations with the
+nutation damping, for J = Q exp(delta) diag(A, B, C) exp(delta)^T Q^T at delta = 0.
 """
 
 from __future__ import annotations
@@ -86,6 +88,35 @@ def generate() -> str:
         for i in range(3):
             for j in range(3):
                 out.append(f"    {name}[{i}, {j}] = {sympy.pycode(red[9 * b + 3 * i + j])}\n")
+
+    # The inertia's parameterisation: J = Q' D Q'^T, J^-1 = Q' D^-1 Q'^T and the damping's
+    # M = Q' diag(A, B, 0) Q'^T with Q' = Q (I + [delta x]) (exp to the first order that a first
+    # derivative at delta = 0 needs), the torque less the damping's k M Omega.
+    Q = sympy.Matrix(3, 3, sympy.symbols("Q0:9"))
+    a, b, C, k = sympy.symbols("a b C k")
+    e = sympy.symbols("e0:3")
+    Qd = Q * (sympy.eye(3) + sympy.Matrix([[0, -e[2], e[1]], [e[2], 0, -e[0]], [-e[1], e[0], 0]]))
+    Jp = Qd * sympy.diag(a * C, b * C, C) * Qd.T
+    Jip = Qd * sympy.diag(1 / (a * C), 1 / (b * C), 1 / C) * Qd.T
+    Mp = Qd * sympy.diag(a * C, b * C, 0) * Qd.T
+    f = [0, 0, 0]
+    euler_rate_dot.py_func(Jp, Jip, w, list(sympy.Matrix(tau) - k * Mp * sympy.Matrix(w)), h, hd, f)
+    at0 = {v: 0 for v in e}
+    exprs = [sympy.diff(f[i], v).subs(at0) for v in (a, b, *e) for i in range(3)]
+    lines, red = _assign("", exprs, "z")
+    out.append("\n\n@njit(cache=True)\ndef inertia_partials(Q, a, b, C, k, w, tau, h, hd, D_ratio, D_rot):\n"
+               '    """d Omega\'/d (A/C, B/C) (3x2) and d Omega\'/d delta (3x3, J = Q exp(delta) D exp(delta)^T Q^T at\n'
+               '    delta = 0), in place, of Euler\'s equations with the nutation damping -k Q diag(A, B, 0) Q^T Omega\n'
+               '    (tau: the rest of the torque)."""\n')
+    unpack = ["    " + ", ".join(f"Q{3 * i + j}" for i in range(3) for j in range(3)) + " = "
+              + ", ".join(f"Q[{i}, {j}]" for i in range(3) for j in range(3)),
+              "    w0, w1, w2 = w[0], w[1], w[2]", "    t0, t1, t2 = tau[0], tau[1], tau[2]",
+              "    h0, h1, h2 = h[0], h[1], h[2]", "    hd0, hd1, hd2 = hd[0], hd[1], hd[2]"]
+    out.append("\n".join(unpack + lines) + "\n")
+    for c in range(5):
+        name, col = ("D_ratio", c) if c < 2 else ("D_rot", c - 2)
+        for i in range(3):
+            out.append(f"    {name}[{i}, {col}] = {sympy.pycode(red[3 * c + i])}\n")
     return "".join(out).rstrip() + "\n"
 
 

@@ -31,7 +31,7 @@ from typing import NamedTuple
 
 from ..model.rigid_body import euler_rate_dot
 from ..effects import compiled as gen
-from .jacobians import euler_partials, reading_gradient
+from .jacobians import euler_partials, inertia_partials, reading_gradient
 
 
 class Index(NamedTuple):
@@ -103,20 +103,9 @@ def mv3(a, v):
     return out
 
 
-@njit(cache=True, inline="always")
-def congruence3(Q, X):
-    """Q X Q^T for 3x3."""
-    T = mm3(Q, X)
-    out = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = T[i, 0] * Q[j, 0] + T[i, 1] * Q[j, 1] + T[i, 2] * Q[j, 2]
-    return out
-
-
 @njit(cache=True)
 def rotation(theta, out):
-    """exp({theta}) by Rodrigues' formula (3x3)."""
+    """exp({theta}) by Rodrigues' formula (3x3): I + sin(a) K + (1 - cos(a)) K^2, K = [theta/a x]."""
     a = np.sqrt(theta[0] ** 2 + theta[1] ** 2 + theta[2] ** 2)
     for i in range(3):
         for j in range(3):
@@ -125,19 +114,25 @@ def rotation(theta, out):
         return
     k0, k1, k2 = theta[0] / a, theta[1] / a, theta[2] / a
     s, c = np.sin(a), 1.0 - np.cos(a)
-    K = np.array([[0.0, -k2, k1], [k2, 0.0, -k0], [-k1, k0, 0.0]])
-    KK = mm3(K, K)
-    for i in range(3):
-        for j in range(3):
-            out[i, j] += s * K[i, j] + c * KK[i, j]
+    # K^2 = k k^T - I for a unit k
+    out[0, 0] += c * (k0 * k0 - 1.0)
+    out[1, 1] += c * (k1 * k1 - 1.0)
+    out[2, 2] += c * (k2 * k2 - 1.0)
+    out[0, 1] += -s * k2 + c * k0 * k1
+    out[1, 0] += s * k2 + c * k0 * k1
+    out[0, 2] += s * k1 + c * k0 * k2
+    out[2, 0] += -s * k1 + c * k0 * k2
+    out[1, 2] += -s * k0 + c * k1 * k2
+    out[2, 1] += s * k0 + c * k1 * k2
 
 
 @njit(cache=True)
-def inertia(Q0, C, ratios, theta, J, J_inv, M):
-    """J, J^-1 and M = Q diag(A, B, 0) Q^T (tank axes) from A/C, B/C, the axes rotation theta and the prior axes Q0."""
+def inertia(Q0, C, ratios, theta, J, J_inv, M, Q):
+    """J, J^-1, M = Q diag(A, B, 0) Q^T and the axes Q = Q0 exp(theta) (tank axes, in place) from
+    A/C, B/C, the axes rotation theta and the prior axes Q0."""
     R = np.empty((3, 3))
     rotation(theta, R)
-    Q = mm3(Q0, R)
+    Q[:] = mm3(Q0, R)
     d = np.array([ratios[0] * C, ratios[1] * C, C])
     for i in range(3):
         for j in range(3):
@@ -156,7 +151,8 @@ def inertia(Q0, C, ratios, theta, J, J_inv, M):
 
 @njit(cache=True)
 def state_inertia(x, ix, geo):
-    """J, J^-1 and M of the state x (its inertia parameters, or the prior where not estimated)."""
+    """J, J^-1, M, the axes Q, the ratios and theta of the state x (its inertia parameters, or the
+    prior where not estimated)."""
     ratios = np.empty(2)
     theta = np.zeros(3)
     for k in range(2):
@@ -166,8 +162,9 @@ def state_inertia(x, ix, geo):
     J = np.empty((3, 3))
     Ji = np.empty((3, 3))
     M = np.empty((3, 3))
-    inertia(geo.Q0, geo.C, ratios, theta, J, Ji, M)
-    return J, Ji, M, ratios, theta
+    Q = np.empty((3, 3))
+    inertia(geo.Q0, geo.C, ratios, theta, J, Ji, M, Q)
+    return J, Ji, M, Q, ratios, theta
 
 
 @njit(cache=True, inline="always")
@@ -226,8 +223,13 @@ def rate_dot(x, ix, geo, tm, inputs, out):
     """Omega' of the state x: Euler's equations with the external torque, the liquid's
     nutation damping -k Q diag(A, B, 0) Q^T Omega (as the simulator models it), the torque
     effects (Terms) and an internal rotor's momentum (rotor_momentum; zeros: none)."""
-    J, Ji, M, _r, _t = state_inertia(x, ix, geo)
-    w = x[ix.rate:ix.rate + 3]
+    J, Ji, M, _q, _r, _t = state_inertia(x, ix, geo)
+    rate_dot_at(J, Ji, M, x, x[ix.rate:ix.rate + 3], ix, tm, inputs, out)
+
+
+@njit(cache=True)
+def rate_dot_at(J, Ji, M, x, w, ix, tm, inputs, out):
+    """rate_dot at the rate w with the state's inertia J, J^-1, M already formed (state_inertia)."""
     dtw = np.empty((3, 3))
     tau = effect_torque(x, w, tm, inputs, dtw)
     if ix.tau >= 0:
@@ -240,25 +242,25 @@ def rate_dot(x, ix, geo, tm, inputs, out):
 
 @njit(cache=True)
 def rate_dot_jacobian(x, ix, geo, tm, inputs, A):
-    """A (3, n) = d Omega'/d x in every parameter: Euler's partials (generated, jacobians.py) chained
-    with the torque's dependence on the state (nutation damping, torque effects and their
-    generated terms), a rotor's momentum h = k w_r, and the inertia's parameterisation (ratios and
-    axes, below)."""
+    """A (3, n) = d Omega'/d x in every parameter: Euler's partials and the inertia's (generated,
+    jacobians.py) chained with the torque's dependence on the state (nutation damping, torque
+    effects and their generated terms), a rotor's momentum h = k w_r, and the axes rotation's
+    right Jacobian."""
     n = x.shape[0]
     for i in range(3):
         for j in range(n):
             A[i, j] = 0.0
-    J, Ji, M, ratios, theta = state_inertia(x, ix, geo)
-    C = geo.C
+    J, Ji, M, Q, ratios, theta = state_inertia(x, ix, geo)
     w = x[ix.rate:ix.rate + 3]
-    h_rot, _hd = rotor_momentum(x, ix.rot, inputs)
+    h_rot, hd_rot = rotor_momentum(x, ix.rot, inputs)
     D_w, D_tau, D_h, D_hd = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     euler_partials(J, Ji, w, h_rot, D_w, D_tau, D_h, D_hd)  # generated from Euler's equations (jacobians.py)
     # The torque's own dependence on Omega (nutation damping, torque effects of the rate), chained.
     dtw = np.empty((3, 3))
-    effect_torque(x, w, tm, inputs, dtw)
+    tau = effect_torque(x, w, tm, inputs, dtw)
+    kd = x[ix.damp] if ix.damp >= 0 else 0.0
     if ix.damp >= 0:
-        dtw -= x[ix.damp] * M
+        dtw -= kd * M
         Dk = -mv3(D_tau, mv3(M, w))
         for i in range(3):
             A[i, ix.damp] = Dk[i]
@@ -278,56 +280,21 @@ def rate_dot_jacobian(x, ix, geo, tm, inputs, A):
                 A[i, ix.rot + j] = D_h[i, j] * inputs[6] + D_hd[i, j] * inputs[7]
     if ix.ratio < 0 and ix.axes < 0:
         return
-    # The inertia parameters p enter through J and M only: J Omega' = g(J, M) gives
-    #   d Omega'/dp = -J^-1 (dJ Omega' + Omega x (dJ Omega) + k dM Omega),
-    # with dJ = dM = C q_a q_a^T for a ratio, and, for an axis angle, dQ = Q [v x] (v the right
-    # Jacobian of the rotation times e_k), dJ = Q ([v x] D - D [v x]) Q^T (D_M for dM).
-    Rm = np.empty((3, 3))
-    rotation(theta, Rm)
-    Q = mm3(geo.Q0, Rm)
-    wd = np.empty(3)
-    rate_dot(x, ix, geo, tm, inputs, wd)
-    kd = x[ix.damp] if ix.damp >= 0 else 0.0
+    if ix.tau >= 0:
+        for i in range(3):
+            tau[i] += x[ix.tau + i]
+    D_ratio, D_rot = np.empty((3, 2)), np.empty((3, 3))
+    inertia_partials(Q, ratios[0], ratios[1], geo.C, kd, w, tau, h_rot, hd_rot, D_ratio, D_rot)  # generated
     if ix.ratio >= 0:
-        for a in range(2):
-            q = Q[:, a]
-            dJ = np.empty((3, 3))
-            for i in range(3):
-                for j in range(3):
-                    dJ[i, j] = C * q[i] * q[j]
-            col = _inertia_column(Ji, dJ, dJ, w, wd, kd)
-            for i in range(3):
-                A[i, ix.ratio + a] = col[i]
-    if ix.axes >= 0:
+        for i in range(3):
+            A[i, ix.ratio] = D_ratio[i, 0]
+            A[i, ix.ratio + 1] = D_ratio[i, 1]
+    if ix.axes >= 0:  # exp(theta + d theta) = exp(theta) exp(J_r d theta): delta = J_r d theta
         Jr = np.empty((3, 3))
         right_jacobian(theta, Jr)
-        d = np.array([ratios[0] * C, ratios[1] * C, C])
-        dm = np.array([ratios[0] * C, ratios[1] * C, 0.0])
-        X = np.empty((3, 3))
-        XM = np.empty((3, 3))
-        for kk in range(3):
-            v = Jr[:, kk]
-            V = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-            for i in range(3):  # [v x] D - D [v x] with D diagonal
-                for j in range(3):
-                    X[i, j] = V[i, j] * (d[j] - d[i])
-                    XM[i, j] = V[i, j] * (dm[j] - dm[i])
-            dJ = congruence3(Q, X)
-            dM = congruence3(Q, XM)
-            col = _inertia_column(Ji, dJ, dM, w, wd, kd)
-            for i in range(3):
-                A[i, ix.axes + kk] = col[i]
-
-
-@njit(cache=True)
-def _inertia_column(Ji, dJ, dM, w, wd, kd):
-    """d Omega'/dp for one inertia parameter with derivatives dJ, dM (see rate_dot_jacobian)."""
-    dJw = mv3(dJ, w)
-    c = np.empty(3)
-    c[0] = w[1] * dJw[2] - w[2] * dJw[1]
-    c[1] = w[2] * dJw[0] - w[0] * dJw[2]
-    c[2] = w[0] * dJw[1] - w[1] * dJw[0]
-    return -mv3(Ji, mv3(dJ, wd) + c + kd * mv3(dM, w))
+        for i in range(3):
+            for kk in range(3):
+                A[i, ix.axes + kk] = D_rot[i, 0] * Jr[0, kk] + D_rot[i, 1] * Jr[1, kk] + D_rot[i, 2] * Jr[2, kk]
 
 
 @njit(cache=True)
@@ -361,18 +328,19 @@ def propagate(x, dt, ix, geo, tm, inputs, x_out):
     k2 = np.empty(3)
     k3 = np.empty(3)
     k4 = np.empty(3)
-    xs = x.copy()
+    ws = np.empty(3)
     r = ix.rate
-    rate_dot(x, ix, geo, tm, inputs, k1)
+    J, Ji, M, _q, _r, _t = state_inertia(x, ix, geo)  # held over the step
+    rate_dot_at(J, Ji, M, x, x[r:r + 3], ix, tm, inputs, k1)
     for i in range(3):
-        xs[r + i] = x[r + i] + 0.5 * dt * k1[i]
-    rate_dot(xs, ix, geo, tm, inputs, k2)
+        ws[i] = x[r + i] + 0.5 * dt * k1[i]
+    rate_dot_at(J, Ji, M, x, ws, ix, tm, inputs, k2)
     for i in range(3):
-        xs[r + i] = x[r + i] + 0.5 * dt * k2[i]
-    rate_dot(xs, ix, geo, tm, inputs, k3)
+        ws[i] = x[r + i] + 0.5 * dt * k2[i]
+    rate_dot_at(J, Ji, M, x, ws, ix, tm, inputs, k3)
     for i in range(3):
-        xs[r + i] = x[r + i] + dt * k3[i]
-    rate_dot(xs, ix, geo, tm, inputs, k4)
+        ws[i] = x[r + i] + dt * k3[i]
+    rate_dot_at(J, Ji, M, x, ws, ix, tm, inputs, k4)
     for i in range(3):
         x_out[r + i] = x[r + i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     if ix.tau >= 0:  # a known drift is additive: the Jacobian (rate_dot_jacobian) is unchanged

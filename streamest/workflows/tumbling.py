@@ -86,8 +86,8 @@ def filter_inertia(final: dict, body) -> np.ndarray:
     """J_filter from a replay summary's final inertia ratios and axes (ekf.models.inertia)."""
     ratios = np.array([final["inertia_ratios"]["A_over_C"]["value"], final["inertia_ratios"]["B_over_C"]["value"]])
     theta = np.array(final["inertia_axes_rad"]["value"]) if "inertia_axes_rad" in final else np.zeros(3)
-    J, Ji, M = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
-    inertia(principal_axes(body.preflight_inertia_kg_m2).axes, body.preflight_major_moment_kg_m2, ratios, theta, J, Ji, M)
+    J, Ji, M, Q = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    inertia(principal_axes(body.preflight_inertia_kg_m2).axes, body.preflight_major_moment_kg_m2, ratios, theta, J, Ji, M, Q)
     return J
 
 
