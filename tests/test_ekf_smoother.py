@@ -7,42 +7,88 @@ import pytest
 from filterpy.kalman import KalmanFilter
 
 import streamest
+from streamest.ekf import filter as kf
 from streamest.ekf import smoother
 from streamest.ekf.replay import replay
 
 
-def test_backward_recursion_equals_filterpy_rts():
-    # A linear system whose transition differs from I only in its first three rows, like the EKF's.
-    rng = np.random.default_rng(3)
-    n, N = 6, 40
-    F = np.eye(n)
-    F[:3] += 0.05 * rng.normal(size=(3, n))
+R_VAR = 0.1
+
+
+def _linear_pass(n, N, reset_at, reset_rows, seed=3):
+    """A linear system whose transition differs from I only in its first three rows, like the EKF's,
+    filtered with two scalar updates a step (filter.update_scalar); at reset_at the states
+    reset_rows start afresh (the transition zeroes them, Q gives their fresh variance).
+    Returns the transitions, Q, and per step (xp, Pp, xf, Pf, D, [(h, u, y, S) per update])."""
+    rng = np.random.default_rng(seed)
     Q = np.diag(rng.uniform(1e-4, 1e-3, n))
     H = rng.normal(size=(2, n))
-    kf = KalmanFilter(dim_x=n, dim_z=2)
-    kf.F, kf.Q, kf.H, kf.R = F, Q, H, np.eye(2) * 0.1
-    kf.x, kf.P = np.zeros(n), np.eye(n)
-    xp, Pp, xf, Pf = [], [], [], []
+    Z = np.eye(n)
+    Z[list(reset_rows), list(reset_rows)] = 0.0
+    x, P = np.zeros(n), np.eye(n)
+    u = np.empty(n)
+    Fs, Qs, steps = [], [], []
     for k in range(N):
+        D = np.zeros((3, n)) if k == 0 else 0.05 * rng.normal(size=(3, n))
+        F = np.eye(n)
+        F[:3] += D
+        Qk = Q.copy()
+        if k == reset_at:
+            F = F @ Z
+            Qk[list(reset_rows), list(reset_rows)] += 2.0
+        Fs.append(F)
+        Qs.append(Qk)
         if k:
-            kf.predict()
-        xp.append(kf.x.copy())
-        Pp.append(kf.P.copy())
-        kf.update(rng.normal(size=2))
-        xf.append(kf.x.copy())
-        Pf.append(kf.P.copy())
-    xs_ref, Ps_ref, _, _ = kf.rts_smoother(np.array(xf), np.array(Pf), [F] * N, [Q] * N)
-    D = np.zeros((N, 3, n))
-    D[:] = F[:3] - np.eye(n)[:3]
-    out_steps = np.arange(N)
-    out_x, out_sig = np.zeros((N, n)), np.zeros((N, n))
-    z = np.zeros(n)
-    smoother._backward(np.array(xp), np.array(Pp), np.array(xf), np.array(Pf), D, np.zeros((N, n), np.bool_),
-                       np.zeros(N, np.bool_), 0,
-                       z, np.eye(n), z, np.eye(n), np.zeros((3, n)), np.zeros(n, np.bool_), False,
-                       out_steps, out_x, out_sig)
-    np.testing.assert_allclose(out_x, xs_ref, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(out_sig, np.sqrt(np.einsum("kii->ki", Ps_ref)), rtol=1e-9)
+            x, P = F @ x, F @ P @ F.T + Qk
+        xp, Pp, rec = x.copy(), P.copy(), []
+        for h in H:
+            y = rng.normal() - h @ x
+            ok, _ = kf.update_scalar(x, P, h, h @ x, h @ x + y, R_VAR, 1e9, None, u)
+            assert ok
+            rec.append((h, u.copy(), y, h @ u + R_VAR))
+        steps.append((xp, Pp, x.copy(), P.copy(), D, rec))
+    return Fs, Qs, steps
+
+
+def _store(n, steps):
+    """filter.Store of the given steps, every one kept."""
+    st = kf.Store.sized(n, 0, np.ones(len(steps), np.bool_))
+    for j, (xp, Pp, xf, Pf, D, rec) in enumerate(steps):
+        st.xp[j], st.Pp[j], st.xf[j], st.Pf[j], st.D[j] = xp, Pp, xf, Pf, D
+        for i, (h, u, y, S) in enumerate(rec):
+            st.h[j, i], st.u[j, i], st.yS[j, i] = h, u, (y, S)
+    return st
+
+
+def test_backward_recursion_equals_filterpy_rts():
+    """Bryson-Frazier over two pieces (a reset at the second's start, two partial-gain steps in it)
+    against filterpy's RTS smoother on the same filtered pass."""
+    n, N, reset_at, consider_at = 6, 40, 20, 30
+    Fs, Qs, steps = _linear_pass(n, N, reset_at, (0, 1))
+    consider = np.zeros(N, np.bool_)
+    consider[consider_at:consider_at + 2] = True
+    reset = np.zeros(n, np.bool_)
+    reset[[0, 1]] = True
+    lam, Lam = np.zeros(n), np.zeros((n, n))
+    xs, sig = np.zeros((N, n)), np.zeros((N, n))
+    x_first, P_first = np.zeros(n), np.zeros((n, n))
+    for sl, rs in ((slice(reset_at, N), reset), (slice(0, reset_at), np.zeros(n, np.bool_))):  # last piece first
+        m = sl.stop - sl.start
+        ox, osg = np.zeros((m, n)), np.zeros((m, n))
+        smoother.backward_piece(_store(n, steps[sl]), consider[sl], rs, 0, lam, Lam, np.arange(m), ox, osg,
+                                x_first, P_first)
+        xs[sl], sig[sl] = ox, osg
+    xf, Pf = np.array([s[2] for s in steps]), np.array([s[3] for s in steps])
+    # After the partial-gain steps it is RTS from the end; there it is the filter, and up to them
+    # RTS ending at the first one's filtered value.
+    np.testing.assert_array_equal(xs[consider_at:consider_at + 2], xf[consider_at:consider_at + 2])
+    for a, b in ((consider_at + 2, N), (0, consider_at + 1)):
+        ref_x, ref_P, _, _ = KalmanFilter(dim_x=n, dim_z=1).rts_smoother(xf[a:b], Pf[a:b], Fs[a:b], Qs[a:b])
+        np.testing.assert_allclose(xs[a:b], ref_x, rtol=1e-8, atol=1e-11)
+        np.testing.assert_allclose(sig[a:b], np.sqrt(np.einsum("kii->ki", ref_P)), rtol=1e-8)
+    np.testing.assert_allclose(x_first, ref_x[0], rtol=1e-8, atol=1e-11)
+    np.testing.assert_allclose(P_first, ref_P[0], rtol=1e-8, atol=1e-12)
+    assert np.all(sig[:consider_at] < np.sqrt(np.einsum("kii->ki", Pf[:consider_at])))  # information was added
 
 
 @pytest.fixture(scope="module")

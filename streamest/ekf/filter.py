@@ -66,14 +66,34 @@ class Output(NamedTuple):
 
 
 class Store(NamedTuple):
-    """For the smoother (0 rows: not stored): per update the predicted and filtered state and
-    covariance, and D, the rate rows of Phi - I of the prediction (N, 3, n)."""
+    """For the smoother (0 rows: not stored), per update f of the span: D (N, 3, n), the rate rows
+    of Phi - I of its prediction; per scalar measurement s in the order applied (gyros 0-2, then
+    the accelerometers), its h (N, 3 + M, n), u = P h (N, 3 + M, n) and (innovation, S)
+    (N, 3 + M, 2), S = 0 where it was not applied; and where keep[f] >= 0, in row keep[f], the
+    predicted and filtered x and P (the output samples, the partial-gain steps, the first)."""
 
+    keep: np.ndarray
     xp: np.ndarray
     Pp: np.ndarray
     xf: np.ndarray
     Pf: np.ndarray
     D: np.ndarray
+    h: np.ndarray
+    u: np.ndarray
+    yS: np.ndarray
+
+    @classmethod
+    def none(cls, n: int, m: int) -> "Store":
+        """Nothing kept (the forward pass)."""
+        return cls.sized(n, m, np.zeros(0, np.bool_))
+
+    @classmethod
+    def sized(cls, n: int, m: int, keep: np.ndarray) -> "Store":
+        """Room for len(keep) updates of a state of n with m accelerometers, x and P where keep (bool)."""
+        N, nk = len(keep), int(np.count_nonzero(keep))
+        rows = np.where(keep, np.cumsum(keep) - 1, -1).astype(np.int64)
+        return cls(rows, np.empty((nk, n)), np.empty((nk, n, n)), np.empty((nk, n)), np.empty((nk, n, n)),
+                   np.empty((N, 3, n)), np.empty((N, 3 + m, n)), np.empty((N, 3 + m, n)), np.zeros((N, 3 + m, 2)))
 
 
 RATIO_MIN = 0.05  # A/C and B/C are held in the physical domain (below, J is near singular)
@@ -124,14 +144,17 @@ def predict(x, P, dt, q_var, ix, geo, tm, inputs, A):
 
 
 @njit(cache=True)
-def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None):
+def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None, u_out=None):
     """One scalar measurement: returns (accepted, normalised innovation squared).
 
     gain_mask (n,) of 0/1 zeroes the gain of states that this measurement must not move (a
-    Schmidt "consider" update); the Joseph form keeps P right for any gain.
+    Schmidt "consider" update); the Joseph form keeps P right for any gain. u_out (n,), if given,
+    receives u = P h (the smoother's record of the update).
     """
     n = x.shape[0]
     u = P @ h
+    if u_out is not None:
+        u_out[:] = u
     S = h @ u + r_var
     y = z - z_pred
     nis = y * y / S
@@ -163,6 +186,15 @@ def _count(stats, k, ok, nis, y2):
 
 
 @njit(cache=True)
+def _record(st, f, s, h, u, y, r_var):
+    """Keep scalar measurement s of update f for the smoother: h, u = P h, the innovation y and S = h u + R."""
+    st.h[f, s] = h
+    st.u[f, s] = u
+    st.yS[f, s, 0] = y
+    st.yS[f, s, 1] = h @ u + r_var
+
+
+@njit(cache=True)
 def hold_physical(x, i_ratio):
     """Hold a = A/C, b = B/C where a rigid body's moments can be: a, b >= RATIO_MIN and the triangle
     inequalities A + B >= C, |A - B| <= C (a + b >= 1, |a - b| <= 1), by the nearest such point."""
@@ -180,7 +212,7 @@ def hold_physical(x, i_ratio):
     x[i_ratio + 1] = max(b, RATIO_MIN)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
     """Filter the updates of a span (Frames fr); returns (updates done, samples written, t of the last).
 
@@ -201,10 +233,11 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
     N, M = fr.accel.shape
     A = np.empty((3, n))
     h = np.empty(n)
+    u = np.empty(n)
     wd = np.empty(3)
     written = 0
     t_prev = t_last
-    store = st.xf.shape[0] > 0
+    store = st.D.shape[0] > 0
     D = np.zeros((3, n))
     r = ix.rate
     for f in range(N):
@@ -220,9 +253,11 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
                 if store:  # Phi <- (I + E) Phi, E (predict's A on return) in the rate rows only
                     D[:] = D + A + np.ascontiguousarray(A[:, r:r + 3]) @ D
         if store:
-            st.xp[f] = x
-            st.Pp[f] = P
             st.D[f] = D
+            st.yS[f] = 0.0
+            if st.keep[f] >= 0:
+                st.xp[st.keep[f]] = x
+                st.Pp[st.keep[f]] = P
         t_prev = fr.t_s[f]
         for a in range(3):
             if not fr.gyro_ok[f, a]:
@@ -231,10 +266,13 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
             k = M + a
             # Through a manoeuvre the gyros move only the states of boost_gain (rate, torque): the
             # liquid's transient must not teach the filter its inertia or the gyro bias.
+            partial = fr.boost[f] > 0 or fr.freeze[f] > 0
             ok, nis = update_scalar(x, P, h, zp, fr.gyro[f, a], tu.r_gyro[a],
                                     tu.gate if stats[3, k] < MAX_REJECTED else 1e300,
-                                    tu.boost_gain if (fr.boost[f] > 0 or fr.freeze[f] > 0) else None)
+                                    tu.boost_gain if partial else None, u)
             _count(stats, k, ok, nis, (fr.gyro[f, a] - zp) ** 2)
+            if store and ok and not partial:
+                _record(st, f, a, h, u, fr.gyro[f, a] - zp, tu.r_gyro[a])
         models.rate_dot(x, ix, geo, tm, fr.inputs[f], wd)
         models.rate_dot_jacobian(x, ix, geo, tm, fr.inputs[f], A)
         for k in range(M):
@@ -243,8 +281,10 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
                 continue
             zp = models.accel_measurement(x, k, ix, geo, tm, fr.X_lin[f], wd, A, h)
             ok, nis = update_scalar(x, P, h, zp, fr.accel[f, k], tu.r_accel[k],
-                                    tu.gate if stats[3, k] < MAX_REJECTED else 1e300)
+                                    tu.gate if stats[3, k] < MAX_REJECTED else 1e300, None, u)
             _count(stats, k, ok, nis, (fr.accel[f, k] - zp) ** 2)
+            if store and ok:
+                _record(st, f, 3 + k, h, u, fr.accel[f, k] - zp, tu.r_accel[k])
         if ix.ratio >= 0:  # a model that lacks an effect can push the ratios out of the physical domain
             hold_physical(x, ix.ratio)
         finite = True
@@ -259,9 +299,9 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
                 v = 0.5 * (P[i, j] + P[j, i])
                 P[i, j] = v
                 P[j, i] = v
-        if store:
-            st.xf[f] = x
-            st.Pf[f] = P
+        if store and st.keep[f] >= 0:
+            st.xf[st.keep[f]] = x
+            st.Pf[st.keep[f]] = P
         if fr.emit[f] and written < out.t.shape[0]:
             out.t[written] = fr.t_s[f]
             out.x[written] = x

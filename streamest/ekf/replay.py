@@ -45,7 +45,7 @@ class EkfRun:
     frames: int = 0
     trace_stats: list = field(default_factory=list)  # cumulative (3, sensors) counters at each output sample
     restarts: int = 0  # new passes after long gaps
-    store: list | None = None  # the smoother's second pass: per piece, what each filter step did
+    calls: smoother.Calls | None = None  # with replay(smooth=True): the filter's calls, for the smoother to re-run
     smoothed: object = None  # smoother.Smoothed after replay(smooth=True)
     acquisition: acquisition.Acquisition = field(default_factory=acquisition.Acquisition)
     pending: Telemetry | None = None  # the previous span's tail, held back until the next span (or finish)
@@ -313,17 +313,15 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
         if i1 <= i0:
             continue
         sl = slice(i0, i1)
-        n_blk = i1 - i0
         n_out = int(emit[sl].sum()) + 1
         out_t, out_x, out_sig = np.zeros(n_out), np.zeros((n_out, L.n)), np.zeros((n_out, L.n))
         out_stats = np.zeros((n_out, 3, m + 3))
-        nst = n_blk if run.store is not None else 0
-        st = (np.empty((nst, L.n)), np.empty((nst, L.n, L.n)), np.empty((nst, L.n)), np.empty((nst, L.n, L.n)),
-              np.empty((nst, 3, L.n)))
         frames = kf.Frames(t[sl], a[sl], a_ok[sl], g[sl], g_ok[sl], X[sl], boost[sl], freeze[sl], emit[sl],
                            inputs[sl])
+        if run.calls is not None:
+            run.calls.add(frames, ix, geo, tm, tu, run.x, run.P, run.t_last, run.stats, reset)
         done, written, run.t_last = kf.run_span(run.x, run.P, frames, ix, geo, tm, tu, run.t_last, run.stats,
-                                                kf.Output(out_t, out_x, out_sig, out_stats), kf.Store(*st))
+                                                kf.Output(out_t, out_x, out_sig, out_stats), kf.Store.none(L.n, m))
         if done < 0:
             raise FloatingPointError(f"the EKF state diverged at t = {t[i0 - 1 - done]:.2f} s (frame block {-1 - done} "
                                      f"of the span starting at {t[0]:.1f} s); the model file's tuning does not fit this pass")
@@ -331,10 +329,6 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
         run.trace_x.append(out_x[:written])
         run.trace_sig.append(out_sig[:written])
         run.trace_stats.append(out_stats[:written])
-        if run.store is not None:
-            run.store.append({"t": t[sl], "xp": st[0], "Pp": st[1], "xf": st[2], "Pf": st[3], "D": st[4],
-                              "reset": reset, "out": np.flatnonzero(emit[sl])[:written],
-                              "consider": (boost[sl] > 0) | (freeze[sl] > 0)})
         reset = None
     run.frames += len(f)
 
@@ -488,8 +482,6 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
     end_ns = max((c.end_ns for c in rec.chunks), default=1)
     start_ns = min((c.start_ns for c in rec.chunks), default=0)
     share = 0.5 if smooth else 1.0  # the smoother's backward pass costs about as much as the forward one
-    segments: list = []  # (checkpoint, chunk indices) for the smoother
-    seg_start = -np.inf
     if smooth and (window_s is not None or afresh_at is not None):
         raise ValueError("replay: smooth cannot be combined with window_s, afresh_at or a free-flight window")
     if afresh_at is not None and not model.layout.has(afresh_at[1]):
@@ -510,11 +502,8 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
             run = EkfRun(model, body, x0, P0, window_s=window_s)
             if model.noise_from_data:
                 run.noise_var = measure_noise(rec, run, window_s)
-        if smooth:
-            if span.frames.t_s[0] - seg_start >= smoother.SEGMENT_S:
-                segments.append((smoother.checkpoint(run), []))
-                seg_start = span.frames.t_s[0]
-            segments[-1][1].append(i)
+        if smooth and run.calls is None:
+            run.calls = smoother.Calls()
         if afresh_at is not None and len(span.frames) and span.frames.t_s[-1] >= afresh_at[0]:
             t_ns = int(round(afresh_at[0] * 1e9))
             run_span(run, span.between(None, t_ns))
@@ -530,6 +519,6 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
     if run is None:
         raise ValueError(f"{path}: no MSS frames to filter" + (f" in {window_s} s" if window_s else ""))
     if smooth:
-        run.smoothed = smoother.smooth(run, rec, segments,
-                                       (lambda u: progress(0.5 + 0.5 * u)) if progress else None)
+        run.smoothed = smoother.smooth(run, (lambda u: progress(0.5 + 0.5 * u)) if progress else None)
+        run.calls = None
     return run

@@ -1,32 +1,43 @@
-"""The Rauch-Tung-Striebel (fixed-interval) smoother over the EKF, in bounded memory.
+"""The fixed-interval smoother over the EKF, in bounded memory: Rauch-Tung-Striebel's result,
+computed in the modified Bryson-Frazier form (Bierman 1977), which needs no inverse:
 
-    C_k  = P_k|k Phi_k+1^T P_k+1|k^-1
-    x_k|N = x_k|k + C_k (x_k+1|N - x_k+1|k)
-    P_k|N = P_k|k + C_k (P_k+1|N - P_k+1|k) C_k^T
+    after the update at k (relative to x_k|k):      x_k|N = x_k|k - P_k|k lam_k,  P_k|N = P_k|k - P_k|k Lam_k P_k|k
+    before each scalar update (h, K = P h / S, y):  lam <- (I - K h^T)^T lam - h y / S
+                                                   Lam <- (I - K h^T)^T Lam (I - K h^T) + h h^T / S
+    back through the prediction to k - 1:           lam <- Phi^T lam,  Lam <- Phi^T Lam Phi
 
-The RTS recursion needs every step's filtered and predicted covariance: 2 x 23 kB per 1/3 s
-step, 13 GB for a 26 h pass. So the forward pass keeps only a checkpoint of the filter at the
-start of each segment (~10 min of telemetry); the backward pass, segment by segment from the
-last, re-runs the filter from that segment's checkpoint keeping its steps (~80 MB), smooths them,
-and keeps the smoothed state at the output rate (~1 Hz). The re-run is the same compiled code on
-the same chunks, so it reproduces the forward pass exactly; the cost is a second forward pass.
+On the EKF's linearisation it is the RTS smoother (tests/test_ekf_smoother.py checks it against
+filterpy's rts_smoother); per step it costs a few O(n^2) rank-one updates where RTS solves and
+multiplies n x n matrices, and it needs x and P only where it writes an output.
+
+The backward pass needs every scalar update's h, P h, innovation and S: 2 x 9 x 54 numbers per
+1/3 s step, 2.2 GB for a 26 h pass. So the forward pass records only the filter kernel's inputs
+(the block means, ~0.3 kB a step: Calls) and the filter's state at the start of each segment
+(~10 min of telemetry) and wherever replay set it afresh; the backward pass, segment by segment
+from the last, re-runs the kernel from that state keeping its updates (~40 MB), while a second
+thread smooths the segment after it back, keeping the smoothed state at the output rate (~1 Hz).
+The re-run is the same compiled code on the same inputs, so it reproduces the forward pass
+exactly; no telemetry is read again.
 
 A restart after a long gap is a transition whose rate and torque rows are zero (they start
 afresh from the gyros), so the smoothed motion does not cross it while the calibration does;
-the inertia acquisition likewise for the inertia and torque.
+the inertia acquisition likewise for the inertia and torque. Where the filter's gain was partial
+(switch-on, manoeuvres: the gyros move only some states) the smoother restarts from the filter,
+as RTS through a suboptimal gain would otherwise return a covariance larger than the filter's.
 """
 
 from __future__ import annotations
 
-import copy
-from dataclasses import dataclass
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from numba import njit
 
+from . import filter as kf
+
 if TYPE_CHECKING:
-    from ..telemetry.mcap_io import Recording
     from .replay import EkfRun
 
 SEGMENT_S = 600.0  # telemetry per checkpoint: the backward pass holds one segment's steps
@@ -43,116 +54,201 @@ class Smoothed:
     x_first: np.ndarray  # (n,)
 
 
-def checkpoint(run: "EkfRun") -> "EkfRun":
-    """A copy of the filter's state between spans, without its traces."""
-    c = copy.copy(run)
-    c.trace_t, c.trace_x, c.trace_sig, c.trace_stats = [], [], [], []
-    c.x, c.P, c.stats = run.x.copy(), run.P.copy(), run.stats.copy()
-    c.blocks = run.blocks.copy()
-    c.acquisition = copy.deepcopy(run.acquisition)
-    c.store = None
-    return c
+@dataclass
+class Call:
+    """One filter.run_span call of the forward pass: its inputs, and where the state was set
+    before it (a segment's start, a restart, an inertia acquisition), that state: (x, P, t_last, stats)."""
+
+    frames: kf.Frames
+    ix: kf.Index
+    geo: kf.Geometry
+    tm: kf.Terms
+    tu: kf.Tuning
+    reset: np.ndarray  # (n,) bool: the states set afresh just before it
+    start: tuple | None
 
 
-@njit(cache=True)
-def _backward(xp, Pp, xf, Pf, D, reset, consider, i_rate, xs_next, Ps_next, xp_next, Pp_next, D_next,
-              reset_next, has_next, out_steps, out_x, out_sig):
-    """RTS over one segment's steps, last to first; returns the smoothed (x, P) of its first step.
+@dataclass
+class Calls:
+    """The forward pass's kernel calls, in order, with the state kept every segment_s of telemetry."""
 
-    reset (N, n) marks the states that a step sets afresh (restart, inertia acquisition);
-    consider (N,) the steps whose gyro updates moved only some states (switch-on, manoeuvres):
-    the RTS recursion assumes the filter's gains optimal, and through such steps it can return
-    a covariance larger than the filter's, so there the smoother restarts from the filter. The step
-    after the segment (the next segment's first) comes in as *_next; has_next is False for the
-    last segment of the pass.
+    segment_s: float = field(default_factory=lambda: SEGMENT_S)
+    calls: list = field(default_factory=list)
+    _seg_t0: float = -np.inf
+
+    def add(self, frames: kf.Frames, ix: kf.Index, geo: kf.Geometry, tm: kf.Terms, tu: kf.Tuning, x: np.ndarray,
+            P: np.ndarray, t_last: float, stats: np.ndarray, reset: np.ndarray | None) -> None:
+        """Record a call about to be made from state (x, P, t_last, stats); reset: the rows just set afresh."""
+        start = None
+        if reset is not None or frames.t_s[0] - self._seg_t0 >= self.segment_s or not self.calls:
+            start = (x.copy(), P.copy(), t_last, stats.copy())
+            if frames.t_s[0] - self._seg_t0 >= self.segment_s or not self.calls:
+                self._seg_t0 = frames.t_s[0]
+        self.calls.append(Call(frames, ix, geo, tm, tu, np.zeros(len(x), np.bool_) if reset is None else reset, start))
+
+    def segments(self) -> list[list[Call]]:
+        """The calls cut where a segment starts (each begins with a kept state)."""
+        segs: list[list[Call]] = []
+        t0 = -np.inf
+        for c in self.calls:
+            if not segs or (c.start is not None and c.frames.t_s[0] - t0 >= self.segment_s):
+                segs.append([])
+                t0 = c.frames.t_s[0]
+            segs[-1].append(c)
+        return segs
+
+
+def rerun(segment: list[Call], n: int) -> list[tuple[Call, kf.Store]]:
+    """Run the kernel over a segment's calls again from its kept state, keeping what each step did."""
+    out = []
+    x = P = stats = None
+    t_last = np.nan
+    for c in segment:
+        if c.start is not None:
+            x, P, t_last, stats = c.start[0].copy(), c.start[1].copy(), c.start[2], c.start[3].copy()
+        N, m = c.frames.accel.shape
+        consider = (c.frames.boost > 0) | (c.frames.freeze > 0)
+        keep = (c.frames.emit > 0) | consider
+        keep[0] = True
+        st = kf.Store.sized(n, m, keep)
+        n_out = int(np.count_nonzero(c.frames.emit)) + 1
+        scratch = kf.Output(np.zeros(n_out), np.zeros((n_out, n)), np.zeros((n_out, n)), np.zeros((n_out, 3, m + 3)))
+        _done, _written, t_last = kf.run_span(x, P, c.frames, c.ix, c.geo, c.tm, c.tu, t_last, stats, scratch, st)
+        out.append((c, st))
+    return out
+
+
+@njit(cache=True, nogil=True)
+def backward_piece(st, consider, reset_first, i_rate, lam, Lam, out_steps, out_x, out_sig, x_first, P_first):
+    """Smooth one piece's updates (filter.Store st) last to first, carrying (lam, Lam) in place.
+
+    On entry (lam, Lam) belong to the step after the piece's last (zero at the end of the pass),
+    after its update; on return to the step before the piece's first. The smoothed state and
+    sigma go to out_x, out_sig at out_steps (ascending), the smoothed x and P of the piece's first
+    step to x_first, P_first. reset_first (n,) marks the states set afresh at the first step;
+    consider (N,) the partial-gain steps, where the smoothed value is the filtered one.
     """
-    N, n = xf.shape
-    xs = xf[N - 1].copy()
-    Ps = Pf[N - 1].copy()
-    if has_next and not consider[N - 1]:
-        xs, Ps = _rts_step(xf[N - 1], Pf[N - 1], xp_next, Pp_next, D_next, reset_next, i_rate, xs_next, Ps_next)
+    N = st.D.shape[0]
+    n = lam.shape[0]
+    r = i_rate
+    v = np.empty(n)
+    support = np.empty(n, np.int64)
     k_out = out_steps.shape[0] - 1
-    if k_out >= 0 and out_steps[k_out] == N - 1:
-        out_x[k_out] = xs
-        for i in range(n):
-            out_sig[k_out, i] = np.sqrt(max(Ps[i, i], 0.0))
-        k_out -= 1
-    for k in range(N - 2, -1, -1):
+    for k in range(N - 1, -1, -1):
+        row = st.keep[k]
         if consider[k]:
-            xs, Ps = xf[k].copy(), Pf[k].copy()
+            lam[:] = 0.0
+            Lam[:] = 0.0
+        if (k_out >= 0 and out_steps[k_out] == k) or k == 0:
+            xf, Pf = st.xf[row], st.Pf[row]
+            W = Lam @ Pf
+            if k_out >= 0 and out_steps[k_out] == k:
+                out_x[k_out] = xf - Pf @ lam
+                for i in range(n):
+                    q = Pf[i, i]
+                    for j in range(n):
+                        q -= Pf[i, j] * W[j, i]
+                    out_sig[k_out, i] = np.sqrt(max(q, 0.0))
+                k_out -= 1
+            if k == 0:
+                x_first[:] = xf - Pf @ lam
+                P_first[:] = Pf - Pf @ W
+                P_first[:] = 0.5 * (P_first + P_first.T)
+        if consider[k]:
+            if k > 0 and consider[k - 1]:
+                continue  # the step before restarts from the filter too: nothing of this one reaches it
+            _from_filter(st.xp[row], st.Pp[row], st.xf[row], st.Pf[row], lam, Lam)
         else:
-            xs, Ps = _rts_step(xf[k], Pf[k], xp[k + 1], Pp[k + 1], D[k + 1], reset[k + 1], i_rate, xs, Ps)
-        if k_out >= 0 and out_steps[k_out] == k:
-            out_x[k_out] = xs
+            for s in range(st.h.shape[1] - 1, -1, -1):  # the scalar updates, last applied first
+                S = st.yS[k, s, 1]
+                if S == 0.0:
+                    continue
+                _before_update(st.h[k, s], st.u[k, s], st.yS[k, s, 0], S, lam, Lam, v, support)
+        # Back through the prediction, Phi = (I + D) Z: D in the rate rows, Z zeroes what was set afresh.
+        D = st.D[k]
+        l0, l1, l2 = lam[r], lam[r + 1], lam[r + 2]
+        for j in range(n):
+            lam[j] += D[0, j] * l0 + D[1, j] * l1 + D[2, j] * l2
+        G = np.ascontiguousarray(Lam[r:r + 3, :]) + 0.5 * np.ascontiguousarray(Lam[r:r + 3, r:r + 3]) @ D
+        for i in range(n):  # Lam + D^T G + G^T D = (I + D)^T Lam (I + D), paired so that it stays symmetric
+            d0, d1, d2, g0, g1, g2 = D[0, i], D[1, i], D[2, i], G[0, i], G[1, i], G[2, i]
+            for j in range(n):
+                Lam[i, j] += ((d0 * G[0, j] + g0 * D[0, j]) + (d1 * G[1, j] + g1 * D[1, j])
+                              + (d2 * G[2, j] + g2 * D[2, j]))
+        if k == 0:
             for i in range(n):
-                out_sig[k_out, i] = np.sqrt(max(Ps[i, i], 0.0))
-            k_out -= 1
-    return xs, Ps
+                if reset_first[i]:
+                    lam[i] = 0.0
+                    Lam[i, :] = 0.0
+                    Lam[:, i] = 0.0
 
 
 @njit(cache=True)
-def _rts_step(xf, Pf, xp1, Pp1, D1, reset1, i_rate, xs1, Ps1):
-    """One RTS step from k+1 back to k."""
-    n = xf.shape[0]
-    # Phi P_k|k with Phi = (I + D) Z: Z zeroes the rows of the states set afresh (reset1), then the
-    # prediction's I + D (rate rows) acts on what is left.
-    PhiP = Pf.copy()
+def _before_update(h, u, y, S, lam, Lam, v, support):
+    """(lam, Lam) from after one scalar update (h, u = P h, innovation y, S) to before it, in place."""
+    n = lam.shape[0]
+    nz = 0
+    for j in range(n):
+        if h[j] != 0.0:
+            support[nz] = j
+            nz += 1
+    c = (u @ lam + y) / S
+    for q in range(nz):
+        lam[support[q]] -= h[support[q]] * c
+    # Lam - h v^T - v h^T + (K^T Lam K + 1/S) h h^T with v = Lam K, K = u / S: row by row, the rows
+    # on h's support whole, the others on its columns only.
+    v[:] = Lam @ u
+    v /= S
+    cc = (u @ v) / S + 1.0 / S
     for i in range(n):
-        if reset1[i]:
-            PhiP[i, :] = 0.0
-    PhiP[i_rate:i_rate + 3, :] += D1 @ PhiP
-    # C^T = Pp^-1 Phi Pf, solved on the covariance scaled to unit diagonal (variances span 1e-16..1e-4).
-    s = np.sqrt(np.maximum(np.diag(Pp1), 1e-300))
-    Pn = Pp1 / np.outer(s, s)
-    Ct = np.linalg.solve(Pn, PhiP / s.reshape(-1, 1)) / s.reshape(-1, 1)
-    C = Ct.T
-    xs = xf + C @ (xs1 - xp1)
-    Ps = Pf + C @ (Ps1 - Pp1) @ Ct
-    Ps = 0.5 * (Ps + Ps.T)
-    return xs, Ps
+        hi = h[i]
+        vi = v[i]
+        if hi != 0.0:
+            for j in range(n):
+                Lam[i, j] += -hi * v[j] - vi * h[j] + cc * (hi * h[j])
+        else:
+            for q in range(nz):
+                Lam[i, support[q]] -= vi * h[support[q]]
 
 
-def smooth(run: "EkfRun", rec: "Recording", segments: list, progress: Callable[[float], None] | None = None
-           ) -> Smoothed:
-    """Smooth a finished forward run: segments are (checkpoint, chunk indices) in time order."""
-    from .replay import finish, run_span
+@njit(cache=True)
+def _from_filter(xp, Pp, xf, Pf, lam, Lam):
+    """(lam, Lam) before a step's updates such that the smoothed value there is the filtered one:
+    lam = -Pp^-1 (xf - xp), Lam = Pp^-1 (Pp - Pf) Pp^-1, solved on Pp scaled to unit diagonal
+    (the variances span 1e-16..1e-4)."""
+    n = lam.shape[0]
+    s = np.sqrt(np.maximum(np.diag(Pp), 1e-300))
+    Pn = Pp / np.outer(s, s)
+    sc = s.reshape(-1, 1)
+    lam[:] = -np.linalg.solve(Pn, ((xf - xp) / s).reshape(-1, 1))[:, 0] / s
+    A = np.eye(n) - np.linalg.solve(Pn, Pf / sc) / sc  # Pp^-1 (Pp - Pf)
+    L = np.linalg.solve(Pn, np.ascontiguousarray(A.T) / sc) / sc  # Pp^-1 A^T = (A Pp^-1)^T
+    Lam[:] = 0.5 * (L + L.T)
 
+
+def smooth(run: "EkfRun", progress: Callable[[float], None] | None = None) -> Smoothed:
+    """Smooth a finished forward run from its recorded kernel calls (run.calls)."""
     L = run.model.layout
     n = L.n
     i_rate = L.index("rate_rad_s")
-    nxt = None  # (xs, Ps, xp, Pp, D, restart) of the step after the current segment
+    lam, Lam = np.zeros(n), np.zeros((n, n))  # after the last update of the pass: the smoother is the filter
     parts = []
     x_first, P_first = run.x.copy(), run.P.copy()
-    for j, (ck, chunks) in enumerate(reversed(segments)):
-        if progress:
-            progress(j / len(segments))
-        r = checkpoint(ck)
-        r.store = []
-        for _i, span in rec.chunk_spans(chunk_indices=chunks):
-            if len(span.frames):
-                run_span(r, span)
-        if j == 0:  # the last segment: the forward pass ended with the held-back tail
-            finish(r)
-        if not r.store:
-            continue
-        cat = {k: np.concatenate([p[k] for p in r.store]) for k in ("t", "xp", "Pp", "xf", "Pf", "D", "consider")}
-        reset = np.zeros((len(cat["t"]), n), np.bool_)
-        offs = np.cumsum([0] + [len(p["t"]) for p in r.store])
-        out_steps = np.concatenate([p["out"] + o for p, o in zip(r.store, offs[:-1])]).astype(np.int64)
-        for p, o in zip(r.store, offs[:-1]):
-            if p["reset"] is not None:
-                reset[o] = p["reset"]
-        out_x = np.zeros((len(out_steps), n))
-        out_sig = np.zeros((len(out_steps), n))
-        has_next = nxt is not None
-        if not has_next:
-            nxt = (np.zeros(n), np.zeros((n, n)), np.zeros(n), np.eye(n), np.zeros((3, n)), np.zeros(n, np.bool_))
-        xs0, Ps0 = _backward(cat["xp"], cat["Pp"], cat["xf"], cat["Pf"], cat["D"], reset, cat["consider"], i_rate,
-                             nxt[0], nxt[1], nxt[2], nxt[3], nxt[4], nxt[5], has_next, out_steps, out_x, out_sig)
-        nxt = (xs0, Ps0, cat["xp"][0], cat["Pp"][0], cat["D"][0], reset[0].copy())
-        x_first, P_first = xs0, Ps0
-        parts.append((cat["t"][out_steps], out_x, out_sig))
-        del cat, r
+    segs = run.calls.segments() if run.calls is not None else []
+    with ThreadPoolExecutor(max_workers=1) as pool:  # the next segment's re-run beside this one's smoothing
+        ahead = pool.submit(rerun, segs[-1], n) if segs else None
+        for j in range(len(segs) - 1, -1, -1):
+            if progress:
+                progress((len(segs) - 1 - j) / len(segs))
+            done = ahead.result()
+            ahead = pool.submit(rerun, segs[j - 1], n) if j > 0 else None
+            for c, st in reversed(done):
+                out = np.flatnonzero(c.frames.emit).astype(np.int64)
+                out_x, out_sig = np.zeros((len(out), n)), np.zeros((len(out), n))
+                consider = (c.frames.boost > 0) | (c.frames.freeze > 0)
+                backward_piece(st, consider, c.reset, i_rate, lam, Lam, out, out_x, out_sig, x_first, P_first)
+                parts.append((c.frames.t_s[out], out_x, out_sig))
+            del done
     if progress:
         progress(1.0)
     parts.reverse()
