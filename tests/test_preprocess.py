@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from streamest.preprocess import dips, smooth, spikes
+from streamest.sim.world import load_world
 from streamest.preprocess.pipeline import preprocess
 from streamest.telemetry.frames import Series, Telemetry
 from streamest.telemetry.mcap_io import Recording
@@ -38,8 +39,8 @@ def test_dip_shift_is_estimated_and_removed():
                                  "box_temperature_degC": np.full(len(t_hk), 20.0, np.float32),
                                  "hpt_bar": np.zeros(len(t_hk), np.float32),
                                  "bus_voltage_V": v.astype(np.float32)}, ("A", "B"))
-    k_true = np.array([-2.0e-5, -3.0e-5])
-    a = 0.02 + np.outer(np.interp(t, t_hk, dip), k_true) + 1e-4 * rng.standard_normal((len(t), 2))
+    k_true = np.array([2.0e-5, -3.0e-5])  # A drops during a dip, B rises (the sign convention: a drop is positive)
+    a = 0.02 - np.outer(np.interp(t, t_hk, dip), k_true) + 1e-4 * rng.standard_normal((len(t), 2))
     fixed, summary = dips.correct(a, t, hk)
     assert summary.dips >= 90
     # Each 10 s dip gives k to ~9e-6 per V (1e-4 m/s^2 white noise); the median of ~95 dips to
@@ -74,6 +75,13 @@ def test_pipeline_on_a_recording(pass_recording, body):
     assert not p.usable[: 500 * 30].any() and p.usable[500 * 30:].all()
     assert p.report.temperatures_from_housekeeping
     assert sum(p.report.spikes.values()) + sum(p.report.saturated.values()) > 0
+    # The dip shift in the report has the world file's sign (docs/ICD.md: k > 0, the reading drops)
+    # and size: the median of ~50 dips gives k to ~1.5e-6 per V, so 6e-6 is 4 sigma.
+    world = load_world(None, body)
+    k_world = np.array([a.dip_shift_m_s2_per_V for a in world.accel])
+    k = np.array([p.report.dip_shift_m_s2_per_V[n] for n in body.accel_names])
+    assert p.report.dips > 40
+    np.testing.assert_allclose(k, k_world, atol=6e-6)
 
 
 def test_missing_housekeeping_is_reported(steady_recording, body):

@@ -5,6 +5,10 @@ its edges. One dip gives that shift with the noise of ~10 s of data (8e-6 m/s^2)
 the errors the calibration is after, so the per-dip shifts are pooled: for each accelerometer,
 shift = k * (voltage deficit), with k fitted to all the dips' edge differences, and the deficit's
 own shape (interpolated to the frames) carries the correction across the edges.
+
+Sign, the same in every output (the world file's dip_shift_m_s2_per_V, the EKF's bus_voltage_dip
+term, the batch report's dip_shift_m_s2_per_V; docs/ICD.md): k > 0 means the reading drops by k
+per volt of deficit, reading = true - k * (28 V - V) during a dip.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ class DipSummary:
 
     dips: int
     samples_shifted: int
-    shift_m_s2_per_V: np.ndarray  # (M,)
+    shift_m_s2_per_V: np.ndarray  # (M,) the reading's drop per volt of deficit (k > 0: it falls)
     shift_stderr_m_s2_per_V: np.ndarray  # (M,)
 
 
@@ -95,10 +99,10 @@ def correct(a_m_s2: np.ndarray, t_s: np.ndarray, housekeeping: Series) -> tuple[
     stderr = np.zeros(m)
     for j in range(m):
         calm = steps[:, j] <= np.median(steps[:, j]) * 3
-        ratio = y[calm, j] / x[calm]
+        ratio = -y[calm, j] / x[calm]  # the drop per volt
         k[j] = np.median(ratio)
         stderr[j] = 1.2533 * 1.4826 * np.median(np.abs(ratio - k[j])) / np.sqrt(max(len(ratio), 1))
-    corrected = a_m_s2 - np.outer(d_frames, k)
+    corrected = a_m_s2 + np.outer(d_frames, k)
     return corrected, DipSummary(len(spans), int((d_frames > 0).sum()), k, stderr)
 
 
