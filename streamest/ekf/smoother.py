@@ -66,6 +66,7 @@ class Call:
     tu: kf.Tuning
     reset: np.ndarray  # (n,) bool: the states set afresh just before it
     start: tuple | None
+    segment: bool  # the first call of a segment (start is then set)
 
 
 @dataclass
@@ -79,21 +80,19 @@ class Calls:
     def add(self, frames: kf.Frames, ix: kf.Index, geo: kf.Geometry, tm: kf.Terms, tu: kf.Tuning, x: np.ndarray,
             P: np.ndarray, t_last: float, stats: np.ndarray, reset: np.ndarray | None) -> None:
         """Record a call about to be made from state (x, P, t_last, stats); reset: the rows just set afresh."""
-        start = None
-        if reset is not None or frames.t_s[0] - self._seg_t0 >= self.segment_s or not self.calls:
-            start = (x.copy(), P.copy(), t_last, stats.copy())
-            if frames.t_s[0] - self._seg_t0 >= self.segment_s or not self.calls:
-                self._seg_t0 = frames.t_s[0]
-        self.calls.append(Call(frames, ix, geo, tm, tu, np.zeros(len(x), np.bool_) if reset is None else reset, start))
+        segment = frames.t_s[0] - self._seg_t0 >= self.segment_s
+        if segment:
+            self._seg_t0 = frames.t_s[0]
+        start = (x.copy(), P.copy(), t_last, stats.copy()) if segment or reset is not None else None
+        self.calls.append(Call(frames, ix, geo, tm, tu, np.zeros(len(x), np.bool_) if reset is None else reset,
+                               start, segment))
 
     def segments(self) -> list[list[Call]]:
         """The calls cut where a segment starts (each begins with a kept state)."""
         segs: list[list[Call]] = []
-        t0 = -np.inf
         for c in self.calls:
-            if not segs or (c.start is not None and c.frames.t_s[0] - t0 >= self.segment_s):
+            if c.segment:
                 segs.append([])
-                t0 = c.frames.t_s[0]
             segs[-1].append(c)
         return segs
 
