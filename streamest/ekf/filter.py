@@ -20,7 +20,8 @@ from typing import NamedTuple
 from . import models
 from .models import Geometry, Index, Terms
 
-__all__ = ["Frames", "Tuning", "Output", "Store", "Geometry", "Index", "Terms", "run_span", "predict", "update_scalar"]
+__all__ = ["Frames", "Tuning", "Output", "Store", "Geometry", "Index", "Terms", "run_span", "predict", "update_scalar",
+           "partial_steps"]
 
 
 class Frames(NamedTuple):
@@ -96,6 +97,11 @@ class Store(NamedTuple):
                    np.empty((N, 3, n)), np.empty((N, 3 + m, n)), np.empty((N, 3 + m, n)), np.zeros((N, 3 + m, 2)))
 
 
+def partial_steps(fr: Frames) -> np.ndarray:
+    """(N,) bool: the updates whose gyro gain is partial (boost or switch-on freeze), as run_span applies it."""
+    return (fr.boost > 0) | (fr.freeze > 0)
+
+
 RATIO_MIN = 0.05  # A/C and B/C are held in the physical domain (below, J is near singular)
 MAX_REJECTED = 30  # consecutive gated updates of one sensor (10 s of 1/3 s means) before the gate yields
 
@@ -149,12 +155,14 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None, u_out=None):
 
     gain_mask (n,) of 0/1 zeroes the gain of states that this measurement must not move (a
     Schmidt "consider" update); the Joseph form keeps P right for any gain. u_out (n,), if given,
-    receives u = P h (the smoother's record of the update).
+    is the scratch that receives u = P h (the smoother's record of the update).
     """
     n = x.shape[0]
-    u = P @ h
-    if u_out is not None:
-        u_out[:] = u
+    if u_out is None:
+        u = P @ h
+    else:  # the kernel's own scratch: no allocation per update
+        u = u_out
+        np.dot(P, h, u)
     S = h @ u + r_var
     y = z - z_pred
     nis = y * y / S
@@ -266,7 +274,7 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
             k = M + a
             # Through a manoeuvre the gyros move only the states of boost_gain (rate, torque): the
             # liquid's transient must not teach the filter its inertia or the gyro bias.
-            partial = fr.boost[f] > 0 or fr.freeze[f] > 0
+            partial = fr.boost[f] > 0 or fr.freeze[f] > 0  # partial_steps
             ok, nis = update_scalar(x, P, h, zp, fr.gyro[f, a], tu.r_gyro[a],
                                     tu.gate if stats[3, k] < MAX_REJECTED else 1e300,
                                     tu.boost_gain if partial else None, u)

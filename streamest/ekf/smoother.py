@@ -97,8 +97,9 @@ class Calls:
         return segs
 
 
-def rerun(segment: list[Call], n: int) -> list[tuple[Call, kf.Store]]:
-    """Run the kernel over a segment's calls again from its kept state, keeping what each step did."""
+def rerun(segment: list[Call], n: int) -> list[tuple[Call, kf.Store, np.ndarray]]:
+    """Run the kernel over a segment's calls again from its kept state, keeping what each step did
+    (with the partial-gain steps, filter.partial_steps)."""
     out = []
     x = P = stats = None
     t_last = np.nan
@@ -106,14 +107,14 @@ def rerun(segment: list[Call], n: int) -> list[tuple[Call, kf.Store]]:
         if c.start is not None:
             x, P, t_last, stats = c.start[0].copy(), c.start[1].copy(), c.start[2], c.start[3].copy()
         N, m = c.frames.accel.shape
-        consider = (c.frames.boost > 0) | (c.frames.freeze > 0)
+        consider = kf.partial_steps(c.frames)
         keep = (c.frames.emit > 0) | consider
         keep[0] = True
         st = kf.Store.sized(n, m, keep)
         n_out = int(np.count_nonzero(c.frames.emit)) + 1
         scratch = kf.Output(np.zeros(n_out), np.zeros((n_out, n)), np.zeros((n_out, n)), np.zeros((n_out, 3, m + 3)))
         _done, _written, t_last = kf.run_span(x, P, c.frames, c.ix, c.geo, c.tm, c.tu, t_last, stats, scratch, st)
-        out.append((c, st))
+        out.append((c, st, consider))
     return out
 
 
@@ -241,10 +242,9 @@ def smooth(run: "EkfRun", progress: Callable[[float], None] | None = None) -> Sm
                 progress((len(segs) - 1 - j) / len(segs))
             done = ahead.result()
             ahead = pool.submit(rerun, segs[j - 1], n) if j > 0 else None
-            for c, st in reversed(done):
+            for c, st, consider in reversed(done):
                 out = np.flatnonzero(c.frames.emit).astype(np.int64)
                 out_x, out_sig = np.zeros((len(out), n)), np.zeros((len(out), n))
-                consider = (c.frames.boost > 0) | (c.frames.freeze > 0)
                 backward_piece(st, consider, c.reset, i_rate, lam, Lam, out, out_x, out_sig, x_first, P_first)
                 parts.append((c.frames.t_s[out], out_x, out_sig))
             del done
