@@ -49,10 +49,15 @@ def test_generated_derivatives_match_finite_differences():
                 assert d == pytest.approx(float(num), rel=1e-6, abs=1e-9)
     for kind, name in enumerate(gen.GYRO_KINDS):
         e = fx.get(name)
-        w = 0.3
-        g, gw = gen.gyro_term(kind, w)
-        assert g == pytest.approx(float(e.term(rate_rad_s=w)))
-        assert gw == pytest.approx(float((e.term(rate_rad_s=w + 1e-6) - e.term(rate_rad_s=w - 1e-6)) / 2e-6), rel=1e-6)
+        w = np.array([[0.01, 0.3, -0.02]])  # one instant's tank-axis rate, as the simulator's (N, 3)
+        for a in range(3):
+            g, *dg = gen.gyro_term(kind, a, *w[0])
+            assert g == pytest.approx(float(np.asarray(e.term(rate_rad_s=w))[0, a]), rel=1e-12)
+            for j in range(3):
+                dw = np.zeros((1, 3))
+                dw[0, j] = 1e-6
+                num = (np.asarray(e.term(rate_rad_s=w + dw))[0, a] - np.asarray(e.term(rate_rad_s=w - dw))[0, a]) / 2e-6
+                assert dg[j] == pytest.approx(float(num), rel=1e-6, abs=1e-9)
     for kind, name in enumerate(gen.TORQUE_KINDS):
         e = fx.get(name)
         w = np.array([0.01, 0.3, -0.02])

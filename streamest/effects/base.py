@@ -31,7 +31,7 @@ GYRO_AXES: tuple[str, ...] = ("GX", "GY", "GZ")
 STATE_SIGNALS: dict[str, str] = {
     "reading_m_s2": "Eq. 16's reading along each sensor's sensitive axis (no Eq. 20 errors), (N, M)",
     "force_along_m_s2": "Eq. 16's specific force along the effect's own `direction` per sensor, (N, M)",
-    "rate_rad_s": "the body rate, tank axes, (N, 3): per gyro axis for a gyro term, the vector for a torque",
+    "rate_rad_s": "the body rate, tank axes, (N, 3); a gyro term returns (N, 3), one column per gyro axis",
 }
 # Signals from telemetry and geometry alone (known before an update).
 TELEMETRY_SIGNALS: dict[str, str] = {

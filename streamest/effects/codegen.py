@@ -64,14 +64,17 @@ def generate() -> str:
         out.append(f"        return {_code(g)}, {_code(sympy.diff(g, a))}, {_code(sympy.diff(g, c))}\n")
     out.append("    return 0.0, 0.0, 0.0\n\n\n")
 
-    out.append("@njit(cache=True)\ndef gyro_term(kind, w):\n"
-               '    """(g, dg/dw): w = the tank-axis rate about the gyro\'s axis."""\n')
-    ws = sympy.Symbol("w", real=True)
+    out.append("@njit(cache=True)\ndef gyro_term(kind, a, w0, w1, w2):\n"
+               '    """(g, dg/dw0, dg/dw1, dg/dw2) of gyro axis a: w = the body rate, tank axes."""\n')
+    wr = w.T  # a row, as the simulator's (N, 3) rates: a term indexes its columns
     for k, e in enumerate(gyro):
-        g = sympy.sympify(e.term(rate_rad_s=ws))
+        G = sympy.Matrix(e.term(rate_rad_s=wr))
         out.append(f"    if kind == {k}:  # {e.name}\n")
-        out.append(f"        return {_code(g)}, {_code(sympy.diff(g, ws))}\n")
-    out.append("    return 0.0, 0.0\n\n\n")
+        for ax in range(3):
+            g = G[0, ax]
+            d = ", ".join(_code(sympy.diff(g, v)) for v in w)
+            out.append(f"        if a == {ax}:\n            return {_code(g)}, {d}\n")
+    out.append("    return 0.0, 0.0, 0.0, 0.0\n\n\n")
 
     out.append("@njit(cache=True)\ndef torque_term(kind, w, g, dg):\n"
                '    """g (3,) and dg = dg/dw (3, 3) in place: w = the body rate, tank axes."""\n'

@@ -27,11 +27,16 @@ def accel_term(kind, a, c):
 
 
 @njit(cache=True)
-def gyro_term(kind, w):
-    """(g, dg/dw): w = the tank-axis rate about the gyro's axis."""
+def gyro_term(kind, a, w0, w1, w2):
+    """(g, dg/dw0, dg/dw1, dg/dw2) of gyro axis a: w = the body rate, tank axes."""
     if kind == 0:  # gyro_scale
-        return w, 1.0
-    return 0.0, 0.0
+        if a == 0:
+            return w0, 1.0, 0.0, 0.0
+        if a == 1:
+            return w1, 0.0, 1.0, 0.0
+        if a == 2:
+            return w2, 0.0, 0.0, 1.0
+    return 0.0, 0.0, 0.0, 0.0
 
 
 @njit(cache=True)

@@ -423,9 +423,10 @@ def accel_measurement(x, k, ix, geo, tm, x_lin, wdot, A, h_row):
 
 @njit(cache=True)
 def gyro_measurement(x, a, ix, geo, tm, h_row):
-    """Predicted output of gyro axis a, G Omega + bias + sum_terms p_t g_t(Omega_a), and its row h_row (n,).
+    """Predicted output of gyro axis a, G Omega + bias + sum_terms p_t g_t,a(Omega), and its row h_row (n,).
 
-    A gyro term's rate is the tank-axis rate Omega_a (gyro_scale: reading (1 + k_a) along it)."""
+    A gyro term's g_t,a is a function of the tank-axis rate (gyro_scale: Omega_a, reading (1 + k_a)
+    along it; gyro_misalignment: the rate about the axis it tilts toward)."""
     n = x.shape[0]
     for j in range(n):
         h_row[j] = 0.0
@@ -435,8 +436,10 @@ def gyro_measurement(x, a, ix, geo, tm, h_row):
         zp += geo.G[a, c] * x[ix.rate + c]
     for t in range(tm.gyro_kind.shape[0]):
         j = tm.gyro_index[t] + a
-        g, dg_dw = gen.gyro_term(tm.gyro_kind[t], x[ix.rate + a])
-        h_row[ix.rate + a] += x[j] * dg_dw
+        g, d0, d1, d2 = gen.gyro_term(tm.gyro_kind[t], a, x[ix.rate], x[ix.rate + 1], x[ix.rate + 2])
+        h_row[ix.rate] += x[j] * d0
+        h_row[ix.rate + 1] += x[j] * d1
+        h_row[ix.rate + 2] += x[j] * d2
         h_row[j] += g
         zp += x[j] * g
     if ix.gbias >= 0:
