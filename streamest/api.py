@@ -35,8 +35,11 @@ def simulate(scenario: str | Path = "steady", output: str | Path | None = None, 
              seed: int | None = None, effects: Iterable[str | fx.EffectSpec] = (),
              body: str | Path | None = None, world: str | Path | None = None,
              progress: Callable[[float], None] | None = None, force: bool = False,
-             allow_extreme: bool = False) -> SimulationResult:
+             allow_extreme: bool = False, ideal: bool = False, hardware_seed: int | None = None) -> SimulationResult:
     """Simulate a scenario (built-in name or TOML path) and record it as MCAP at `output`.
+
+    The unit is a real one (misaligned axes, gyro scale errors: sim/hardware.py) drawn per
+    `hardware_seed` (default: the seed), or with `ideal` the drawing's.
 
     `effects` are extra effects as "NAME[:SENSOR][=VALUE]" strings (see `list_effects()`); a
     value beyond the effect's plausible magnitude is refused unless `allow_extreme`.
@@ -46,7 +49,7 @@ def simulate(scenario: str | Path = "steady", output: str | Path | None = None, 
     from .sim.simulator import build
 
     sim = build(scenario, hours=hours, seed=seed, effects=effects, body=body, world=world,
-                allow_extreme=allow_extreme)  # checks the effects' sensors, before the output
+                allow_extreme=allow_extreme, ideal=ideal, hardware_seed=hardware_seed)  # checks the effects' sensors, before the output
     if output is None:
         output = Path(f"{sim.scenario.name}.mcap")
     check_file(output, inputs=inputs_of([], scenario, body, world), force=force)

@@ -149,7 +149,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     res = api.simulate(args.scenario, args.output, hours=args.hours, seed=args.seed, effects=args.effect,
                        body=args.body, world=args.world,
                        progress=_progress(not (args.json or args.quiet), "simulating"),
-                       force=args.force, allow_extreme=args.allow_extreme)
+                       force=args.force, allow_extreme=args.allow_extreme, ideal=args.ideal,
+                       hardware_seed=args.hardware_seed)
     s = res.summary()
     if args.json:
         _print_json(s)
@@ -522,6 +523,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="switch on an extra effect (repeatable); see --list-effects")
     s.add_argument("--body", help="body TOML (default: the built-in config/sloshsat.toml)")
     s.add_argument("--world", help="simulation truth TOML (default: the scenario's, else config/sloshsat_sim.toml)")
+    s.add_argument("--ideal", action="store_true",
+                   help="an ideal unit: the drawing's axes, no drawn misalignment or gyro scale (default: a real unit)")
+    s.add_argument("--hardware-seed", type=int, metavar="N",
+                   help="draw the unit's misalignments and gyro scales with this seed (default: --seed)")
     s.add_argument("--list-effects", action="store_true", help="print the extra effects and exit")
     s.add_argument("--list-scenarios", action="store_true", help="print the built-in scenarios and exit")
     s.add_argument("-o", "--output", metavar="FILE.mcap", help="the recording to write")

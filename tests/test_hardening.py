@@ -234,12 +234,13 @@ def test_csv_with_a_cut_last_line_keeps_the_complete_rows(tmp_path):
 
 @pytest.fixture(scope="module")
 def cut_recording(tmp_path_factory) -> Path:
-    """Six minutes of the steady scenario cut at a tenth of its bytes, inside its first chunk."""
+    """Six minutes of the steady scenario cut at a fifth of its bytes, inside its first chunk (the
+    chunk's housekeeping comes first: a tenth of the bytes only just reached its first frames)."""
     d = tmp_path_factory.mktemp("cut")
     src = d / "pass.mcap"
     streamest.simulate("steady", src, hours=0.1, seed=2)  # one 1 MiB chunk and the start of the next
     cut = d / "cut.mcap"
-    cut.write_bytes(src.read_bytes()[: src.stat().st_size // 10])
+    cut.write_bytes(src.read_bytes()[: src.stat().st_size // 5])
     return cut
 
 
@@ -249,7 +250,7 @@ def test_recording_cut_inside_its_first_chunk_gives_the_frames_before_the_cut(cu
 
     out = capsys.readouterr()
     d = json.loads(out.out)
-    assert d["frames"] > 500, "the readable start of the cut chunk holds its frames (about a tenth of 10800)"
+    assert d["frames"] > 500, "the readable start of the cut chunk holds its frames (some of 10800)"
     assert out.err.count("\n") == 1 and out.err.startswith("warning: ") and "truncated recording" in out.err
     assert main(["replay", str(cut), "--quiet"]) == 0
     err = capsys.readouterr().err

@@ -213,6 +213,29 @@ def external_torque(layout, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return tau, J
 
 
+def hardware_truth(md: dict, names: tuple[str, ...], gyro_names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The true values of the misalignment and gyro-scale terms (sim/hardware.py's unit plus any
+    declared effect of the same name), keyed by their state blocks; {} for a recording without them."""
+    hw = md.get("hardware")
+    if not hw:
+        return {}
+    out = {}
+    for term in ("accel_misalignment", "accel_misalignment_2"):
+        out[f"accel_term.{term}"] = np.array([hw["accel_misalignment_rad"][n][term] for n in names])
+    gm = np.array(hw["gyro_misalignment_rad"])
+    # Axis i's tilt toward the next tank axis is element (i, i+1), toward the previous (i, i+2), to first order.
+    out["gyro_term.gyro_misalignment"] = np.array([gm[i, (i + 1) % 3] for i in range(3)])
+    out["gyro_term.gyro_misalignment_2"] = np.array([gm[i, (i + 2) % 3] for i in range(3)])
+    out["gyro_term.gyro_scale"] = np.array([hw["gyro_scale_error"][g] for g in gyro_names])
+    for name, d in md.get("effects", {}).items():
+        key = f"{d.get('target')}_term.{name}"
+        if key in out:
+            sensors = names if d.get("target") == "accel" else gyro_names
+            mask = np.array([d.get("sensor") in (None, "", n) for n in sensors])
+            out[key] = out[key] + d["value"] * mask
+    return out
+
+
 def truth_check(run, rec: Recording) -> dict:
     """Final estimate against the simulation truth: {error, sigma, z} per state (scoring only)."""
     md = rec.metadata("streamest.simulation") or {}
@@ -236,6 +259,7 @@ def truth_check(run, rec: Recording) -> dict:
         ref["inertia_axes_rad"] = axes_rotation(principal_axes(run.body.preflight_inertia_kg_m2).axes, p.axes)
     if "gyro_bias_rad_s" in md:
         ref["gyro_bias_rad_s"] = np.array(md["gyro_bias_rad_s"])
+    ref.update(hardware_truth(md, names, tuple(run.body.gyro.names)))
     out = {}
     for name, value in ref.items():
         if not L.has(name):

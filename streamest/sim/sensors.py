@@ -13,6 +13,7 @@ import numpy as np
 from ..config.body import Body
 from ..model import error_model
 from ..model.sensor_output import LowPass, lowpass_noise_gain, output_to_input
+from .hardware import Hardware
 from .world import World
 
 STREAMS = ("accel_noise", "gyro_noise", "hk_noise", "spike_where", "spike_value")
@@ -87,13 +88,13 @@ class Accelerometers:
 
 
 class Gyros:
-    """Gyro outputs: (1 + scale error) along each axis, bias, white noise, extra effects."""
+    """Gyro outputs: the unit's (misaligned) axes, (1 + scale error) along each, bias, white noise, extra effects."""
 
-    def __init__(self, body: Body, world: World, streams: RandomStreams) -> None:
-        self.axes = body.gyro.axes
+    def __init__(self, body: Body, world: World, streams: RandomStreams, hardware: Hardware) -> None:
+        self.axes = hardware.gyro_axes(body.gyro.axes)
         self.noise = body.gyro.noise_rad_s
         self.bias = world.gyro_bias_rad_s
-        self.scale = world.gyro_scale_error
+        self.scale = hardware.gyro_scale_error
         self.rng = streams
 
     def output(self, rate: np.ndarray, effects: np.ndarray | None) -> np.ndarray:

@@ -31,6 +31,7 @@ from ..model.dynamics import Dynamics
 from .liquid import dynamics_params
 from .propulsion import Firing
 from .scenario import Pass, Scenario, check_hours, load_scenario
+from . import hardware as hw
 from .sensors import Accelerometers, Gyros, RandomStreams, housekeeping_values
 from .world import World, check_thruster, load_world
 
@@ -57,10 +58,12 @@ class SimulationResult:
 
 
 class Simulator:
-    """Runs one scenario with a world (truth), extra effects and a seed."""
+    """Runs one scenario with a world (truth), extra effects and a seed, on a unit drawn per
+    hardware seed (default: the seed) or the ideal unit."""
 
     def __init__(self, scenario: Scenario, world: World, effects: list[fx.EffectSpec] | None = None,
-                 seed: int | None = None, chunk_s: float = 600.0) -> None:
+                 seed: int | None = None, chunk_s: float = 600.0, ideal: bool = False,
+                 hardware_seed: int | None = None) -> None:
         self.scenario = scenario
         self.world = world.with_overrides(**scenario.overrides) if scenario.overrides else world
         self.body = self.world.body
@@ -80,8 +83,11 @@ class Simulator:
         self.const_torque = scenario.torque_N_m + self.principal.axes @ scenario.torque_principal_N_m
         self.leak_onset_s = 0.0 if scenario.hpt_initial_bar > 0 else (
             scenario.tank_openings[0].t_s if scenario.tank_openings else math.inf)
-        self.S = self.body.stack("direction")
+        self.S = self.body.stack("direction")  # the drawing's axes: effects' directions are relative to them
         self.R = self.body.stack("position_m")
+        self.hardware = (hw.ideal(self.body, self.world.gyro_scale_error) if ideal else
+                         hw.draw(self.body, self.world.hardware, self.seed if hardware_seed is None else hardware_seed))
+        self.S_unit = self.hardware.sensitive_axes(self.S)
         for p in scenario.passes:
             for m in p.manoeuvres:
                 if m.pair is not None:
@@ -107,7 +113,8 @@ class Simulator:
             "accel_errors": {n: dict(zip(TERM_KEYS, coeffs[j].tolist())) for j, n in enumerate(names)},
             "apparent_hpt_coefficient_m_s2_per_bar": dict(zip(names, apparent.tolist())),
             "gyro_bias_rad_s": w.gyro_bias_rad_s.tolist(),
-            "gyro_scale_error": w.gyro_scale_error.tolist(),
+            "gyro_scale_error": self.hardware.gyro_scale_error.tolist(),
+            "hardware": self.hardware.to_dict(names, b.gyro.names),
             "constant_torque_N_m": self.const_torque.tolist(),
             "passes": [{"index": p.index, "start_s": p.start_s, "end_s": p.end_s,
                         "spin_rad_s": p.spin_rad_s, "nutation_rad_s": p.nutation_rad_s}
@@ -124,7 +131,7 @@ class Simulator:
         path = Path(path)
         self.rng = RandomStreams(self.seed)
         self.accels = Accelerometers(self.body, self.world, self.rng)
-        self.gyros = Gyros(self.body, self.world, self.rng)
+        self.gyros = Gyros(self.body, self.world, self.rng, self.hardware)
         # Torque effects of the rate act inside the integrator (their compiled terms); the others
         # are torques of time and telemetry (_torques).
         of_rate = [sp for sp in self.effects if sp.effect.target == "torque" and sp.effect.state_dependent]
@@ -233,7 +240,7 @@ class Simulator:
         cm_dot = np.outer(w2d, D2) + np.outer(x[:, 4], g)
         cm_ddot = np.outer(w2dd, D2) + np.outer(xd[:, 4], g)
         sigma0 = force / b.mass_kg
-        a_n = kinematics.readings(self.S, self.R, cm, rate, rate_dot, sigma0, cm_dot, cm_ddot)
+        a_n = kinematics.readings(self.S_unit, self.R, cm, rate, rate_dot, sigma0, cm_dot, cm_ddot)
         T, T_dot = thermal.accel_temperatures(t, self.t_on, p.temperature_offset_degC, w)
         T_b = thermal.box_temperature(t, self.t_on, p.temperature_offset_degC, w)
         valves = [o.t_s for o in self.scenario.tank_openings]
@@ -282,9 +289,11 @@ class Simulator:
 
 def build(scenario: str | Path = "steady", *, hours: float | None = None, seed: int | None = None,
           effects: Iterable[str | fx.EffectSpec] = (), body: str | Path | None = None,
-          world: str | Path | None = None, allow_extreme: bool = False) -> Simulator:
+          world: str | Path | None = None, allow_extreme: bool = False, ideal: bool = False,
+          hardware_seed: int | None = None) -> Simulator:
     """A simulator of a scenario (built-in name or TOML path), truncated to `hours`, with extra
-    effects ("NAME[:SENSOR][=VALUE]") and overrides of the body and world files."""
+    effects ("NAME[:SENSOR][=VALUE]"), overrides of the body and world files, and the unit: drawn
+    per hardware seed (default: the seed), or the ideal unit."""
     check_hours(hours)
     sc = load_scenario(scenario)
     if hours is not None:
@@ -293,4 +302,4 @@ def build(scenario: str | Path = "steady", *, hours: float | None = None, seed: 
     w = load_world(world if world is not None else sc.world_path, body=b)
     specs = [fx.check_spec(e, allow_extreme) if isinstance(e, fx.EffectSpec) else fx.parse_spec(e, allow_extreme)
              for e in effects]
-    return Simulator(sc, w, specs, seed=seed)
+    return Simulator(sc, w, specs, seed=seed, ideal=ideal, hardware_seed=hardware_seed)

@@ -13,6 +13,7 @@ from ..config.body import Body, load_body
 from ..config.builtin import builtin_path
 from ..config.tables import ConfigError, Table
 from ..model.error_model import TERM_KEYS
+from .hardware import HardwareRanges, ranges_from_table
 
 # TOML keys of the Eq. 20 coefficients, in model.error_model.TERMS order.
 EQ20_KEYS = ("bias_m_s2", "temperature_m_s2_per_degC", "box_temperature_m_s2_per_degC",
@@ -72,7 +73,8 @@ class World:
     power: dict[str, float]
     sun_direction_inertial: np.ndarray
     gyro_bias_rad_s: np.ndarray
-    gyro_scale_error: np.ndarray
+    gyro_scale_error: np.ndarray  # the ideal unit's (sim/hardware.py draws a real unit's)
+    hardware: HardwareRanges = field(default_factory=HardwareRanges)
     source: str = ""
     extra: dict = field(default_factory=dict)
 
@@ -89,9 +91,10 @@ class World:
         """JSON-ready truth parameters (for the recording's streamest.simulation metadata)."""
         out = {}
         for k, v in asdict(self).items():
-            if k in ("body", "accel", "thrusters", "extra"):
+            if k in ("body", "accel", "thrusters", "extra", "hardware"):
                 continue
             out[k] = v.tolist() if isinstance(v, np.ndarray) else v
+        out["hardware_ranges"] = {k: list(v) for k, v in asdict(self.hardware).items()}
         out["thrusters"] = {n: {"torque_N_m": t.torque_N_m.tolist(), "force_N": t.force_N.tolist()}
                             for n, t in self.thrusters.items()}
         out["accelerometers"] = {
@@ -194,6 +197,7 @@ def world_from_table(root: Table, body: Body | None = None) -> World:
         sun_direction_inertial=sun / np.linalg.norm(sun),
         gyro_bias_rad_s=gy.vector("bias_rad_s", default=[0.0, 0.0, 0.0]),
         gyro_scale_error=gy.vector("scale_error", default=[0.0, 0.0, 0.0]),
+        hardware=ranges_from_table(root.table("hardware") if root.has("hardware") else None),
         source=root.source,
     )
     for t in (cm, liq, leak, hpt, gy, root):
