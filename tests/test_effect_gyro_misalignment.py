@@ -1,5 +1,6 @@
-"""gyro_misalignment: a gyro axis tilted toward another tank axis, in the simulator (the EKF
-carries it through the plug-in mechanism: tests/test_ekf_models.py checks its partials).
+"""gyro_misalignment and gyro_misalignment_2: a gyro axis tilted toward another tank axis, in the
+simulator (the EKF carries them through the plug-in mechanism: tests/test_ekf_models.py checks
+their partials).
 
 The expected change is built here from the truth rate, not from the effect modules: axis i tilted
 by theta toward tank axis k reads theta * Omega_k more.
@@ -22,7 +23,7 @@ def _simulate(path, effects, hours=120 / 3600, scenario="steady", seed=5):
     return rec.read(), rec.read_truth()
 
 
-@pytest.mark.parametrize("name, axis, toward", [("gyro_misalignment", "GZ", 0)])
+@pytest.mark.parametrize("name, axis, toward", [("gyro_misalignment", "GZ", 0), ("gyro_misalignment_2", "GX", 2)])
 def test_the_tilt_reads_the_rate_about_the_other_axis(tmp_path, name, axis, toward):
     base, _ = _simulate(tmp_path / "a.mcap", [])
     tel, truth = _simulate(tmp_path / "b.mcap", [f"{name}:{axis}={THETA}"])

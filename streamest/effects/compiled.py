@@ -10,7 +10,7 @@ from __future__ import annotations
 from numba import njit
 
 ACCEL_KINDS = ('accel_misalignment', 'accel_misalignment_2', 'accel_scale_quadratic')
-GYRO_KINDS = ('gyro_misalignment', 'gyro_scale')
+GYRO_KINDS = ('gyro_misalignment', 'gyro_misalignment_2', 'gyro_scale')
 TORQUE_KINDS = ('torque_rate_damping',)
 
 
@@ -36,7 +36,14 @@ def gyro_term(kind, a, w0, w1, w2):
             return w2, 0.0, 0.0, 1.0
         if a == 2:
             return w0, 1.0, 0.0, 0.0
-    if kind == 1:  # gyro_scale
+    if kind == 1:  # gyro_misalignment_2
+        if a == 0:
+            return w2, 0.0, 0.0, 1.0
+        if a == 1:
+            return w0, 1.0, 0.0, 0.0
+        if a == 2:
+            return w1, 0.0, 1.0, 0.0
+    if kind == 2:  # gyro_scale
         if a == 0:
             return w0, 1.0, 0.0, 0.0
         if a == 1:
