@@ -27,8 +27,10 @@ from .defaults import DEMO_DIR, DEMO_HOURS  # noqa: E402  (the demo's folder and
 
 DEMO_SCENARIO = "pass"
 # The demo's undeclared effects, at realistic magnitudes: a thermal lag (the batch intervals find
-# it) and a 2 mrad tilt of Y1's axis (only the EKF path can tell it from a scale factor).
-DEMO_EFFECTS = ("accel_thermal_lag", "accel_misalignment:Y1=2e-3")
+# it) and a once-per-revolution sun heating of every sensor (only the EKF path sees it: an
+# interval mean averages it out). A tilted axis is no longer one: the default filter carries every
+# axis's tilt, as a real unit needs (config/filter.toml, issue 21).
+DEMO_EFFECTS = ("accel_thermal_lag", "accel_sun_heating=1e-5")
 
 
 def simulate(scenario: str | Path = "steady", output: str | Path | None = None, *, hours: float | None = None,

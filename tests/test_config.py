@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from model_text import filter_text
+
 from streamest.config.body import load_body
 from streamest.config.builtin import builtin_path, scenario_names
 from streamest.config.tables import ConfigError
@@ -111,9 +113,7 @@ def test_scenario_errors(tmp_path):
 def test_a_torque_effect_is_known_or_estimated_once(tmp_path, body, state_line, match):
     from streamest.spec.model_file import load_model
 
-    text = builtin_path("filter.toml").read_text().replace(
-        'accel_terms = ["temperature", "box_temperature", "hpt", "bus_voltage_dip"]',
-        'accel_terms = ["temperature", "box_temperature", "hpt", "bus_voltage_dip"]\n' + state_line)
+    text = filter_text(extra_state=state_line)
     p = tmp_path / "m.toml"
     p.write_text(text + "\n[known_torque]\ntorque_rate_damping = 1e-6\n")
     with pytest.raises(ConfigError, match=match):

@@ -11,15 +11,19 @@ import streamest
 from streamest.workflows.diagnosis import ekf_path
 from streamest.workflows.diagnosis.model_file import declared, write_model
 
+from model_text import filter_text, ideal_unit_filter
+
 
 def test_model_file_adds_accel_and_gyro_effects(tmp_path, body):
     # Accel effects join accel_terms, gyro effects gyro_terms; the EKF's layout reads both.
     from streamest.spec.model_file import load_layout
 
-    p = write_model(None, ["accel_misalignment", "gyro_scale"], tmp_path / "m.toml")
+    p = write_model(ideal_unit_filter(tmp_path), ["accel_misalignment", "gyro_scale"], tmp_path / "m.toml")
     assert declared(p)[-2:] == ["accel_misalignment", "gyro_scale"]
     L = load_layout(body, p)
     assert L.state_terms == ("accel_misalignment", "gyro_scale")
+    # The built-in filter already carries both (a real unit's tilts and gyro scales): nothing to add.
+    assert "accel_misalignment" not in ekf_path.candidates(None, body) and "gyro_scale" not in ekf_path.candidates(None, body)
     assert L.has("accel_term.accel_misalignment") and L.has("gyro_term.gyro_scale")
     # prior: 10x the registry's realistic magnitude
     assert np.allclose(L.initial_sigma[L.slices["gyro_term.gyro_scale"]], 1e-2)
@@ -27,11 +31,10 @@ def test_model_file_adds_accel_and_gyro_effects(tmp_path, body):
 
 
 def test_unknown_term_in_model_file_is_named(tmp_path, body):
-    from streamest.config.builtin import builtin_path
     from streamest.spec.model_file import load_layout
 
     p = tmp_path / "bad.toml"
-    p.write_text(builtin_path("filter.toml").read_text().replace("[state]\n", '[state]\ngyro_terms = ["gyro_tilt"]\n', 1))
+    p.write_text(filter_text(gyro_terms=["gyro_tilt"]))
     with pytest.raises(ValueError, match="gyro_terms.*gyro_tilt"):
         load_layout(body, p)
 
@@ -42,9 +45,10 @@ def test_tilted_axis_found_on_the_ekf_path(tmp_path):
     # scale factor (both grow as spin^2); the EKF sees it through the nutation. Found on Y1 alone,
     # its coefficient within 3 sigma of the truth, and with it declared the EKF's scale factors
     # are consistent with the truth again.
+    # On the ideal unit, with a filter that does not carry the tilts a real unit's filter does.
     path = tmp_path / "tilt.mcap"
-    streamest.simulate("pass", path, hours=3.0, effects=["accel_misalignment:Y1=3e-3"])
-    r = streamest.diagnose(path, tmp_path / "dg")
+    streamest.simulate("pass", path, hours=3.0, effects=["accel_misalignment:Y1=3e-3"], ideal=True)
+    r = streamest.diagnose(path, tmp_path / "dg", model=ideal_unit_filter(tmp_path))
     ekf = [f for f in r["found"] if f["path"] == "ekf"]
     assert [(f["effect"], f["sensors"]) for f in ekf] == [("accel_misalignment", ["Y1"])], r["found"]
     c = ekf[0]["coefficient"]["Y1"]
@@ -68,9 +72,12 @@ def test_ci_grid_detects_and_keeps_false_alarms_low(tmp_path):
     # The CI-sized grid, as a campaign: two seeds of the clean pass and of a realistic 2 mrad tilt
     # of Y1 (above this pass's detection limit of ~1.3 mrad). benchmarks/campaign_diagnose.toml
     # is the full grid.
+    # The ideal unit and a filter without the tilts (a real unit's default filter carries them).
     spec = tmp_path / "grid.toml"
-    spec.write_text('[campaign]\nrun = "diagnose"\nscenarios = ["pass"]\nseeds = [1, 2]\n'
-                    '[cases]\nclean = []\ntilt_Y1 = ["accel_misalignment:Y1=2e-3"]\n')
+    ideal_unit_filter(tmp_path)
+    spec.write_text('[campaign]\nrun = "diagnose"\nscenarios = ["pass"]\nseeds = [1, 2]\nideal = true\n'
+                    '[cases]\nclean = []\ntilt_Y1 = ["accel_misalignment:Y1=2e-3"]\n'
+                    '[settings]\ndefault = { model = "ideal_unit_filter.toml" }\n')
     r = streamest.campaign(spec, tmp_path / "out", workers=2)
     assert r["tasks"]["failed"] == 0, r["aggregate"]["failed"]
     rates = r["aggregate"]["groups"]
@@ -95,9 +102,9 @@ def test_state_dependent_effects_are_estimated(tmp_path, spec, block_sensor):
     from streamest.telemetry.mcap_io import Recording
 
     path = tmp_path / "fx.mcap"
-    streamest.simulate("pass", path, effects=[spec])
+    streamest.simulate("pass", path, effects=[spec], ideal=True)
     e = parse_spec(spec)
-    t = ekf_path.test_effect(path, None, e.name, Recording(path).body(), tmp_path)
+    t = ekf_path.test_effect(path, ideal_unit_filter(tmp_path), e.name, Recording(path).body(), tmp_path)
     j = t.sensors.index(block_sensor)
     assert abs(t.value[j] - e.value) < 3 * t.sigma[j] and abs(t.z()[j]) > 5, (t.value[j], t.sigma[j])
     if e.name == "gyro_scale":
@@ -113,8 +120,9 @@ def test_confounded_candidates_are_ranked_given_each_other(tmp_path):
     from streamest.telemetry.mcap_io import Recording
 
     path = tmp_path / "gs.mcap"
-    streamest.simulate("pass", path, seed=2, effects=["gyro_scale:GY=1e-2"])
-    given = ekf_path.joint_tests(path, None, ["accel_misalignment", "gyro_scale"], Recording(path).body(), tmp_path)
+    streamest.simulate("pass", path, seed=2, effects=["gyro_scale:GY=1e-2"], ideal=True)
+    given = ekf_path.joint_tests(path, ideal_unit_filter(tmp_path), ["accel_misalignment", "gyro_scale"],
+                                 Recording(path).body(), tmp_path)
     assert given["gyro_scale"].p_value < 1e-4, given["gyro_scale"].chi2
     assert given["accel_misalignment"].p_value > 0.05, given["accel_misalignment"].chi2
     assert given["gyro_scale"].log_p < given["accel_misalignment"].log_p

@@ -10,8 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from model_text import ideal_unit_filter
+
 import streamest
-from streamest.config.builtin import builtin_path
 from streamest.model import kinematics
 from streamest.telemetry.mcap_io import Recording
 
@@ -47,13 +48,11 @@ def test_the_tilt_reads_the_force_along_s_cross_p(tmp_path, body):
 def test_the_ekf_estimates_it_where_the_model_declares_it(tmp_path, body):
     truth_rad = 3e-3
     path = tmp_path / "pass.mcap"
-    streamest.simulate("pass", path, hours=3.0, seed=8, effects=[f"accel_misalignment_2:Y1={truth_rad}"])
-    text = builtin_path("filter.toml").read_text().replace(
-        'accel_terms = ["temperature", "box_temperature", "hpt", "bus_voltage_dip"]',
-        'accel_terms = ["temperature", "box_temperature", "hpt", "bus_voltage_dip", "accel_misalignment_2"]')
-    model = tmp_path / "m.toml"
-    model.write_text(text)
-    r = streamest.replay(path, model=model)
+    streamest.simulate("pass", path, hours=3.0, seed=8, effects=[f"accel_misalignment_2:Y1={truth_rad}"],
+                       ideal=True)
+    # The ideal unit's filter with this one tilt added (the registry's prior, 10x its realistic
+    # size): a real unit's default filter carries both tilts of every axis at the unit's 1 mrad.
+    r = streamest.replay(path, model=ideal_unit_filter(tmp_path, accel_extra=("accel_misalignment_2",)))
     est = r["final"]["accel_term.accel_misalignment_2"]
     names = list(body.accel_names)
     v, sg = np.array([est[n]["value"] for n in names]), np.array([est[n]["sigma"] for n in names])

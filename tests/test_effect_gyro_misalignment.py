@@ -1,6 +1,5 @@
 """gyro_misalignment and gyro_misalignment_2: a gyro axis tilted toward another tank axis, in the
-simulator (the EKF carries them through the plug-in mechanism: tests/test_ekf_models.py checks
-their partials).
+simulator and in the EKF (which carries both by default, config/filter.toml gyro_terms).
 
 The expected change is built here from the truth rate, not from the effect modules: axis i tilted
 by theta toward tank axis k reads theta * Omega_k more.
@@ -13,6 +12,8 @@ import pytest
 
 import streamest
 from streamest.telemetry.mcap_io import Recording
+
+from model_text import ideal_unit_filter
 
 THETA = 2e-3  # rad
 
@@ -34,3 +35,19 @@ def test_the_tilt_reads_the_rate_about_the_other_axis(tmp_path, name, axis, towa
     expected = THETA * kin.rate_rad_s[:, toward]
     # float32 telemetry: 3e-8 rad/s rounding on a 2e-5..4e-4 rad/s change.
     assert np.allclose(d[:, i], expected, atol=1e-7)
+
+
+@pytest.mark.slow
+def test_the_default_ekf_carries_the_tilt_and_stays_consistent(tmp_path):
+    """A tilt of GX toward the spin axis (2 sigma of the unit's 2e-4 specification) on a 3 h pass:
+    without the term the gyros' frame looks turned and the inertia axes come out 5 sigma off
+    (measured); the default filter, which carries the triad's tilts, stays within 3 sigma."""
+    truth_rad = 4e-4
+    path = tmp_path / "pass.mcap"
+    streamest.simulate("pass", path, hours=3.0, seed=8, effects=[f"gyro_misalignment:GX={truth_rad}"], ideal=True)
+    with_terms = streamest.replay(path)["truth_check"]
+    without = streamest.replay(path, model=ideal_unit_filter(tmp_path))["truth_check"]
+    assert abs(without["inertia_axes_rad"]["z"][0]) > 3, without["inertia_axes_rad"]
+    for block in ("inertia_axes_rad", "gyro_bias_rad_s", "rate_rad_s", "gyro_term.gyro_misalignment",
+                  "gyro_term.gyro_misalignment_2"):
+        assert np.all(np.abs(with_terms[block]["z"]) < 3), (block, with_terms[block])

@@ -11,8 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from model_text import filter_text
+
 import streamest
-from streamest.config.builtin import builtin_path
 from streamest.model.inertia import principal_axes
 from streamest.telemetry.mcap_io import Recording
 
@@ -38,10 +39,7 @@ def test_the_spin_decays_at_c_over_the_major_moment(tmp_path, world):
 
 
 def _model(tmp_path):
-    text = builtin_path("filter.toml").read_text()
-    text = text.replace('accel_terms = ["temperature", "box_temperature", "hpt", "bus_voltage_dip"]',
-                        'accel_terms = ["temperature", "box_temperature", "hpt", "bus_voltage_dip"]\n'
-                        'torque_terms = ["torque_rate_damping"]')
+    text = filter_text(extra_state='torque_terms = ["torque_rate_damping"]')
     walk = "rad/s^2 / sqrt(Hz)\ntorque_N_m = 1.0e-6"
     assert walk in text
     p = tmp_path / "m.toml"

@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from model_text import filter_text
+
 from streamest import effects as fx
-from streamest.config.builtin import builtin_path
 from streamest.ekf import kernel_inputs, models
 from streamest.spec.model_file import load_layout
 from streamest.model import kinematics
@@ -130,10 +131,8 @@ def test_accel_measurement_jacobian(body):
 
 
 def _effects_layout(body, tmp_path, accel: list[str], gyro: list[str] = (), torque: list[str] = ()):
-    text = builtin_path("filter.toml").read_text().replace(
-        'accel_terms = ["temperature", "box_temperature", "hpt", "bus_voltage_dip"]',
-        f'accel_terms = {["temperature", *accel]!r}\ngyro_terms = {list(gyro)!r}\ntorque_terms = {list(torque)!r}'
-        .replace("'", '"'))
+    text = filter_text(["temperature", *accel], list(gyro),
+                       extra_state="torque_terms = [" + ", ".join(f'"{t}"' for t in torque) + "]")
     p = tmp_path / "effects.toml"
     p.write_text(text)
     return load_layout(body, p)

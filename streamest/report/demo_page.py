@@ -43,7 +43,7 @@ EXPLAIN: dict[str, list[str]] = {
     ],
     "diagnose": [
         "found ... on SENSOR: an effect no estimator declared, traced from the residuals and added to the model, "
-        "with its coefficient and 1-sigma; the demo injected a thermal lag and a 2 mrad tilt of Y1's axis.",
+        "with its coefficient and 1-sigma; the demo injected a thermal lag and a once-per-revolution sun heating (1e-5 m/s^2 on every sensor).",
         "batch residual rms before -> after: the interval residuals without and with what was found, 1e-6 m/s^2.",
         "the EKF's largest |z| before -> after: how far the filter's estimates were from the truth, in sigma, "
         "without and with the added effects.",
