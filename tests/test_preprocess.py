@@ -165,3 +165,37 @@ def test_a_valve_dip_between_sun_dips_is_not_taken_as_the_phase():
     err = np.angle(np.exp(1j * (az - alpha)))
     assert ok[t > 1.5 * period].all()
     assert np.abs(err[ok]).max() < 0.1
+
+
+def test_switch_on_only_where_there_is_one(pass_recording, body):
+    """Issue 21: the 500 s are withheld after an mss_on event, or where the temperatures show the
+    heating; a recording that starts warm keeps them (the batch), or all but the 60 s the causal
+    EKF needs to see it (the blocks)."""
+    from dataclasses import replace
+
+    from streamest.preprocess.blocks import BlockBuilder
+
+    rec = Recording(pass_recording)
+    warm = rec.read(1000, 2600)  # starts mid-pass: no event, the unit at its operating temperature
+    assert not any(e.kind == "mss_on" for e in warm.events)
+    p = preprocess(warm, body)
+    assert p.report.switch_on_excluded_samples == 0 and p.usable.all()
+    cold = replace(rec.read(0, 2600), events=[])  # the switch-on with its event lost: the data still says it
+    assert preprocess(cold, body).report.switch_on_excluded_samples == 500 * 30
+
+    def withheld_s(tel, spans):
+        b = BlockBuilder(body, average_frames=10, switch_on_s=500.0, settle_s=600.0)
+        t_last, out = np.nan, []
+        edges = np.linspace(tel.frames.t_ns[0], tel.frames.t_ns[-1] + 1, spans + 1).astype(np.int64)
+        for a, z in zip(edges[:-1], edges[1:]):
+            blk = b.build(tel.between(int(a), int(z)), t_last)
+            t_last = float(blk.frames.t_s[-1])
+            out.append(blk.t_s[~blk.accel_ok.any(axis=1)])
+        w = np.concatenate(out)
+        return (w.max() - tel.frames.t_s[0]) if len(w) else 0.0
+
+    # The causal rule: withheld while the first 60 s are seen, then released; the same however
+    # the stream is cut into spans.
+    assert withheld_s(warm, 1) == pytest.approx(60.0, abs=1.0)
+    assert withheld_s(warm, 40) == pytest.approx(60.0, abs=1.0)
+    assert withheld_s(cold, 40) == pytest.approx(500.0, abs=1.0)

@@ -4,7 +4,8 @@ From each span of frames and housekeeping, with nothing from the future: duplica
 out-of-order frames dropped; housekeeping held from its latest sample (Eq. 1's temperatures, the
 causal dip deficit, dT/dt from past samples); each gyro frame paired with the accelerometer
 counts the 3 Hz low-pass delays by `lag_frames`; the switch-on transient withheld (after an
-`mss_on` event and at the first frame of a pass); block means of `average_frames` frames; the
+`mss_on` event, and at the first frame of a pass where its first switch_on.DECIDE_S seconds show
+the heating: withheld while that is being seen); block means of `average_frames` frames; the
 housekeeping at each block's middle; and the firings' settling, during which the accelerometers
 are withheld and the process noise boosted. The builder carries what a span leaves to the next.
 
@@ -21,7 +22,7 @@ import numpy as np
 from ..config.body import Body
 from ..model.sensor_output import lowpass_group_delay_s
 from ..telemetry.frames import Series, Telemetry
-from . import convert, dips, rates, revolution_phase
+from . import convert, dips, rates, revolution_phase, switch_on
 from .pipeline import RESTART_GAP_S
 
 
@@ -71,9 +72,12 @@ class BlockBuilder:
     hk_prev: tuple | None = None  # (t_s, row) of the latest housekeeping sample, for the interpolation
     temperature_history: tuple | None = None  # the temperature tail that the causal dT/dt needs
     switch_on_at_s: float = np.nan  # the latest MSS switch-on
+    candidate_s: float = np.nan  # a pass's first frame, not yet decided a switch-on or not (switch_on.py)
+    candidate_hk: tuple = ((), ())  # its housekeeping so far: (t_s, accelerometer temperatures) pieces
     firings: list = field(default_factory=list)  # (t_s, duration_s) of firings whose settling is not over
     phase: revolution_phase.PhaseTracker = field(default_factory=revolution_phase.PhaseTracker)
     duplicates: int = 0  # frames dropped as duplicated or out of order
+    _decided_at: float = np.nan  # the end of the last candidate's window
 
     def build(self, tel: Telemetry, t_last: float, lookahead: np.ndarray | None = None,
               hk_ahead=None) -> Blocks | None:
@@ -132,14 +136,21 @@ class BlockBuilder:
         # The switch-on heating transient is not in the model: no accelerometer updates during it.
         ons = [e.t_s for e in tel.events if e.kind == "mss_on"]
         restarted = bool(not np.isnan(t_last) and t[0] - t_last > RESTART_GAP_S)
-        if np.isnan(t_last) or restarted:
-            ons.append(float(t[0]))
+        if (np.isnan(t_last) or restarted) and self.switch_on_s > 0:  # 0: a body without a switch-on transient
+            self.candidate_s, self.candidate_hk = float(t[0]), ((), ())
+        if any(abs(e - self.candidate_s) < switch_on.DECIDE_S for e in ons):
+            self.candidate_s = np.nan  # the event says it
+        pending = np.zeros(len(t), bool)
+        if not np.isnan(self.candidate_s):
+            ons.extend(self._decide(hk, t))
+            # Withheld while it is being seen: to the window's end, or the span's while undecided.
+            pending = np.ones(len(t), bool) if not np.isnan(self.candidate_s) else t < self._decided_at
         for t_on in ons:
             self.switch_on_at_s = max(t_on, self.switch_on_at_s) if not np.isnan(self.switch_on_at_s) else t_on
-        switching_on = np.zeros(len(t), bool)
+        switching_on = pending.copy()
         if not np.isnan(self.switch_on_at_s):
-            switching_on = (t >= self.switch_on_at_s) & (t < self.switch_on_at_s + self.switch_on_s)
-            a_ok &= ~switching_on[:, None]
+            switching_on |= (t >= self.switch_on_at_s) & (t < self.switch_on_at_s + self.switch_on_s)
+        a_ok &= ~switching_on[:, None]
         g = f.gyro_rad_s.astype(float)
         g_ok = np.isfinite(g)
         # Average blocks of `average_frames` frames: the 3 Hz low-pass leaves 30 Hz samples correlated,
@@ -176,6 +187,23 @@ class BlockBuilder:
             a_ok[:] = False
         return Blocks(f, starts, blk[starts], t, np.ascontiguousarray(a), a_ok, g, g_ok, rows, boost, freeze,
                       restarted, hk, deficit)
+
+    def _decide(self, hk, t: np.ndarray) -> list[float]:
+        """Gather the candidate's housekeeping; once the frames pass its window, decide: [candidate] if a switch-on."""
+        c = self.candidate_s
+        if len(hk):
+            sel = (hk.t_s >= c) & (hk.t_s <= c + switch_on.DECIDE_S)
+            ts, Ts = self.candidate_hk
+            self.candidate_hk = (ts + (hk.t_s[sel],), Ts + (hk.accel_temperature_degC[sel],))
+        if t[-1] <= c + switch_on.DECIDE_S:
+            return []
+        ts, Ts = self.candidate_hk
+        m = self.body.n_accel
+        warm = switch_on.is_switch_on(np.concatenate(ts) if ts else np.zeros(0),
+                                      np.vstack(Ts) if Ts else np.zeros((0, m)), c)
+        self._decided_at = c + switch_on.DECIDE_S
+        self.candidate_s, self.candidate_hk = np.nan, ((), ())
+        return [c] if warm else []
 
     def copy(self) -> "BlockBuilder":
         """An independent copy (the smoother's checkpoints)."""

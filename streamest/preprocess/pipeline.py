@@ -12,10 +12,10 @@ import numpy as np
 
 from ..config.body import Body
 from ..telemetry.frames import Telemetry
-from . import convert, dips, smooth, spikes
+from . import convert, dips, smooth, spikes, switch_on
 
 SWITCH_ON_S = 500.0  # the paper: the initial heating of the accelerometers lasts about 500 s
-RESTART_GAP_S = 60.0  # a telemetry gap this long without an mss_on event is treated as a switch-on
+RESTART_GAP_S = 60.0  # a telemetry gap this long without an mss_on event may be a switch-on (switch_on.py)
 
 
 @dataclass
@@ -55,14 +55,18 @@ class Preprocessed:
 
 
 def switch_on_times(tel: Telemetry) -> list[float]:
-    """Times of MSS switch-on: mss_on events, the first frame, and the end of long gaps."""
+    """Times of MSS switch-on: mss_on events, and the first frame and the ends of long gaps where the
+    housekeeping shows the heating (or is missing: switch_on.is_switch_on)."""
     t = tel.frames.t_s
     if not len(t):
         return []
     times = [e.t_s for e in tel.events if e.kind == "mss_on"]
-    times.append(float(t[0]))
     gaps = np.flatnonzero(np.diff(t) > RESTART_GAP_S)
-    times += [float(t[i + 1]) for i in gaps]
+    hk = tel.housekeeping
+    hk_t = hk.t_s if len(hk) else np.zeros(0)
+    hk_T = hk.accel_temperature_degC if len(hk) else np.zeros((0, len(tel.accel_names or ()) or 1))
+    times += [c for c in [float(t[0])] + [float(t[i + 1]) for i in gaps]
+              if not any(abs(c - e) < switch_on.DECIDE_S for e in times) and switch_on.is_switch_on(hk_t, hk_T, c)]
     return sorted(set(times))
 
 
