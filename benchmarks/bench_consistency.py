@@ -39,6 +39,14 @@ def main() -> None:
         if "extra_nees" in g:
             e = g["extra_nees"]
             print(f"  torque (not a calibration state): NEES inside its bounds on {e['pass_rate'] * 100:.0f} %")
+        errs = g.get("errors", {})
+        blocks = sorted({k.split("[")[0].rsplit(".", 1)[0] if "." in k.split("[")[0] else k.split("[")[0] for k in errs})
+        for b in blocks:
+            zs = [e["z"] for k, e in errs.items() if k.startswith(b + ".") or k.startswith(b + "[") or k == b]
+            z = [abs(v) for zz in zs for v in zz if v is not None]
+            if z:
+                print(f"  {b}: {sum(v < 3 for v in z)} of {len(z)} final elements within 3 sigma "
+                      f"({100 * sum(v < 3 for v in z) / len(z):.0f} %), worst |z| {max(z):.1f}")
         print("  mean NIS per sensor: " + " ".join(f"{s} {v['mean']:.2f}" for s, v in g["nis"].items()
                                                     if v["mean"] is not None))
     print(f"{r['tasks']['computed']} tasks computed in {r['wall_s']:.0f} s on {args.workers} {args.engine} "

@@ -90,6 +90,82 @@ def test_rate_fit_finds_the_nutation(world):
     assert np.sqrt(np.mean(f.residual_rms_rad_s ** 2)) == pytest.approx(5e-4, rel=0.05)
 
 
+def test_formal_sigma_of_the_moments_is_the_scatter_over_noise_draws(body, world):
+    """Issue 21: an interval's formal 1-sigma of A and B (its rate fit's noise through Eqs. 9-15)
+    against the scatter of 120 independent noise draws of the same interval. A nutation
+    (1.2e-3 rad/s against 5e-4 rad/s of gyro noise per sample: r = 0.94 stays below 1 in every draw)."""
+    J = world.inertia_kg_m2
+    P = principal_axes(J)
+    k = analytic.coefficients(P.A, P.B, P.C, np.array([1.0e-3, 0.7e-3, 0.2]), np.zeros(3))
+    t = np.arange(0.0, 3 * 2 * np.pi / abs(k.n), 1 / 30)
+    w0 = analytic.rates(t, k) @ P.axes.T
+    Q0 = principal_axes(body.preflight_inertia_kg_m2).axes
+    rng = np.random.default_rng(21)
+    moments, formal = [], []
+    for _ in range(120):
+        f = fit_interval(t, w0 + rng.normal(0, 5e-4, w0.shape), P.axes, k.n)
+        est = identification.identify(f.coefficients, f.nutation_rate_rad_s, Q0, P.C)
+        assert est.converged
+        sig = identification.formal_sigma(f.coefficients, f.coefficient_covariance(), f.nutation_rate_rad_s, Q0, P.C)
+        moments.append(est.moments_kg_m2[:2])
+        formal.append(sig[0][:2])
+    scatter, typical = np.std(moments, axis=0, ddof=1), np.median(formal, axis=0)
+    # 120 draws give the scatter to 6.5 % (1 sigma); the formal sigma is a linearisation: 25 %.
+    np.testing.assert_allclose(typical, scatter, rtol=0.25), (typical, scatter)
+    assert np.all(typical > 1e-4 * P.C)  # not negligible: what the group sigmas are built from
+
+
+def test_the_noise_bias_of_a_weak_nutation_is_taken_off(body, world):
+    """Issue 21: near A ~ B the noise pushes the two moments apart (r from a 2x2 SVD). At 4.9e-4
+    rad/s of nutation against 5e-4 rad/s of gyro noise the raw estimates are 0.3 sigma apart from
+    the truth on average over 150 draws; formal_sigma's second-order bias leaves a third of that."""
+    P = principal_axes(world.inertia_kg_m2)
+    k = analytic.coefficients(P.A, P.B, P.C, np.array([4e-4, 2.8e-4, 0.2]), np.zeros(3))
+    t = np.arange(0.0, 3 * 2 * np.pi / abs(k.n), 1 / 30)
+    w0 = analytic.rates(t, k) @ P.axes.T
+    Q0 = principal_axes(body.preflight_inertia_kg_m2).axes
+    rng = np.random.default_rng(5)
+    raw, corrected = [], []
+    for _ in range(150):
+        f = fit_interval(t, w0 + rng.normal(0, 5e-4, w0.shape), P.axes, k.n)
+        est = identification.identify(f.coefficients, f.nutation_rate_rad_s, Q0, P.C)
+        formal = identification.formal_sigma(f.coefficients, f.coefficient_covariance(), f.nutation_rate_rad_s, Q0, P.C)
+        if est.converged and formal is not None and formal[2] is not None:  # a few draws give A > B: refused
+            raw.append(est.moments_kg_m2[:2])
+            corrected.append(est.moments_kg_m2[:2] - formal[2][:2])
+    raw, corrected = np.array(raw), np.array(corrected)
+    assert len(raw) > 130
+    sd, true = raw.std(0), np.array([P.A, P.B])
+    b_raw, b_cor = (raw.mean(0) - true) / sd, (corrected.mean(0) - true) / sd
+    assert b_raw[0] < -0.2 and b_raw[1] > 0.2, b_raw  # apart: A low, B high
+    assert np.all(np.abs(b_cor) < 0.5 * np.abs(b_raw)), (b_raw, b_cor)
+
+
+def test_a_tilt_the_fit_does_not_carry_lands_in_the_scale_sigma(body):
+    """Issue 21: GlobalFit.considered adds what an effect of its prior size would move the estimates
+    by, through the fit's own gain; the estimates are unchanged."""
+    from streamest.interval_method import global_fit
+
+    rng = np.random.default_rng(3)
+    J, M, K = 8, body.n_accel, 5
+    NG = 9 + M * K
+    gain = rng.normal(0, 1e-3, (NG, J * M))
+    cov = np.diag(rng.uniform(1, 2, NG)) * 1e-12
+    f = global_fit.GlobalFit(np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.ones((M, K)),
+                             np.zeros((M, K)), ("bias",) * K, 1e-6, np.zeros(M), 1, NG, NG, np.ones(NG), J, cov,
+                             np.zeros((J, M)), gain=gain)
+    X = rng.normal(0, 0.1, (J, M))
+    g = f.considered({"tilt": (X, 2e-3)})
+    cols = np.zeros((J * M, M))
+    for m in range(M):
+        cols[m::M, m] = X[:, m] * 2e-3  # rows j-major: interval j's M sensors together
+    expected = cov + gain @ cols @ cols.T @ gain.T
+    np.testing.assert_allclose(g.covariance, expected, rtol=1e-12)
+    np.testing.assert_allclose(g.stderr, np.sqrt(np.diag(expected))[9:].reshape(M, K), rtol=1e-12)
+    assert np.array_equal(g.coefficients, f.coefficients)
+    assert f.considered({}) is f
+
+
 @pytest.fixture(scope="module")
 def case_results(tmp_path_factory):
     out = {}

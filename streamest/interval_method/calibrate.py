@@ -20,6 +20,7 @@ from ..config.body import Body
 from ..model.error_model import TERM_KEYS
 from . import cm_rate, global_fit, regression
 from .database import IntervalData
+from .effect_regressors import regressor
 
 MAX_CORRECTIONS = 4
 IMPROVEMENT = 0.01  # stop when the residual spread improves by less than 1 %
@@ -75,8 +76,13 @@ def _usable(db: list[IntervalData]) -> list[bool]:
                  and np.isfinite(iv.hpt_bar)) for iv in db]
 
 
-def calibrate(db: list[IntervalData], body: Body, terms: tuple[str, ...] = TERM_KEYS) -> CalibrationResult:
-    """Run the loop over the interval database until the residual spread stops improving."""
+def calibrate(db: list[IntervalData], body: Body, terms: tuple[str, ...] = TERM_KEYS,
+              consider: dict[str, float] | None = None) -> CalibrationResult:
+    """Run the loop over the interval database until the residual spread stops improving.
+
+    consider: accelerometer effects the fit does not estimate but whose coefficients are known to
+    their prior 1-sigma (a real unit's tilts: the model file's priors); their effect on the
+    estimates joins the standard errors (GlobalFit.considered), not the estimates."""
     if not db:
         raise ValueError("no usable interval: nothing to calibrate")
     m = body.n_accel
@@ -112,11 +118,17 @@ def calibrate(db: list[IntervalData], body: Body, terms: tuple[str, ...] = TERM_
         if gain < 0:
             n_corr -= 1
             break
+        fitted_on = (chosen, [s for s, ok in zip(sols, has_hk) if s.iterated and ok])
         gf, corr, sols, res, iterated, bias_g = trial_fit, trial, new_sols, new_res, new_iter, trial_fit.gyro_bias_rad_s
         stderr[:, use] = trial_fit.stderr
         history.append(spread)
         if abs(gain) < IMPROVEMENT:
             break
+    if gf is not None and consider:
+        ivs, ss = fitted_on
+        regs = {name: (regressor(name, ivs, ss, body, gf), sig) for name, sig in consider.items()}
+        gf = gf.considered({k: v for k, v in regs.items() if v[0] is not None})
+        stderr[:, use] = gf.stderr
     candidates = {}
     chosen = [iv for iv, s, ok in zip(db, sols, has_hk) if s.iterated and ok]
     if gf is not None and len(chosen) >= 3:

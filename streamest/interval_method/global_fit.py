@@ -22,7 +22,7 @@ HPT coefficients (as the paper notes), which are therefore apparent coefficients
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -59,6 +59,30 @@ class GlobalFit:
     gyro_keys: tuple[str, ...] = ()
     gyro_coefficients: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # (G, 3) per gyro axis
     gyro_stderr: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    gain: np.ndarray | None = None  # (parameters, J M): the estimates' change per change of the data (j-major rows)
+
+    def considered(self, regressors: dict[str, tuple[np.ndarray, float]]) -> "GlobalFit":
+        """This fit with its covariance widened by effects it does not estimate (a Schmidt consider
+        analysis): each an interval regressor (J, M) and its coefficient's prior 1-sigma, per sensor.
+
+        The estimates are unchanged; what an effect of that size would move them by, through the
+        fit's own gain, joins their covariance (issue 21: a Y sensor's tilt and its scale both grow
+        as spin^2, so a tilt the fit does not carry lands in the scale, and now in its sigma too)."""
+        if self.gain is None or not regressors:
+            return self
+        J, M = self.residuals_m_s2.shape
+        cols = []
+        for X, sig in regressors.values():
+            for m in range(M):
+                c = np.zeros(J * M)
+                c[m::M] = np.asarray(X, float)[:, m] * sig
+                cols.append(c)
+        A = self.gain @ np.array(cols).T  # (parameters, effects x sensors), per prior sigma
+        cov = self.covariance + A @ A.T
+        se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        NA = 9 + self.coefficients.size
+        return replace(self, covariance=cov, gyro_bias_stderr_rad_s=se[0:3], cm_stderr_m=se[3:6],
+                       stderr=se[9:NA].reshape(self.coefficients.shape), gyro_stderr=se[NA:].reshape(-1, 3))
 
     def cm_at(self, spin_rad_s: float) -> np.ndarray:
         """The fitted c.m. curve at a rate magnitude, m, tank axes."""
@@ -145,4 +169,5 @@ def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None 
     return GlobalFit(g[0:3].copy(), se[0:3], g[3:6].copy(), g[6:9].copy(), se[3:6], g[9:NA].reshape(M, K).copy(),
                      se[9:NA].reshape(M, K), names, float(np.sqrt(s2)), np.sqrt((r_accel ** 2).mean(axis=0)), it,
                      int(keep.sum()), NG, s, len(db), cov, r_accel, tuple(extra_gyro or {}),
-                     g[NA:].reshape(-1, 3).copy(), se[NA:].reshape(-1, 3))
+                     g[NA:].reshape(-1, 3).copy(), se[NA:].reshape(-1, 3),
+                     (Vt[keep].T / s[keep]) @ U[:, keep].T / sc[:, None])

@@ -123,6 +123,17 @@ def model_effects(cal, db: list[IntervalData], body: Body, effects: list[str]) -
     return out
 
 
+CONSIDERED = ("accel_misalignment", "accel_misalignment_2")  # a real unit's tilts (sim/hardware.py, docs/method.md)
+
+
+def considered_tilts(layout) -> dict[str, float]:
+    """The sensitive axes' tilts and their prior 1-sigma, rad, from the model file (default: the
+    built-in filter's): the Eq. 20 fit does not estimate them (on interval means a tilt and a scale
+    are one regressor for a Y sensor) but carries their size in its standard errors."""
+    return {n: float(layout.initial_sigma[layout.slices[f"accel_term.{n}"]][0])
+            for n in CONSIDERED if layout.has(f"accel_term.{n}")}
+
+
 def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[[str], None] | None = None,
           model: str | Path | None = None) -> dict:
     """The paper's batch calibration over one or more recordings; returns the results dictionary.
@@ -133,13 +144,13 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
     say = progress or (lambda _s: None)
     passes, db, body = database(paths, body, say)
     say(f"{len(db)} intervals; calibrating (Eq. 18, Eq. 20)")
-    cal = calibrate(db, body)
+    from ..effects import REGISTRY
+    from ..spec.model_file import load_model
+
+    fm = load_model(body, model)  # the same validation as the EKF's: one reader of model files
+    cal = calibrate(db, body, consider=considered_tilts(fm.layout))
     declared_effects, known_torque = [], []
     if model is not None:
-        from ..effects import REGISTRY
-        from ..spec.model_file import load_model
-
-        fm = load_model(body, model)  # the same validation as the EKF's: one reader of model files
         declared_effects = [t for t in (*fm.layout.accel_terms, *fm.layout.state_terms) if t in REGISTRY]
         known_torque = [n for n, _v in fm.known_torque]
     names = body.accel_names
@@ -154,6 +165,14 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
         coef = iv.fit.coefficients.copy()
         coef[:, 0] += sol.rate_correction_rad_s  # the accelerometer-iterated rate (Eq. 18), not the raw gyro
         est = identification.identify(coef, iv.fit.nutation_rate_rad_s, Q0, C)
+        cov = iv.fit.coefficient_covariance()
+        if est.converged and cov is not None:
+            formal = identification.formal_sigma(coef, cov, iv.fit.nutation_rate_rad_s, Q0, C)
+            if formal is not None:
+                est.formal_moments_sigma_kg_m2, est.formal_J_sigma_kg_m2, bias = formal
+                if bias is not None and bias[1] - bias[0] < est.moments_kg_m2[1] - est.moments_kg_m2[0]:
+                    est.moments_kg_m2 = est.moments_kg_m2 - bias  # keeps A < B; C is fixed (no bias)
+                    est.bias_corrected_kg_m2 = bias
         estimates.append(est)
         if est.converged:
             dw = sol.rate_correction_rad_s
@@ -236,6 +255,10 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
                               "J_kg_m2": est.J_kg_m2.tolist() if est.converged else None,
                               "principal_moments_kg_m2": est.moments_kg_m2.tolist() if est.converged else None,
                               "torque_principal_N_m": est.torque_principal_N_m.tolist() if est.converged else None,
+                              "principal_moments_sigma_kg_m2": None if est.formal_moments_sigma_kg_m2 is None
+                              else est.formal_moments_sigma_kg_m2.tolist(),
+                              "noise_bias_removed_kg_m2": None if est.bias_corrected_kg_m2 is None
+                              else est.bias_corrected_kg_m2.tolist(),
                               "integration_rms_rad_s": chk, "note": est.reason}})
         if cal.fit is not None:
             # The batch's own rate and c.m. per interval, with standard errors: the gyro mean less the

@@ -22,6 +22,13 @@ class RateFit:
     a_per_s: float  # spin acceleration / (2 W0)
     coefficients: np.ndarray  # (3, 4) rows: tank axes X, Y, Z; columns COLUMNS
     residual_rms_rad_s: np.ndarray  # (3,)
+    normal_inverse: np.ndarray | None = None  # (4, 4) (X^T X)^-1 of the fit's regressors
+
+    def coefficient_covariance(self) -> np.ndarray | None:
+        """(3, 4, 4) per tank axis: the coefficients' covariance from the white-noise residual, rad^2/s^2."""
+        if self.normal_inverse is None:
+            return None
+        return self.residual_rms_rad_s[:, None, None] ** 2 * self.normal_inverse[None, :, :]
 
     def basis(self, t_s: np.ndarray) -> np.ndarray:
         """The regressors (N, 4) at absolute times t_s."""
@@ -109,4 +116,4 @@ def fit_interval(t_s: np.ndarray, rate_tank: np.ndarray, principal_axes: np.ndar
     X = _basis(t, n, a)
     coef, resid = _lsq(X, rate_tank)
     return RateFit(t0, float(t[-1] - t[0]) + float(np.median(np.diff(t))), n, float(a), coef.T,
-                   np.sqrt(np.mean(resid ** 2, axis=0)))
+                   np.sqrt(np.mean(resid ** 2, axis=0)), np.linalg.inv(X.T @ X))

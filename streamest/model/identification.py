@@ -36,6 +36,9 @@ class InertiaEstimate:
     torque_principal_N_m: np.ndarray
     coefficients: analytic.NutationCoefficients | None
     reason: str = ""
+    formal_moments_sigma_kg_m2: np.ndarray | None = None  # from the rate fit's noise (formal_sigma)
+    formal_J_sigma_kg_m2: np.ndarray | None = None
+    bias_corrected_kg_m2: np.ndarray | None = None  # the noise's bias, already taken off the moments
 
     @property
     def J_kg_m2(self) -> np.ndarray:
@@ -134,6 +137,45 @@ def identify(coefficients_tank: np.ndarray, nutation_rate_rad_s: float, Q0: np.n
     return InertiaEstimate(True, it, float(r), float(s), np.array([A, B, C]), Q, tau, k)
 
 
+def formal_sigma(coefficients_tank: np.ndarray, covariance: np.ndarray, nutation_rate_rad_s: float,
+                 Q0: np.ndarray, C_kg_m2: float) -> tuple[np.ndarray, np.ndarray, np.ndarray | None] | None:
+    """From an interval's rate-fit noise (the coefficients' covariance, (3, 4, 4) per tank axis;
+    euler_fit.RateFit) through Eqs. 9-15: 1-sigma of the moments (3,) and of J (3, 3), kg m^2, and
+    the moments' bias (3,) that the noise gives them, or None where it cannot be evaluated.
+
+    Along each principal direction of the covariance: the slope by central differences of a
+    hundredth of a sigma; the bias from the curvature at one sigma, the second-order (unscented)
+    estimate 1/2 sum_k [f(a + s_k) + f(a - s_k) - 2 f(a)]. The bias matters: near A ~ B the noise
+    pushes the two apart (r = E1/E2 from a 2x2 SVD), by 0.3 of an interval's sigma at 4e-4 rad/s
+    of nutation, a whole group sigma over a group of ten; the correction leaves a third of it.
+    None where a slope's fit does not identify (the nutation is too small for its noise)."""
+    a = np.asarray(coefficients_tank, float)
+    cov = np.asarray(covariance, float)
+    f0 = identify(a, nutation_rate_rad_s, Q0, C_kg_m2)
+    if not f0.converged:
+        return None
+    slopes, bias = [], np.zeros(3)
+    for k in range(3):
+        w, V = np.linalg.eigh(cov[k])
+        for j in range(4):
+            if w[j] <= 0:
+                continue
+            step = np.zeros_like(a)
+            step[k] = V[:, j] * np.sqrt(w[j])
+            up, dn = (identify(a + h * step, nutation_rate_rad_s, Q0, C_kg_m2) for h in (1e-2, -1e-2))
+            if not (up.converged and dn.converged):
+                return None
+            slopes.append(np.concatenate([up.moments_kg_m2 - dn.moments_kg_m2, (up.J_kg_m2 - dn.J_kg_m2).ravel()]) / 2e-2)
+            if bias is not None:
+                up, dn = identify(a + step, nutation_rate_rad_s, Q0, C_kg_m2), identify(a - step, nutation_rate_rad_s, Q0, C_kg_m2)
+                if up.converged and dn.converged:
+                    bias = bias + 0.5 * (up.moments_kg_m2 + dn.moments_kg_m2 - 2.0 * f0.moments_kg_m2)
+                else:
+                    bias = None  # a sigma point beyond A < B: no second-order estimate there
+    sig = np.sqrt(np.sum(np.array(slopes) ** 2, axis=0))  # independent unit-sigma directions
+    return sig[:3], sig[3:].reshape(3, 3), bias
+
+
 def integrate(J_kg_m2: np.ndarray, torque_tank_N_m: np.ndarray, rate0_rad_s: np.ndarray, n_steps: int,
               dt_s: float) -> np.ndarray:
     """Rates (n_steps, 3), tank axes, of the rigid body J under a constant torque from rate0 (Euler's equations)."""
@@ -179,12 +221,25 @@ def aggregate(estimates: list[InertiaEstimate], nutation_magnitudes_rad_s: list[
     def wstderr(x):
         return np.sqrt(np.tensordot(w, (x - wmean(x)) ** 2, axes=1) / max(n_eff - 1, 1.0))
 
+    # The scatter of two to five intervals says little about the error (it came out 10x too small
+    # at 0.46 rad/s on a 6 h pass, z 19): the group's sigma is never below what the intervals' own
+    # noise gives (formal_sigma, the weighted mean's); a single interval without it has no sigma.
+    formal_m = [e.formal_moments_sigma_kg_m2 for e in ok]
+    formal_J = [e.formal_J_sigma_kg_m2 for e in ok]
+    if all(f is not None for f in formal_m):
+        fm = np.sqrt(np.tensordot(w ** 2, np.array(formal_m) ** 2, axes=1))
+        fJ = np.sqrt(np.tensordot(w ** 2, np.array(formal_J) ** 2, axes=1))
+    else:
+        fm, fJ = np.full(3, np.nan), np.full((3, 3), np.nan)
+    se_m = np.fmax(wstderr(mom), fm) if len(ok) > 1 else fm
+    se_J = np.fmax(wstderr(J), fJ) if len(ok) > 1 else fJ
     return {"intervals": len(ok), "effective_intervals": float(n_eff),
             "J_kg_m2": wmean(J).tolist(), "J_std_kg_m2": J.std(0, ddof=ddof).tolist(),
-            "J_stderr_kg_m2": wstderr(J).tolist(), "J_unweighted_kg_m2": J.mean(0).tolist(),
+            "J_stderr_kg_m2": se_J.tolist(), "J_formal_kg_m2": fJ.tolist(),
+            "J_unweighted_kg_m2": J.mean(0).tolist(),
             "principal_moments_kg_m2": wmean(mom).tolist(),
             "principal_moments_std_kg_m2": mom.std(0, ddof=ddof).tolist(),
-            "principal_moments_stderr_kg_m2": wstderr(mom).tolist(),
+            "principal_moments_stderr_kg_m2": se_m.tolist(), "principal_moments_formal_kg_m2": fm.tolist(),
             "principal_moments_unweighted_kg_m2": mom.mean(0).tolist(),
             "torque_N_m": wmean(tau).tolist(), "torque_std_N_m": tau.std(0, ddof=ddof).tolist(),
             "torque_unweighted_N_m": tau.mean(0).tolist(), "torque_frame": "principal axes"}

@@ -102,6 +102,23 @@ def _figures(summary: dict, folder: Path) -> list[str]:
     return out
 
 
+def _md_compare(name: str, g: dict) -> list[str]:
+    """compare's consistency per parameter group, and the batch against the truth."""
+    f = g["fraction_within_3sigma"]
+    out = [f"## {name}", "", f"{g['tasks']} tasks. compare's fraction of EKF-batch pairs within 3 combined sigma: "
+           f"mean {sum(f) / len(f):.3f}, lowest {min(f):.3f}.", "", "| parameter | mean | lowest |", "|---|---|---|"]
+    for p, v in g["by_parameter"].items():
+        v = [x for x in v if x is not None]
+        if v:
+            out.append(f"| {p} | {sum(v) / len(v):.3f} | {min(v):.3f} |")
+    for kind in ("inertia_ratios", "accel_scale"):
+        b = g.get(f"batch_{kind}_within_3sigma")
+        if b:
+            out += ["", f"Batch {kind} against the truth: |z| <= 3 on {100 * b['fraction']:.1f} % of {b['count']} "
+                        f"(worst |z| {b['worst_abs_z']:.1f})."]
+    return out + [""]
+
+
 def write(summary: dict, folder: str | Path) -> dict:
     """report.md and the figures in folder; returns {report, figures}."""
     folder = Path(folder)
@@ -116,6 +133,9 @@ def write(summary: dict, folder: str | Path) -> dict:
             lines += _md_replay(name, g)
     elif summary["run"] == "diagnose":
         lines += _md_diagnose(agg["groups"])
+    elif summary["run"] == "compare":
+        for name, g in agg["groups"].items():
+            lines += _md_compare(name, g)
     else:
         lines += [f"- {name}: {g['tasks']} tasks, intervals {g['intervals']}" for name, g in agg["groups"].items()] + [""]
     if agg["failed"]:

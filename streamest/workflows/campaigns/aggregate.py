@@ -61,6 +61,19 @@ def _replay_group(rs: list[dict]) -> dict:
     return out
 
 
+def _compare_group(rs: list[dict]) -> dict:
+    """compare's EKF-against-batch consistency over the tasks, and the batch's z against the truth."""
+    params = sorted({k for r in rs for k in r["by_parameter"]})
+    out: dict = {"tasks": len(rs), "fraction_within_3sigma": [r["fraction_within_3sigma"] for r in rs],
+                 "by_parameter": {k: [r["by_parameter"].get(k) for r in rs] for k in params}}
+    for kind in ("inertia_ratios", "accel_scale"):
+        z = [e["z"] for r in rs for e in r.get("batch_truth_z", []) if e["parameter"].startswith(kind)]
+        if z:
+            out[f"batch_{kind}_within_3sigma"] = {"fraction": float(np.mean(np.abs(z) <= 3.0)), "count": len(z),
+                                                  "worst_abs_z": float(np.max(np.abs(z)))}
+    return out
+
+
 def _error_distributions(rs: list[dict]) -> dict:
     """Per state element: the normalised errors z = (estimate - truth) / sigma over the tasks."""
     out: dict = {}
@@ -71,7 +84,8 @@ def _error_distributions(rs: list[dict]) -> dict:
         for j, name in enumerate(names):
             z = Z[:, j]
             out[name] = {"z_mean": float(z.mean()), "z_std": float(z.std(ddof=1)) if len(z) > 1 else float("nan"),
-                         "within_2_sigma": float(np.mean(np.abs(z) < 2.0)), "rms_error": float(np.sqrt((E[:, j] ** 2).mean())),
+                         "within_2_sigma": float(np.mean(np.abs(z) < 2.0)),
+                         "within_3_sigma": float(np.mean(np.abs(z) < 3.0)), "rms_error": float(np.sqrt((E[:, j] ** 2).mean())),
                          "z": z.tolist()}
     return out
 
@@ -114,6 +128,8 @@ def aggregate(c: Campaign, results: dict[str, dict]) -> dict:
         agg = _diagnose_groups(c, results)
         for d in agg.values():
             d.pop("seconds_per_task", None)  # timing goes below, with the rest of it
+    elif c.run == "compare":
+        agg = {g: _compare_group(rs) for g, rs in groups.items()}
     else:
         agg = {g: {"tasks": len(rs), "intervals": [r["intervals"] for r in rs]} for g, rs in groups.items()}
     secs = [results[t.key]["seconds"] for t in c.tasks]

@@ -2,11 +2,12 @@
 
     [campaign]
     name = "ekf-consistency"
-    run = "replay"                 # replay | batch | diagnose, per task
+    run = "replay"                 # replay | batch | diagnose | compare, per task
     scenarios = ["steady"]         # built-in names or TOML paths (relative to the spec) ...
     hours = 1.0                    # ... each cut to this length (optional)
     seeds = 20                     # 1..20, or a list [3, 7, 11]; first_seed moves the range
     draw_truth = false             # replay: each seed's world draws its calibration errors from the prior
+    ideal = false                  # the ideal unit (default: a real one, drawn per seed: sim/hardware.py)
     recordings = ["passes/*.mcap"] # ... or existing recordings (globs, relative to the spec) instead
 
     [cases]                        # named sets of undeclared extra effects (default: clean = [])
@@ -36,7 +37,7 @@ from ...config.builtin import builtin_path
 from ...config.tables import ConfigError, Table
 from ... import effects as fx
 
-RUNS = ("replay", "batch", "diagnose")
+RUNS = ("replay", "batch", "diagnose", "compare")
 TABLES = ("campaign", "cases", "settings")
 
 
@@ -53,6 +54,7 @@ class Task:
     setting: str = "default"
     model: str | None = None  # absolute path of the EKF model file, None: built-in
     draw_truth: bool = False
+    ideal: bool = False  # the simulated unit: ideal, or drawn per seed (sim/hardware.py)
     recording: str | None = None  # absolute path, instead of a scenario
     digests: tuple[tuple[str, str], ...] = field(default=(), compare=False)  # file -> sha256
 
@@ -201,6 +203,7 @@ def load(spec: str | Path) -> Campaign:
             raise c.error("scenarios", "no scenarios (or give recordings)")
         hours = c.float("hours", 0.0, min=0.0) or None
         draw = c.bool("draw_truth", False)
+        ideal = c.bool("ideal", False)
         seeds = _seeds(c)
         cases = _cases(root)
         for sname, spath in scen:
@@ -211,7 +214,7 @@ def load(spec: str | Path) -> Campaign:
                         if model:
                             digests.append((model, _digest(Path(model))))
                         tasks.append(Task(run, seed, sname, hours, case, effects, setting, model, draw,
-                                          digests=tuple(digests)))
+                                          ideal=ideal, digests=tuple(digests)))
     c.finish()
     keys = [t.key for t in tasks]
     if len(set(keys)) != len(keys):

@@ -17,6 +17,7 @@ from ...interval_method.run import batch
 from ...serialise import json_safe
 from ...sim.simulator import build
 from ...telemetry.mcap_io import Recording
+from ..compare import compare
 from ..consistency import drawn_world, nees_of
 from ..diagnosis import diagnose
 from ..diagnosis.run import model_for
@@ -34,7 +35,8 @@ def _recording(task: Task, tmp: Path) -> Path:
 
     world = drawn_world(task.seed, tmp) if task.draw_truth else None
     path = tmp / f"{task.case}_{task.seed}.mcap"
-    build(task.scenario, seed=task.seed, effects=list(task.effects), hours=task.hours, world=world).run(path)
+    build(task.scenario, seed=task.seed, effects=list(task.effects), hours=task.hours, world=world,
+          ideal=task.ideal).run(path)
     return path
 
 
@@ -57,6 +59,27 @@ def _batch(task: Task, path: Path) -> dict:
     acc = {n: {k: v for k, v in a.items() if k in ("std_before_m_s2", "std_after_m_s2")}
            for n, a in r.get("accelerometers", {}).items()}
     return {"intervals": len(r.get("intervals", [])), "accelerometers": acc}
+
+
+def _compare(task: Task, path: Path) -> dict:
+    """EKF against batch (compare's consistency), and the batch's own errors against the truth
+    (scoring only): the z of each inertia group's A/C, B/C and of each Eq. 20 scale factor."""
+    r = json_safe(compare([path], model=task.model))
+    c = r["consistency"]
+    out = {"fraction_within_3sigma": c["fraction_within_3sigma"],
+           "by_parameter": {k: v["fraction_within_3sigma"] for k, v in c["by_parameter"].items()}}
+    seen: dict[str, dict] = {}
+    for iv in r["intervals"]:
+        for name, p in iv["params"].items():
+            b = p.get("batch") or {}
+            if p.get("truth") is None or b.get("value") is None or not b.get("sigma"):
+                continue
+            if name.startswith("inertia_ratios.") or name.startswith("accel_scale."):
+                key = f"{name}@{b['value']!r}"  # one group (or one global value) once
+                seen.setdefault(key, {"parameter": name, "spin_rad_s": iv["spin_rad_s"],
+                                      "z": (b["value"] - p["truth"]) / b["sigma"]})
+    out["batch_truth_z"] = list(seen.values())
+    return out
 
 
 def _true_effects(task: Task, path: Path) -> tuple[str, ...] | None:
@@ -96,6 +119,8 @@ def run_task(task: Task, workdir: str | None = None) -> dict:
                 out = _replay(task, path)
             elif task.run == "batch":
                 out = _batch(task, path)
+            elif task.run == "compare":
+                out = _compare(task, path)
             else:
                 out = _diagnose(task, path, tmp)
     except Exception as exc:  # a failed task is reported, it does not stop the campaign
