@@ -6,26 +6,18 @@ Run:  python benchmarks/bench_compare_campaign.py [--spec benchmarks/campaign_re
 
 from __future__ import annotations
 
-import argparse
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-import streamest
+import campaign_cli  # benchmarks/campaign_cli.py
 
 HERE = Path(__file__).resolve().parent
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--spec", default=str(HERE / "campaign_realistic_compare.toml"))
-    ap.add_argument("--engine", default="local")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("-o", "--output", help="campaign folder (default: a new temporary one; reuse it to resume)")
-    args = ap.parse_args()
-    out = args.output or tempfile.mkdtemp(prefix="streamest-cmp-")
-    r = streamest.campaign(args.spec, out, engine=args.engine, workers=args.workers)
+    args = campaign_cli.parser(__doc__, HERE / "campaign_realistic_compare.toml").parse_args()
+    r, out = campaign_cli.run(args, "streamest-cmp-")
     for name, g in r["aggregate"]["groups"].items():
         f = np.array(g["fraction_within_3sigma"], float)
         print(f"{name} x {g['tasks']} seeds: compare fraction_within_3sigma mean {f.mean():.3f}, "
@@ -38,8 +30,7 @@ def main() -> None:
             if b:
                 print(f"  batch {kind} against the truth: |z| <= 3 on {100 * b['fraction']:.1f} % of {b['count']}, "
                       f"worst |z| {b['worst_abs_z']:.1f}")
-    print(f"{r['tasks']['computed']} tasks computed in {r['wall_s']:.0f} s on {args.workers} {args.engine} "
-          f"worker(s); report in {out}")
+    print(campaign_cli.footer(r, args, out))
 
 
 if __name__ == "__main__":

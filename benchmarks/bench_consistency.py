@@ -7,24 +7,16 @@ Run:  python benchmarks/bench_consistency.py [--spec benchmarks/campaign_consist
 
 from __future__ import annotations
 
-import argparse
-import tempfile
 from pathlib import Path
 
-import streamest
+import campaign_cli  # benchmarks/campaign_cli.py
 
 HERE = Path(__file__).resolve().parent
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--spec", default=str(HERE / "campaign_consistency.toml"))
-    ap.add_argument("--engine", default="local")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("-o", "--output", help="campaign folder (default: a new temporary one; reuse it to resume)")
-    args = ap.parse_args()
-    out = args.output or tempfile.mkdtemp(prefix="streamest-mc-")
-    r = streamest.campaign(args.spec, out, engine=args.engine, workers=args.workers)
+    args = campaign_cli.parser(__doc__, HERE / "campaign_consistency.toml").parse_args()
+    r, out = campaign_cli.run(args, "streamest-mc-")
     for name, g in r["aggregate"]["groups"].items():
         n = g["nees"]
         print(f"{name} x {g['tasks']} seeds, NEES of {n['dof']} states: 95 % bounds [{n['bounds'][0]:.1f}, "
@@ -49,8 +41,7 @@ def main() -> None:
                       f"({100 * sum(v < 3 for v in z) / len(z):.0f} %), worst |z| {max(z):.1f}")
         print("  mean NIS per sensor: " + " ".join(f"{s} {v['mean']:.2f}" for s, v in g["nis"].items()
                                                     if v["mean"] is not None))
-    print(f"{r['tasks']['computed']} tasks computed in {r['wall_s']:.0f} s on {args.workers} {args.engine} "
-          f"worker(s); report in {out}")
+    print(campaign_cli.footer(r, args, out))
 
 
 if __name__ == "__main__":

@@ -10,26 +10,20 @@ Run:  python benchmarks/bench_diagnose.py [--spec SPEC] [--seeds N] [--engine lo
 
 from __future__ import annotations
 
-import argparse
 import re
 import tempfile
 from pathlib import Path
 
-import streamest
+import campaign_cli  # benchmarks/campaign_cli.py
 from streamest.effects import get
 
 HERE = Path(__file__).resolve().parent
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--spec", default=str(HERE / "campaign_diagnose.toml"))
-    ap.add_argument("--engine", default="local")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("-o", "--output", help="campaign folder (default: a new temporary one; reuse it to resume)")
+    ap = campaign_cli.parser(__doc__, HERE / "campaign_diagnose.toml")
     ap.add_argument("--seeds", type=int, help="seeds per case instead of the spec's (runs a copy of the spec)")
     args = ap.parse_args()
-    out = args.output or tempfile.mkdtemp(prefix="streamest-grid-")
     spec = Path(args.spec)
     if args.seeds is not None:
         text, n = re.subn(r"(?m)^seeds\s*=.*$", f"seeds = {args.seeds}", spec.read_text(), count=1)
@@ -38,7 +32,7 @@ def main() -> None:
                              if n != 1 else f"bench_diagnose: error: --seeds {args.seeds}: expected at least 1")
         spec = Path(tempfile.mkdtemp(prefix="streamest-spec-")) / f"{spec.stem}_seeds{args.seeds}.toml"
         spec.write_text(text)
-    r = streamest.campaign(spec, out, engine=args.engine, workers=args.workers)
+    r, out = campaign_cli.run(args, "streamest-grid-", spec)
     t = r["tasks"]
     rate = f" ({r['tasks_per_min']:.1f} tasks/min)" if r["tasks_per_min"] else ""
     print(f"{t['total']} tasks, {t['computed']} computed in {r['wall_s']:.0f} s on {args.workers} "

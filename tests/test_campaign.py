@@ -139,3 +139,22 @@ def test_failed_task_is_reported_and_the_rest_finish(tmp_path):
                           "--quiet"], cwd=ROOT, capture_output=True, text=True)
     assert cli.returncode == 1 and "missing.mcap" in cli.stdout
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["tasks"]["computed"] == 2  # failures retried
+
+
+def test_a_compare_campaign_scores_the_batch_against_the_truth(tmp_path):
+    """run = "compare" (issue 21): per task compare's consistency per parameter group and the batch's
+    z against the truth; the aggregate pools them; ideal = true simulates the ideal unit."""
+    spec = tmp_path / "c.toml"
+    spec.write_text('[campaign]\nrun = "compare"\nscenarios = ["pass"]\nhours = 1.5\nseeds = [1]\nideal = true\n')
+    r = streamest.campaign(spec, tmp_path / "out", workers=1)
+    assert r["tasks"]["failed"] == 0, r["aggregate"]["failed"]
+    (task,) = spec_mod.load(spec).tasks
+    assert task.ideal
+    res = json.loads((tmp_path / "out" / "results" / f"{task.key}.json").read_text())
+    assert "inertia" in res["by_parameter"]
+    z = [e for e in res["batch_truth_z"] if e["parameter"].startswith("inertia_ratios.")]
+    assert z and all(abs(e["z"]) < 10 for e in z)  # one value per group and parameter, finite
+    g = r["aggregate"]["groups"]["pass clean"]
+    assert g["batch_inertia_ratios_within_3sigma"]["count"] == len(z)
+    assert 0 < g["fraction_within_3sigma"][0] <= 1
+    assert "compare's fraction" in (tmp_path / "out" / "report.md").read_text()

@@ -90,28 +90,34 @@ def test_rate_fit_finds_the_nutation(world):
     assert np.sqrt(np.mean(f.residual_rms_rad_s ** 2)) == pytest.approx(5e-4, rel=0.05)
 
 
+def noisy_intervals(body, world, nutation_rad_s, draws, seed):
+    """(P, [(identified, formal_sigma)] per draw): one interval of three nutation periods at 0.2 rad/s,
+    its transverse rate (nutation_rad_s, 2 values) plus 5e-4 rad/s of white gyro noise, fitted anew per draw."""
+    P = principal_axes(world.inertia_kg_m2)
+    k = analytic.coefficients(P.A, P.B, P.C, np.array([*nutation_rad_s, 0.2]), np.zeros(3))
+    t = np.arange(0.0, 3 * 2 * np.pi / abs(k.n), 1 / 30)
+    w0 = analytic.rates(t, k) @ P.axes.T
+    Q0 = principal_axes(body.preflight_inertia_kg_m2).axes
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(draws):
+        f = fit_interval(t, w0 + rng.normal(0, 5e-4, w0.shape), P.axes, k.n)
+        out.append((identification.identify(f.coefficients, f.nutation_rate_rad_s, Q0, P.C),
+                    identification.formal_sigma(f.coefficients, f.coefficient_covariance(), f.nutation_rate_rad_s, Q0, P.C)))
+    return P, out
+
+
 def test_formal_sigma_of_the_moments_is_the_scatter_over_noise_draws(body, world):
     """Issue 21: an interval's formal 1-sigma of A and B (its rate fit's noise through Eqs. 9-15)
     against the scatter of 120 independent noise draws of the same interval. A nutation
     (1.2e-3 rad/s against 5e-4 rad/s of gyro noise per sample: r = 0.94 stays below 1 in every draw)."""
-    J = world.inertia_kg_m2
-    P = principal_axes(J)
-    k = analytic.coefficients(P.A, P.B, P.C, np.array([1.0e-3, 0.7e-3, 0.2]), np.zeros(3))
-    t = np.arange(0.0, 3 * 2 * np.pi / abs(k.n), 1 / 30)
-    w0 = analytic.rates(t, k) @ P.axes.T
-    Q0 = principal_axes(body.preflight_inertia_kg_m2).axes
-    rng = np.random.default_rng(21)
-    moments, formal = [], []
-    for _ in range(120):
-        f = fit_interval(t, w0 + rng.normal(0, 5e-4, w0.shape), P.axes, k.n)
-        est = identification.identify(f.coefficients, f.nutation_rate_rad_s, Q0, P.C)
-        assert est.converged
-        sig = identification.formal_sigma(f.coefficients, f.coefficient_covariance(), f.nutation_rate_rad_s, Q0, P.C)
-        moments.append(est.moments_kg_m2[:2])
-        formal.append(sig[0][:2])
+    P, draws = noisy_intervals(body, world, (1.0e-3, 0.7e-3), 120, 21)
+    assert all(est.converged and sig is not None for est, sig in draws)
+    moments = np.array([est.moments_kg_m2[:2] for est, _ in draws])
+    formal = np.array([sig[0][:2] for _, sig in draws])
     scatter, typical = np.std(moments, axis=0, ddof=1), np.median(formal, axis=0)
     # 120 draws give the scatter to 6.5 % (1 sigma); the formal sigma is a linearisation: 25 %.
-    np.testing.assert_allclose(typical, scatter, rtol=0.25), (typical, scatter)
+    np.testing.assert_allclose(typical, scatter, rtol=0.25)
     assert np.all(typical > 1e-4 * P.C)  # not negligible: what the group sigmas are built from
 
 
@@ -119,22 +125,12 @@ def test_the_noise_bias_of_a_weak_nutation_is_taken_off(body, world):
     """Issue 21: near A ~ B the noise pushes the two moments apart (r from a 2x2 SVD). At 4.9e-4
     rad/s of nutation against 5e-4 rad/s of gyro noise the raw estimates are 0.3 sigma apart from
     the truth on average over 150 draws; formal_sigma's second-order bias leaves a third of that."""
-    P = principal_axes(world.inertia_kg_m2)
-    k = analytic.coefficients(P.A, P.B, P.C, np.array([4e-4, 2.8e-4, 0.2]), np.zeros(3))
-    t = np.arange(0.0, 3 * 2 * np.pi / abs(k.n), 1 / 30)
-    w0 = analytic.rates(t, k) @ P.axes.T
-    Q0 = principal_axes(body.preflight_inertia_kg_m2).axes
-    rng = np.random.default_rng(5)
-    raw, corrected = [], []
-    for _ in range(150):
-        f = fit_interval(t, w0 + rng.normal(0, 5e-4, w0.shape), P.axes, k.n)
-        est = identification.identify(f.coefficients, f.nutation_rate_rad_s, Q0, P.C)
-        formal = identification.formal_sigma(f.coefficients, f.coefficient_covariance(), f.nutation_rate_rad_s, Q0, P.C)
-        if est.converged and formal is not None and formal[2] is not None:  # a few draws give A > B: refused
-            raw.append(est.moments_kg_m2[:2])
-            corrected.append(est.moments_kg_m2[:2] - formal[2][:2])
-    raw, corrected = np.array(raw), np.array(corrected)
-    assert len(raw) > 130
+    P, draws = noisy_intervals(body, world, (4e-4, 2.8e-4), 150, 5)
+    # A few draws give A > B (refused), or a sigma point beyond it (no bias estimate): left out.
+    kept = [(est.moments_kg_m2[:2], sig[2][:2]) for est, sig in draws if est.converged and sig is not None and sig[2] is not None]
+    assert len(kept) > 130
+    raw = np.array([m for m, _ in kept])
+    corrected = np.array([m - b for m, b in kept])
     sd, true = raw.std(0), np.array([P.A, P.B])
     b_raw, b_cor = (raw.mean(0) - true) / sd, (corrected.mean(0) - true) / sd
     assert b_raw[0] < -0.2 and b_raw[1] > 0.2, b_raw  # apart: A low, B high

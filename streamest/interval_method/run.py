@@ -164,15 +164,7 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
     for iv, sol in zip(db, cal.solutions):
         coef = iv.fit.coefficients.copy()
         coef[:, 0] += sol.rate_correction_rad_s  # the accelerometer-iterated rate (Eq. 18), not the raw gyro
-        est = identification.identify(coef, iv.fit.nutation_rate_rad_s, Q0, C)
-        cov = iv.fit.coefficient_covariance()
-        if est.converged and cov is not None:
-            formal = identification.formal_sigma(coef, cov, iv.fit.nutation_rate_rad_s, Q0, C)
-            if formal is not None:
-                est.formal_moments_sigma_kg_m2, est.formal_J_sigma_kg_m2, bias = formal
-                if bias is not None and bias[1] - bias[0] < est.moments_kg_m2[1] - est.moments_kg_m2[0]:
-                    est.moments_kg_m2 = est.moments_kg_m2 - bias  # keeps A < B; C is fixed (no bias)
-                    est.bias_corrected_kg_m2 = bias
+        est = identification.identify_with_noise(coef, iv.fit.coefficient_covariance(), iv.fit.nutation_rate_rad_s, Q0, C)
         estimates.append(est)
         if est.converged:
             dw = sol.rate_correction_rad_s

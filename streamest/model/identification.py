@@ -176,6 +176,23 @@ def formal_sigma(coefficients_tank: np.ndarray, covariance: np.ndarray, nutation
     return sig[:3], sig[3:].reshape(3, 3), bias
 
 
+def identify_with_noise(coefficients_tank: np.ndarray, covariance: np.ndarray | None, nutation_rate_rad_s: float,
+                        Q0: np.ndarray, C_kg_m2: float) -> InertiaEstimate:
+    """identify, with the formal sigmas of formal_sigma and its noise bias taken off the moments
+    (where that keeps A < B); without a covariance, identify alone."""
+    est = identify(coefficients_tank, nutation_rate_rad_s, Q0, C_kg_m2)
+    if not est.converged or covariance is None:
+        return est
+    formal = formal_sigma(coefficients_tank, covariance, nutation_rate_rad_s, Q0, C_kg_m2)
+    if formal is None:
+        return est
+    est.formal_moments_sigma_kg_m2, est.formal_J_sigma_kg_m2, bias = formal
+    if bias is not None and bias[1] - bias[0] < est.moments_kg_m2[1] - est.moments_kg_m2[0]:
+        est.moments_kg_m2 = est.moments_kg_m2 - bias  # C is fixed: its bias is 0
+        est.bias_corrected_kg_m2 = bias
+    return est
+
+
 def integrate(J_kg_m2: np.ndarray, torque_tank_N_m: np.ndarray, rate0_rad_s: np.ndarray, n_steps: int,
               dt_s: float) -> np.ndarray:
     """Rates (n_steps, 3), tank axes, of the rigid body J under a constant torque from rate0 (Euler's equations)."""
