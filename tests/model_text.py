@@ -36,14 +36,13 @@ EQ20_TERMS = ["temperature", "box_temperature", "hpt", "bus_voltage_dip"]
 HARDWARE_TERMS = ("accel_misalignment", "accel_misalignment_2", "gyro_scale", "gyro_misalignment", "gyro_misalignment_2")
 
 
-def ideal_unit_filter(folder, name: str = "ideal_unit_filter.toml", accel_extra: tuple[str, ...] = (),
-                      gyro_terms: list[str] | None = None):
+def ideal_unit_filter(folder, name: str = "ideal_unit_filter.toml", accel_extra: tuple[str, ...] = ()):
     """A model file for the ideal unit: the built-in filter without the misalignment and gyro-scale
     terms it carries for a real one (the model the diagnosis tests add a single effect to)."""
     from pathlib import Path
 
     p = Path(folder) / name
-    text = filter_text(EQ20_TERMS, [] if gyro_terms is None else gyro_terms, accel_extra=accel_extra)
+    text = filter_text(EQ20_TERMS, [], accel_extra=accel_extra)
     # Their priors go too: a term added back takes the registry's 10x its realistic magnitude.
     for term in HARDWARE_TERMS:
         text = re.sub(rf"^{term} = .*\n", "", text, flags=re.M)

@@ -138,7 +138,7 @@ class BlockBuilder:
         restarted = bool(not np.isnan(t_last) and t[0] - t_last > RESTART_GAP_S)
         if (np.isnan(t_last) or restarted) and self.switch_on_s > 0:  # 0: a body without a switch-on transient
             self.candidate_s, self.candidate_hk = float(t[0]), ((), ())
-        if any(abs(e - self.candidate_s) < switch_on.DECIDE_S for e in ons):
+        if switch_on.has_event(self.candidate_s, ons):
             self.candidate_s = np.nan  # the event says it
         pending = np.zeros(len(t), bool)
         if not np.isnan(self.candidate_s):

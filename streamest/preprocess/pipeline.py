@@ -64,9 +64,9 @@ def switch_on_times(tel: Telemetry) -> list[float]:
     gaps = np.flatnonzero(np.diff(t) > RESTART_GAP_S)
     hk = tel.housekeeping
     hk_t = hk.t_s if len(hk) else np.zeros(0)
-    hk_T = hk.accel_temperature_degC if len(hk) else np.zeros((0, len(tel.accel_names or ()) or 1))
+    hk_T = hk.accel_temperature_degC if len(hk) else np.zeros((0, 1))  # no samples: undecided, a switch-on
     times += [c for c in [float(t[0])] + [float(t[i + 1]) for i in gaps]
-              if not any(abs(c - e) < switch_on.DECIDE_S for e in times) and switch_on.is_switch_on(hk_t, hk_T, c)]
+              if not switch_on.has_event(c, times) and switch_on.is_switch_on(hk_t, hk_T, c)]
     return sorted(set(times))
 
 

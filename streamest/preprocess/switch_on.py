@@ -20,6 +20,11 @@ WARMING_DEGC_S = 0.01  # ten times the largest in-operation drift rate, a tenth 
 MIN_SAMPLES = 10
 
 
+def has_event(t_s: float, event_times_s: list[float]) -> bool:
+    """Whether an mss_on event falls within DECIDE_S of a candidate: then the event decides, not the data."""
+    return any(abs(e - t_s) < DECIDE_S for e in event_times_s)
+
+
 def warming_up(hk_t_s: np.ndarray, temperature_degC: np.ndarray, t_s: float) -> bool | None:
     """Whether the accelerometers heat up after t_s (median slope over [t_s, t_s + DECIDE_S] beyond
     WARMING_DEGC_S); None while fewer than MIN_SAMPLES housekeeping samples fall in that window."""
