@@ -2,7 +2,7 @@
 
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "simulate", "batch", "replay", "compare", "diagnose", "campaign", "import_csv", "tumbling_report", "play", "monitor", "info", "list_effects", "scenarios", "summarise_recording", "demo",
+__all__ = ["__version__", "simulate", "batch", "replay", "compare", "diagnose", "trace_pass", "campaign", "import_csv", "tumbling_report", "play", "monitor", "info", "list_effects", "scenarios", "summarise_recording", "demo",
            "open_recording", "Recording", "SimulationResult"]
 
 

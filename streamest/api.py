@@ -219,11 +219,32 @@ def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Pa
     if not paths:
         raise ValueError("diagnose needs at least one recording")
     if output_dir is not None:
-        check_dir(output_dir, owned=("diagnose.json", "report.md", "model.toml"), inputs=inputs_of(paths, body, model),
+        check_dir(output_dir, owned=("diagnose.json", "report.md", "model.toml", "model_registry.toml"),
+                  inputs=inputs_of(paths, body, model),
                   force=force)
     b = load_body(body) if body is not None else None
     return _diagnose(paths, output_dir, b, model_for(model, paths[0], b), progress=progress,
                      ekf=ekf, workers=workers if workers is not None else (os.cpu_count() or 1))
+
+
+def trace_pass(recording: str | Path, model_output: str | Path | None = None, *, body: str | Path | None = None,
+               model: str | Path | None = None, progress: Callable[[str], None] | None = None) -> dict:
+    """The residual tracer alone on one pass: signals that explain its residuals (batch intervals, the
+    spin-axis torque, the EKF's innovations), added to the model file and verified, and what stays unexplained.
+
+    Returns found[] (channel, signal, meaning, family, operator, coefficient, z, path, added),
+    not_carried, proposals (random walks), refused, unexplained (with signatures), before/after NIS
+    and innovation rms; with model_output, the model file written there (docs/method.md, the tracer).
+    """
+    from .workflows.diagnosis.run import model_for
+    from .workflows.diagnosis.trace_run import trace_pass as _trace
+    from .serialise import json_safe
+
+    if model_output is not None:
+        check_file(model_output, inputs=inputs_of([recording], body, model))
+    b = load_body(body) if body is not None else None
+    return json_safe(_trace(recording, model_for(model, recording, b), b, progress=progress,
+                            out_model=Path(model_output) if model_output is not None else None))
 
 
 def campaign(spec: str | Path, output_dir: str | Path, *, engine: str = "local", workers: int | None = None,

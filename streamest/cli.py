@@ -299,8 +299,10 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
     for k in ("before", "after"):
         if "nis" in res[k]:
             print(f"  EKF NIS {k:<6} " + " ".join(f"{n} {v:.3f}" for n, v in res[k]["nis"].items()))
+    from .report.diagnose_report import unexplained_line
+
     for u in res.get("unexplained", []):
-        print(f"  unexplained: {u['channel']}: {u['signature']}")
+        print(f"  unexplained: {unexplained_line(u)}")
     for e, lim in res.get("ekf_path", {}).get("detection_limit", {}).items():
         print(f"  detection limit of {e} (realistic {res['ekf_path']['realistic_magnitude'][e]:.1e}): "
               + " ".join(f"{n} {v:.1e}" for n, v in lim.items()))

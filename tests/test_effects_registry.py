@@ -16,7 +16,7 @@ def test_every_module_is_one_registered_effect():
 
     import streamest.effects as package
 
-    modules = {i.name for i in pkgutil.iter_modules(package.__path__)} - {"base", "registry", "geometry", "codegen", "compiled"}
+    modules = {i.name for i in pkgutil.iter_modules(package.__path__)} - {"base", "registry", "geometry", "codegen", "compiled", "traced"}
     assert modules == set(fx.REGISTRY)
     for e in fx.REGISTRY.values():
         assert e.signals and set(e.signals) <= set(fx.STATE_SIGNALS) | set(fx.TELEMETRY_SIGNALS)

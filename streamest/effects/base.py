@@ -44,6 +44,18 @@ TELEMETRY_SIGNALS: dict[str, str] = {
     "sun_azimuth_rad": "the sun's azimuth in the spin plane (preprocess/revolution_phase.py), nan where unknown, (N, 1)",
     "sensor_azimuth_rad": "each sensor's azimuth about tank Y, atan2(x, z) of its position, (M,)",
     "time_since_leak_s": "time since the leak began, (N, 1)",
+    # for the traced terms (effects/traced.py):
+    "housekeeping_dynamics": "the housekeeping channels' causal rates and lags (preprocess/hk_dynamics.py), name -> (N, 1) or (N, M)",
+    "time_s": "the time, s, (N, 1)",
+    "measured_reading_m_s2": "Eq. 16's steady reading at the measured rate and the predicted c.m. (batch: the joint fit's), (N, M)",
+    "measured_rate_rad_s": "the measured rate, tank axes, (N, 3)",
+    "accel_reference_temperature_degC": "each accelerometer's reference temperature T_ref, (M,)",
+    "spin_axis": "the prior major principal axis, tank axes, (3,)",
+}
+# Signals only the simulator has (the truth), for effects outside the registry (tests' blind effects).
+SIMULATOR_SIGNALS: dict[str, str] = {
+    "hpt_rate_bar_s": "the true HPT's rate of change, bar/s, (N, 1)",
+    "simulation_seed": "the simulation's seed (a stochastic plug-in draws its own realisation from it)",
 }
 __doc__ += "".join(f"\n    {k:31s} {v}" for k, v in {**STATE_SIGNALS, **TELEMETRY_SIGNALS}.items()) + "\n"
 

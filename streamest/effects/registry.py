@@ -14,10 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import traced
 from .base import GYRO_AXES, Effect, EffectContext, check
 
 REGISTRY: dict[str, Effect] = {}
-_NOT_EFFECTS = {"base", "registry", "geometry", "codegen", "compiled"}
+_NOT_EFFECTS = {"base", "registry", "geometry", "codegen", "compiled", "traced"}
 
 
 def register(effect: Effect) -> Effect:
@@ -45,7 +46,10 @@ def _discover() -> None:
 
 
 def get(name: str) -> Effect:
-    """The effect of that name; unknown names raise ValueError listing the known ones."""
+    """The effect of that name (a registry effect, or a traced term: effects/traced.py); unknown
+    names raise ValueError listing the known ones."""
+    if traced.is_traced(name):
+        return traced.effect(name)
     try:
         return REGISTRY[name]
     except KeyError:
@@ -65,11 +69,12 @@ class EffectSpec:
     name: str
     value: float
     sensor: str | None = None
+    plugin: Effect | None = None  # an effect outside the registry (a test's blind effect), simulated only
 
     @property
     def effect(self) -> Effect:
-        """The registry entry."""
-        return get(self.name)
+        """The registry entry (or the plugin)."""
+        return self.plugin if self.plugin is not None else get(self.name)
 
     def to_dict(self) -> dict:
         """JSON-ready description, with unit and target."""
@@ -80,7 +85,7 @@ class EffectSpec:
 
 def check_spec(spec: EffectSpec, allow_extreme: bool = False) -> EffectSpec:
     """Refuse a NaN or infinite value, and one beyond the effect's plausible magnitude unless allow_extreme."""
-    e = get(spec.name)
+    e = spec.effect
     where = f"effect {spec.name}" + (f":{spec.sensor}" if spec.sensor else "")
     if not math.isfinite(spec.value):
         raise ValueError(f"{where}={spec.value}: not a finite number")
@@ -90,12 +95,14 @@ def check_spec(spec: EffectSpec, allow_extreme: bool = False) -> EffectSpec:
     return spec
 
 
-def parse_spec(text: str, allow_extreme: bool = False) -> EffectSpec:
-    """Parse NAME[:SENSOR][=VALUE]; a missing VALUE takes the effect's documented default."""
+def parse_spec(text: str, allow_extreme: bool = False, plugins: dict[str, Effect] | None = None) -> EffectSpec:
+    """Parse NAME[:SENSOR][=VALUE]; a missing VALUE takes the effect's documented default. NAME may
+    be one of `plugins` (effects outside the registry, for the simulator only)."""
     name_part, _, value_part = text.partition("=")
     name, _, sensor = name_part.partition(":")
     name = name.strip()
-    effect = get(name)
+    plugin = (plugins or {}).get(name)
+    effect = plugin if plugin is not None else get(name)
     if sensor and not effect.per_sensor:
         raise ValueError(f"effect {name!r} applies to the whole body; drop ':{sensor}'")
     if value_part.strip():
@@ -105,7 +112,7 @@ def parse_spec(text: str, allow_extreme: bool = False) -> EffectSpec:
             raise ValueError(f"effect {name!r}: value {value_part!r} is not a number") from None
     else:
         value = effect.default
-    return check_spec(EffectSpec(name, value, sensor.strip() or None), allow_extreme)
+    return check_spec(EffectSpec(name, value, sensor.strip() or None, plugin), allow_extreme)
 
 
 def sensor_mask(spec: EffectSpec, accel_names: list[str] | tuple[str, ...]) -> np.ndarray:

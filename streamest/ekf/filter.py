@@ -58,7 +58,7 @@ class Tuning(NamedTuple):
 
 
 class Output(NamedTuple):
-    """Output samples written where Frames.emit: time, state, sigma, cumulative stats rows 0-2."""
+    """Output samples written where Frames.emit: time, state, sigma, cumulative stats rows OUT_STATS."""
 
     t: np.ndarray
     x: np.ndarray
@@ -103,6 +103,8 @@ def partial_steps(fr: Frames) -> np.ndarray:
 
 
 RATIO_MIN = 0.05  # A/C and B/C are held in the physical domain (below, J is near singular)
+# The cumulative counters an output sample keeps: accepted, rejected, sum of NIS, sum of signed innovations.
+OUT_STATS = np.array([0, 1, 2, 6], np.int64)
 MAX_REJECTED = 30  # consecutive gated updates of one sensor (10 s of 1/3 s means) before the gate yields
 
 
@@ -181,12 +183,13 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None, u_out=None):
 
 
 @njit(cache=True)
-def _count(stats, k, ok, nis, y2):
-    """Book one update of sensor k: accepted (with its NIS and squared innovation) or rejected, and the rejection run."""
+def _count(stats, k, ok, nis, y):
+    """Book one update of sensor k: accepted (with its NIS, squared and signed innovation) or rejected, and the rejection run."""
     if ok:
         stats[0, k] += 1
         stats[2, k] += nis
-        stats[5, k] += y2
+        stats[5, k] += y * y
+        stats[6, k] += y
         stats[3, k] = 0
     else:
         stats[1, k] += 1
@@ -228,11 +231,11 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
     nominal interval (gaps are predicted through), then the gyros and the accelerometers as
     scalar updates (models.gyro_measurement, models.accel_measurement). While fr.boost the
     process noise tu.q_boost is added (manoeuvres, slosh), and while boost or freeze (switch-on)
-    the gyro updates move only the states where tu.boost_gain is 1. stats (6, M + 3): accepted,
+    the gyro updates move only the states where tu.boost_gain is 1. stats (7, M + 3): accepted,
     rejected by the gate, the sum of NIS of accepted updates, the current run of consecutive
     rejections (after MAX_REJECTED in a row the gate lets the next one through, so that a filter
     that has lost track re-acquires instead of coasting away), withheld (not offered to the
-    filter), and the sum of squared innovations of accepted updates. An output sample (Output) is
+    filter), the sums of squared and of signed innovations of accepted updates. An output sample (Output) is
     written after each update where fr.emit (the caller marks them by absolute block number, so
     the output does not depend on how the stream was cut into spans); st (Store) keeps what the
     smoother needs. Returns updates done = -1 - f when the state stops being finite at update f.
@@ -278,7 +281,7 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
             ok, nis = update_scalar(x, P, h, zp, fr.gyro[f, a], tu.r_gyro[a],
                                     tu.gate if stats[3, k] < MAX_REJECTED else 1e300,
                                     tu.boost_gain if partial else None, u)
-            _count(stats, k, ok, nis, (fr.gyro[f, a] - zp) ** 2)
+            _count(stats, k, ok, nis, fr.gyro[f, a] - zp)
             if store and ok and not partial:
                 _record(st, f, a, h, u, fr.gyro[f, a] - zp, tu.r_gyro[a])
         models.rate_dot(x, ix, geo, tm, fr.inputs[f], wd)
@@ -290,7 +293,7 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
             zp = models.accel_measurement(x, k, ix, geo, tm, fr.X_lin[f], wd, A, h)
             ok, nis = update_scalar(x, P, h, zp, fr.accel[f, k], tu.r_accel[k],
                                     tu.gate if stats[3, k] < MAX_REJECTED else 1e300, None, u)
-            _count(stats, k, ok, nis, (fr.accel[f, k] - zp) ** 2)
+            _count(stats, k, ok, nis, fr.accel[f, k] - zp)
             if store and ok:
                 _record(st, f, 3 + k, h, u, fr.accel[f, k] - zp, tu.r_accel[k])
         if ix.ratio >= 0:  # a model that lacks an effect can push the ratios out of the physical domain
@@ -315,8 +318,8 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
             out.x[written] = x
             for i in range(n):
                 out.sig[written, i] = np.sqrt(max(P[i, i], 0.0))
-            for rr in range(3):
+            for rr in range(OUT_STATS.shape[0]):
                 for c in range(stats.shape[1]):
-                    out.stats[written, rr, c] = stats[rr, c]
+                    out.stats[written, rr, c] = stats[OUT_STATS[rr], c]
             written += 1
     return N, written, t_prev

@@ -37,7 +37,7 @@ def estimate_topics(model, prefix: str = "/estimate") -> dict[str, str]:
 def trace_series(run, t_s: np.ndarray, X: np.ndarray, SG: np.ndarray, stats: np.ndarray,
                  stats_before: np.ndarray | None = None, prefix: str = "/estimate") -> dict[str, Series]:
     """Topic -> Series of estimate samples: one per state block, and the innovation statistics
-    per sensor between consecutive samples (from the cumulative counters `stats`, (N, 3, sensors);
+    per sensor between consecutive samples (from the cumulative counters `stats`, (N, len(filter.OUT_STATS), sensors);
     stats_before: the counters at the sample before the first, zeros if None)."""
     t_ns = np.round(np.asarray(t_s) * 1e9).astype(np.int64)
     out = {f"{prefix}/{name}": Series("Estimate", {"t_ns": t_ns, "value": X[:, sl], "sigma": SG[:, sl]}, names)
@@ -48,7 +48,8 @@ def trace_series(run, t_s: np.ndarray, X: np.ndarray, SG: np.ndarray, stats: np.
         d = np.diff(np.concatenate([first, stats]), axis=0)
         nis = d[:, 2] / np.maximum(d[:, 0], 1)
         out[f"{prefix}/innovations"] = Series("Innovations", {"t_ns": t_ns, "nis": nis, "accepted": d[:, 0],
-                                                               "rejected": d[:, 1]}, sensors)
+                                                               "rejected": d[:, 1],
+                                                               "mean": d[:, 3] / np.maximum(d[:, 0], 1)}, sensors)
     return out
 
 

@@ -17,9 +17,10 @@ from .. import effects as fx
 from ..config.body import Body
 from ..model import error_model
 from ..model.inertia import principal_axes
+from ..model.kinematics import readings
 from ..model.sensor_output import lowpass_noise_gain
-from ..preprocess import convert, dips
-from ..preprocess.blocks import BlockBuilder, lag_frames
+from ..preprocess import convert, dips, hk_dynamics
+from ..preprocess.blocks import BlockBuilder, lag_frames, row_width
 from ..preprocess.leak_onset import leak_onset_s
 from ..preprocess.pipeline import RESTART_GAP_S
 from ..spec.model_file import FilterModel, load_model
@@ -43,7 +44,7 @@ class EkfRun:
     trace_x: list = field(default_factory=list)
     trace_sig: list = field(default_factory=list)
     frames: int = 0
-    trace_stats: list = field(default_factory=list)  # cumulative (3, sensors) counters at each output sample
+    trace_stats: list = field(default_factory=list)  # cumulative (filter.OUT_STATS, sensors) counters at each output sample
     restarts: int = 0  # new passes after long gaps
     calls: smoother.Calls | None = None  # with replay(smooth=True): the filter's calls, for the smoother to re-run
     smoothed: object = None  # smoother.Smoothed after replay(smooth=True)
@@ -83,9 +84,11 @@ def initial_state(model: FilterModel, body: Body, first_rate_rad_s: np.ndarray) 
 
 def telemetry_context(rows: np.ndarray, m: int, body: Body,
                       sun_azimuth: Callable[[], np.ndarray] | None = None,
-                      time_since_leak_s: np.ndarray | None = None) -> fx.EffectContext:
-    """The effects' telemetry signals (effects/base.py) from housekeeping rows [T (M), T_b, HPT, V, dip, dT/dt (M)],
-    the sun's azimuth (N,) from revolution_phase and the time since the leak, where a term asks for them.
+                      time_since_leak_s: np.ndarray | None = None, t_s: np.ndarray | None = None,
+                      gyro_rad_s: np.ndarray | None = None) -> fx.EffectContext:
+    """The effects' telemetry signals (effects/base.py) from housekeeping rows (preprocess/blocks.py:
+    [T (M), T_b, HPT, V, dip, dT/dt (M), dynamics]), the sun's azimuth (N,) from revolution_phase, the
+    time since the leak, and the blocks' times and gyro rates (and Eq. 16's reading at them), where a term asks for them.
 
     Only what the EKF has before the update: a term that needs the predicted reading or the
     specific force is carried by the kernel (Terms), not regressed here."""
@@ -95,22 +98,42 @@ def telemetry_context(rows: np.ndarray, m: int, body: Body,
         extra["sun_azimuth_rad"] = lambda: col(sun_azimuth())
     if time_since_leak_s is not None:
         extra["time_since_leak_s"] = col(time_since_leak_s)
+    if t_s is not None:
+        extra["time_s"] = col(t_s)
+    if gyro_rad_s is not None:
+        rate = lambda: np.asarray(gyro_rad_s, float) @ np.linalg.pinv(body.gyro.axes).T  # noqa: E731
+        extra["measured_rate_rad_s"] = rate
+        # Eq. 16 at the measured rate and the predicted c.m.: the accelerometers' own samples would
+        # bring their noise into the regressor, which then fits part of the innovation it is tested on
+        # (a reading term came out at 0.043 on every sensor of a clean pass).
+        extra["measured_reading_m_s2"] = lambda: _gyro_reading(body, rate())
     return fx.EffectContext(accel_temperature_degC=rows[:, :m], accel_temperature_rate_degC_s=rows[:, m + 4:2 * m + 4],
                             box_temperature_degC=col(rows[:, m]), hpt_bar=col(rows[:, m + 1]),
                             bus_voltage_V=col(rows[:, m + 2]), bus_voltage_nominal_V=body.bus_nominal_V,
-                            sensor_azimuth_rad=fx.sensor_azimuth_rad(body.stack("position_m")), **extra)
+                            sensor_azimuth_rad=fx.sensor_azimuth_rad(body.stack("position_m")),
+                            housekeeping_dynamics=lambda: hk_dynamics.split(rows[:, 2 * m + 4:], m),
+                            accel_reference_temperature_degC=body.stack("t_ref_degC"),
+                            spin_axis=principal_axes(body.preflight_inertia_kg_m2).axes[:, 2], **extra)
+
+
+def _gyro_reading(body: Body, rate_rad_s: np.ndarray) -> np.ndarray:
+    """Eq. 16's steady reading (N, M) at these rates (tank axes) and the body's predicted c.m."""
+    z = np.zeros_like(rate_rad_s)
+    return readings(body.stack("direction"), body.stack("position_m"), np.broadcast_to(body.cm_predicted_m, z.shape),
+                    rate_rad_s, z, z, z, z)
 
 
 def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int, body: Body,
-                sun_azimuth: Callable[[], np.ndarray] | None = None) -> np.ndarray:
-    """(N, M, K) regressors of the linear terms from housekeeping rows (telemetry_context).
+                sun_azimuth: Callable[[], np.ndarray] | None = None, **blocks: np.ndarray) -> np.ndarray:
+    """(N, M, K) regressors of the linear terms from housekeeping rows and `blocks` (t_s,
+    gyro_rad_s: telemetry_context).
 
     Eq. 20's terms come from model.error_model, effects from their term (streamest/effects/), the
     dip shift from preprocess.dips (its causal deficit): one definition each.
     """
     T, Tb, hpt, dip = rows[:, :m], rows[:, m], rows[:, m + 1], rows[:, m + 3]
     eq20 = error_model.regressors(T, Tb[:, None], hpt[:, None], np.zeros_like(T))
-    ctx = telemetry_context(rows, m, body, sun_azimuth)
+    ctx = telemetry_context(rows, m, body, sun_azimuth, **blocks)
     cols = []
     for term in terms:
         if term in error_model.TERM_KEYS:
@@ -118,6 +141,8 @@ def _regressors(terms: tuple[str, ...], rows: np.ndarray, m: int, body: Body,
         elif term == dips.DIP_TERM:
             cols.append(np.broadcast_to(-dip[:, None], T.shape))  # the reading drops by k per volt of dip
         else:
+            if fx.get(term).target != "accel":
+                raise ValueError(f"{term!r} is a {fx.get(term).target} term, not an accelerometer one")
             try:
                 cols.append(np.broadcast_to(fx.get(term).regressor(ctx), T.shape))
             except fx.SignalError as exc:
@@ -131,8 +156,11 @@ def can_estimate(term: str, body: Body) -> bool:
     m = body.n_accel
     if term in fx.REGISTRY and fx.get(term).state_dependent:
         return True
+    if fx.traced.is_traced(term) and fx.get(term).target == "torque":
+        return True  # a torque term of telemetry: [state] torque_terms (torque_regressors)
     try:
-        _regressors((term,), np.zeros((1, 2 * m + 4)), m, body, lambda: np.zeros(1))
+        _regressors((term,), np.zeros((1, row_width(m))), m, body, lambda: np.zeros(1), t_s=np.zeros(1),
+                    gyro_rad_s=np.zeros((1, 3)))
     except (ValueError, KeyError):
         return False
     return True
@@ -265,7 +293,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
     if restarted:
         reset = restart(run, f.gyro_rad_s[: int(body.sample_rate_hz)].astype(float).mean(axis=0))
     nb = model.average_frames
-    X = _regressors(L.accel_terms, rows, m, body, lambda: run.blocks.sun_azimuth(b))
+    X = _regressors(L.accel_terms, rows, m, body, lambda: run.blocks.sun_azimuth(b), t_s=t, gyro_rad_s=g)
     q_var = L.process_noise_density ** 2
     q_boost = np.zeros(L.n)
     q_boost[L.slices["rate_rad_s"]] = model.manoeuvre_rate_density ** 2
@@ -279,7 +307,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
     boost_gain[L.slices["rate_rad_s"]] = 1.0
     if L.has("torque_N_m"):
         boost_gain[L.slices["torque_N_m"]] = 1.0
-    inputs = np.hstack([_rotor_input(run, tel, f, starts, t, restarted), torque_regressors(run, tel, t, rows)])
+    inputs = np.hstack([_rotor_input(run, tel, f, starts, t, restarted), torque_regressors(run, tel, t, rows, g)])
     inputs[:, 8:11] = known_torque_rate(run, tel, t)
     a0 = body.accelerometers[0]
     white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)
@@ -292,7 +320,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
     decim = max(1, int(round(body.sample_rate_hz / nb)))  # about one output per second
     emit = (blk % decim == 0).astype(np.uint8)  # by absolute block number: the same outputs however cut
     if run.stats.shape[1] == 0:
-        run.stats = np.zeros((6, m + 3))
+        run.stats = np.zeros((7, m + 3))
     ix, tm = kernel_inputs.index(L), kernel_inputs.terms(L, body)
     geo = kf.Geometry(body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
                       body.cm_predicted_m, p.axes, body.preflight_major_moment_kg_m2, prior_ratios)
@@ -315,7 +343,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
         sl = slice(i0, i1)
         n_out = int(emit[sl].sum()) + 1
         out_t, out_x, out_sig = np.zeros(n_out), np.zeros((n_out, L.n)), np.zeros((n_out, L.n))
-        out_stats = np.zeros((n_out, 3, m + 3))
+        out_stats = np.zeros((n_out, len(kf.OUT_STATS), m + 3))
         frames = kf.Frames(t[sl], a[sl], a_ok[sl], g[sl], g_ok[sl], X[sl], boost[sl], freeze[sl], emit[sl],
                            inputs[sl])
         if run.calls is not None:
@@ -365,7 +393,8 @@ def _leak_onset(run: EkfRun, tel: Telemetry, t_blk: np.ndarray) -> float:
     return run.leak_onset_s
 
 
-def torque_regressors(run: EkfRun, tel: Telemetry, t_blk: np.ndarray, rows: np.ndarray) -> np.ndarray:
+def torque_regressors(run: EkfRun, tel: Telemetry, t_blk: np.ndarray, rows: np.ndarray,
+                      gyro_rad_s: np.ndarray | None = None) -> np.ndarray:
     """(blocks, 3 T): g of each torque term of the state whose term is telemetry (models.Terms; a
     state-dependent one is computed by the kernel, zeros here), from the blocks' housekeeping rows
     (telemetry_context) and the time since the leak."""
@@ -374,7 +403,8 @@ def torque_regressors(run: EkfRun, tel: Telemetry, t_blk: np.ndarray, rows: np.n
     telemetry = [(k, fx.get(n)) for k, n in enumerate(names) if not fx.get(n).state_dependent]
     if not telemetry or not len(t_blk):
         return out
-    ctx = telemetry_context(rows, run.body.n_accel, run.body, time_since_leak_s=t_blk - _leak_onset(run, tel, t_blk))
+    ctx = telemetry_context(rows, run.body.n_accel, run.body, time_since_leak_s=t_blk - _leak_onset(run, tel, t_blk),
+                            t_s=t_blk, gyro_rad_s=gyro_rad_s)
     for k, e in telemetry:
         out[:, 3 * k:3 * k + 3] = np.broadcast_to(e.regressor(ctx), (len(t_blk), 3))
     return out

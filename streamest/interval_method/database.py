@@ -14,7 +14,7 @@ import numpy as np
 from ..config.body import Body
 from ..model.inertia import principal_axes
 from ..model.sensor_output import lowpass_group_delay_s
-from ..preprocess import PreprocessReport, preprocess
+from ..preprocess import PreprocessReport, dips, hk_dynamics, preprocess
 from ..telemetry.frames import Telemetry
 from . import intervals as sel
 from ..model.euler_fit import RateFit, fit_interval
@@ -47,6 +47,8 @@ class IntervalData:
     hpt_rate_bar_s: float = np.nan
     bus_voltage_rate_V_s: float = np.nan
     since_firing_s: float = np.nan
+    # Interval means of the housekeeping's causal rates and lags (preprocess/hk_dynamics.py), for traced terms
+    dynamics: dict = field(default_factory=dict)
 
     @property
     def nutation_magnitude_rad_s(self) -> float:
@@ -112,6 +114,23 @@ def _hk_rates(hk, t0_ns: int, t1_ns: int) -> tuple[float, float, float]:
     return tuple(float(v) for v in np.polyfit(t, Y, 1)[0])
 
 
+def _dynamics(hk, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pass's housekeeping rates and lags at its samples (hk_dynamics, the EKF's causal ones)."""
+    if len(hk) == 0:
+        return np.zeros(0), np.zeros((0, hk_dynamics.width(m)))
+    deficit, _ = dips.causal_deficit(hk.t_s, hk.bus_voltage_V, None)
+    return hk.t_s, hk_dynamics.HkDynamics().step(hk.t_s, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V,
+                                                 hk.accel_temperature_degC, deficit)
+
+
+def _interval_means(t_s: np.ndarray, values: np.ndarray, t0_s: float, t1_s: float, m: int) -> dict:
+    """name -> interval mean (1,) or (M,) of the dynamics; empty where no sample falls inside."""
+    sel = (t_s >= t0_s) & (t_s <= t1_s)
+    if not sel.any():
+        return {}
+    return {k: v[0] for k, v in hk_dynamics.split(values[sel].mean(axis=0)[None], m).items()}
+
+
 def build(tel: Telemetry, body: Body, source: str, first_index: int = 0) -> list[PassData]:
     """Preprocess each pass of a recording and extract its intervals."""
     prior = principal_axes(body.preflight_inertia_kg_m2)
@@ -127,6 +146,7 @@ def build(tel: Telemetry, body: Body, source: str, first_index: int = 0) -> list
         pd = PassData(source, float(p.t_s[0]), float(p.t_s[-1]), p.report, s.excluded_s, events=part.events,
                       housekeeping=part.housekeeping)
         m = body.n_accel
+        hk_t, hk_dyn = _dynamics(part.housekeeping, m)
         for c in s.candidates:
             t = p.t_s[c.i0:c.i1]
             fit = fit_interval(t, rate[c.i0:c.i1], prior.axes, c.nutation_guess_rad_s)
@@ -141,7 +161,8 @@ def build(tel: Telemetry, body: Body, source: str, first_index: int = 0) -> list
                 k, source, c.t0_s, c.t1_s, c.cycles, fit, t[::10].copy(), p.smoothed_m_s2[i0:i1].mean(axis=0),
                 T, Tr, Tb, hpt, V, rate[c.i0:c.i1].mean(axis=0), int(p.bad[c.i0:c.i1].sum()),
                 *_hk_rates(part.housekeeping, t0_ns, t1_ns),
-                0.5 * (c.t0_s + c.t1_s) - max(firings) if firings else np.nan))
+                0.5 * (c.t0_s + c.t1_s) - max(firings) if firings else np.nan,
+                _interval_means(hk_t, hk_dyn, c.t0_s, c.t1_s, m)))
             k += 1
         out.append(pd)
     return out

@@ -60,6 +60,7 @@ class GlobalFit:
     gyro_coefficients: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # (G, 3) per gyro axis
     gyro_stderr: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     gain: np.ndarray | None = None  # (parameters, J M): the estimates' change per change of the data (j-major rows)
+    basis: np.ndarray | None = None  # (J M, rank) orthonormal: the fit's column space (what it can absorb), j-major rows
 
     def considered(self, regressors: dict[str, tuple[np.ndarray, float]]) -> "GlobalFit":
         """This fit with its covariance widened by effects it does not estimate (a Schmidt consider
@@ -170,4 +171,4 @@ def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None 
                      se[9:NA].reshape(M, K), names, float(np.sqrt(s2)), np.sqrt((r_accel ** 2).mean(axis=0)), it,
                      int(keep.sum()), NG, s, len(db), cov, r_accel, tuple(extra_gyro or {}),
                      g[NA:].reshape(-1, 3).copy(), se[NA:].reshape(-1, 3),
-                     (Vt[keep].T / s[keep]) @ U[:, keep].T / sc[:, None])
+                     (Vt[keep].T / s[keep]) @ U[:, keep].T / sc[:, None], U[:, keep])

@@ -9,7 +9,8 @@ the heating: withheld while that is being seen); block means of `average_frames`
 housekeeping at each block's middle; and the firings' settling, during which the accelerometers
 are withheld and the process noise boosted. The builder carries what a span leaves to the next.
 
-Housekeeping rows are [T (M), T_b, HPT, V, dip, dT/dt (M)] (2M + 4 columns).
+Housekeeping rows are [T (M), T_b, HPT, V, dip, dT/dt (M), dynamics] (row_width(M) columns): the
+dynamics are the channels' causal rates and lags (preprocess/hk_dynamics.py), for the traced terms.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import numpy as np
 from ..config.body import Body
 from ..model.sensor_output import lowpass_group_delay_s
 from ..telemetry.frames import Series, Telemetry
-from . import convert, dips, rates, revolution_phase, switch_on
+from . import convert, dips, hk_dynamics, rates, revolution_phase, switch_on
 from .pipeline import RESTART_GAP_S
 
 
@@ -32,10 +33,19 @@ def lag_frames(body: Body) -> int:
     return int(round(lowpass_group_delay_s(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order) * body.sample_rate_hz))
 
 
-def hk_rows(hk, deficit: np.ndarray, slope: np.ndarray) -> np.ndarray:
-    """Housekeeping rows [T (M), T_b, HPT, V, dip, dT/dt (M)] (N, 2M + 4)."""
+def row_width(m: int) -> int:
+    """Columns of a housekeeping row for M accelerometers."""
+    return 2 * m + 4 + hk_dynamics.width(m)
+
+
+def hk_rows(hk, deficit: np.ndarray, slope: np.ndarray, dynamics: hk_dynamics.HkDynamics,
+            commit: bool = True) -> np.ndarray:
+    """Housekeeping rows [T (M), T_b, HPT, V, dip, dT/dt (M), dynamics] (N, row_width(M)); `dynamics`
+    carries the lags and rates on (commit=False: a look-ahead sample, leaving it as it was)."""
+    dyn = dynamics.step(hk.t_s, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V, hk.accel_temperature_degC,
+                        deficit, commit)
     return np.column_stack([hk.accel_temperature_degC, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V,
-                            deficit, slope]).astype(float)
+                            deficit, slope, dyn]).astype(float)
 
 
 @dataclass
@@ -71,6 +81,7 @@ class BlockBuilder:
     dip_history: tuple | None = None  # the bus-voltage tail that the causal dip baseline needs
     hk_prev: tuple | None = None  # (t_s, row) of the latest housekeeping sample, for the interpolation
     temperature_history: tuple | None = None  # the temperature tail that the causal dT/dt needs
+    dynamics: hk_dynamics.HkDynamics = field(default_factory=hk_dynamics.HkDynamics)  # lags and rates carried on
     switch_on_at_s: float = np.nan  # the latest MSS switch-on
     candidate_s: float = np.nan  # a pass's first frame, not yet decided a switch-on or not (switch_on.py)
     candidate_hk: tuple = ((), ())  # its housekeeping so far: (t_s, accelerometer temperatures) pieces
@@ -108,15 +119,15 @@ class BlockBuilder:
             # fitted alongside), for the thermal-lag effect
             slope, self.temperature_history = rates.causal_slope(hk.t_s, hk.accel_temperature_degC, deficit,
                                                                  self.temperature_history)
-            rows_hk = hk_rows(hk, deficit, slope)
+            rows_hk = hk_rows(hk, deficit, slope, self.dynamics)
             hk_t, hk_all = self._samples(hk, rows_hk, hk_ahead)
         else:
-            rows_hk = np.zeros((0, 2 * m + 4))
+            rows_hk = np.zeros((0, row_width(m)))
         idx = np.searchsorted(hk.t_ns, f.t_ns, side="right") - 1 if len(hk) else np.full(len(t), -1)
         if self.hk_last is None and len(rows_hk):
             self.hk_last = rows_hk[0]
         default = self.hk_last if self.hk_last is not None else np.concatenate(
-            [body.stack("t_ref_degC"), [20.0, 0.0, body.bus_nominal_V, 0.0], np.zeros(m)])
+            [body.stack("t_ref_degC"), [20.0, 0.0, body.bus_nominal_V, 0.0], np.zeros(m + hk_dynamics.width(m))])
         rows = np.where((idx >= 0)[:, None], rows_hk[np.maximum(idx, 0)] if len(rows_hk) else default, default)
         if len(rows_hk):  # the latest sample, used or not: the next span's first frames come after it
             self.hk_last = rows_hk[-1]
@@ -210,6 +221,7 @@ class BlockBuilder:
         c = copy.copy(self)
         c.firings = list(self.firings)
         c.phase = copy.copy(self.phase)
+        c.dynamics = copy.deepcopy(self.dynamics)
         return c
 
     def sun_azimuth(self, b: Blocks) -> np.ndarray:
@@ -232,5 +244,5 @@ class BlockBuilder:
             a = hk_ahead.take(np.arange(len(hk_ahead)) < 1)
             d, _ = dips.causal_deficit(a.t_s, a.bus_voltage_V, self.dip_history)
             slope, _ = rates.causal_slope(a.t_s, a.accel_temperature_degC, d, self.temperature_history)
-            t, rows = np.r_[t, a.t_s], np.vstack([rows, hk_rows(a, d, slope)])
+            t, rows = np.r_[t, a.t_s], np.vstack([rows, hk_rows(a, d, slope, self.dynamics, commit=False)])
         return t, rows

@@ -19,3 +19,40 @@ def found_table(found: list[dict], path_column: bool, sensor_label: str = "senso
             rows += ["", f"Internal rotor on `{ro['channel']}`: J_r = {ro['inertia_kg_m2']:.4e} kg m^2 about "
                      f"[{', '.join(f'{v:+.4f}' for v in ro['axis'])}] (body axes).", ""]
     return rows
+
+
+def unexplained_line(u: dict) -> str:
+    """One line for an unexplained misfit: channel, how significant, and its signature."""
+    sig = u.get("signature")
+    if not isinstance(sig, dict):
+        return f"{u['channel']}: {sig}"
+    m = u.get("misfit") or {}
+    parts = [f"misfit p = {m['p']:.1e}" if "p" in m else "",
+             f"chi2/dof {m['chi2_per_dof']:.1f}" if "chi2_per_dof" in m else ""]
+    if sig.get("spectrum_peak_period_s"):
+        parts.append(f"spectrum peak {sig['spectrum_peak_period_s']:.0f} s "
+                     f"({sig.get('spectrum_peak_per_revolution') or 0:.2f} per revolution)")
+    if "per_revolution_1_amplitude" in sig:
+        parts.append(f"once per revolution {sig['per_revolution_1_amplitude']:.1e} (R2 {sig['per_revolution_1_r2']:.2f})")
+    if "when" in sig:
+        parts.append(f"largest at {sig['when']['largest_minute_at_s']:.0f} s, quarters {sig['when']['quarters_share']}")
+    if "quarters_share" in sig:
+        parts.append(f"quarters {sig['quarters_share']}")
+    a = sig.get("allan") or {}
+    if a.get("slope") is not None:
+        parts.append(f"Allan slope {a['slope']:+.2f} (white -0.5, random walk +0.5)")
+    return f"{u['channel']}: " + ", ".join(p for p in parts if p)
+
+
+def tracer_finding(f: dict) -> dict:
+    """A tracer finding in the diagnosis' `found` form (effect, sensors, coefficient table, evidence)."""
+    z = f["z"]
+    sigma = abs(f["coefficient"] / z) if z else float("nan")
+    halves = ", ".join(f"{k} {v:+.1f}" for k, v in (f.get("halves_z") or {}).items())
+    return {**f, "effect": f["term"], "sensor": f["channel"], "sensors": [f["channel"]],
+            "regressor": f"{f['signal']}: {f['meaning']}",
+            "coefficient": {f["channel"]: {"value": f["coefficient"], "sigma": sigma, "t": z}},
+            "path": f"tracer:{f['path']}",
+            "evidence": (f"{f['reading']} ({f['path']}): z = {z:+.1f} (calibrated by circular shifts), "
+                         f"p = {f['p']:.1e} < {f['threshold_p']:.1e} (alpha / candidates x channels); "
+                         f"replicated on each half (z {halves})")}

@@ -187,6 +187,7 @@ class Simulator:
             self._advance(k_prev, k0)  # the MSS was off: carry the motion through the gap
         self.accels.switch_on_reset()
         self.t_on = k0 / self.fs
+        self._offset_degC = p.temperature_offset_degC
         self.pass_events = [Event(self._t_ns(np.array([k0]))[0], "mss_on", "MSS", text=f"pass {p.index}")]
 
     def _plan(self, m) -> list[Firing]:
@@ -207,11 +208,19 @@ class Simulator:
         tau = self.const_torque + tq_thr + tq_leak
         of_time = [sp for sp in self.effects if not sp.effect.state_dependent]
         extra = fx.apply(of_time, "torque", fx.EffectContext(time_since_leak_s=(t - self.leak_onset_s)[:, None],
-                                                             hpt_bar=hpt[:, None]),
+                                                             hpt_bar=hpt[:, None], time_s=t[:, None],
+                                                             hpt_rate_bar_s=lambda: self._hpt_rate(t)[:, None],
+                                                             box_temperature_degC=lambda: thermal.box_temperature(
+                                                                 t, self.t_on, self._offset_degC, self.world)[:, None]),
                          self.body.accel_names, (len(t), 3))
         if extra is not None:
             tau = tau + extra
         return tau, f_thr + f_leak, hpt
+
+    def _hpt_rate(self, t: np.ndarray) -> np.ndarray:
+        """dHPT/dt of the truth, bar/s (central differences over 1 s)."""
+        return 0.5 * (propulsion.hpt_bar(t + 0.5, self.scenario, self.world)
+                      - propulsion.hpt_bar(t - 0.5, self.scenario, self.world))
 
     def _advance(self, k_a: int, k_b: int) -> None:
         for k in range(k_a, k_b, self.chunk_frames):
@@ -252,6 +261,8 @@ class Simulator:
             accel_temperature_rate_degC_s=T_dot, box_temperature_degC=col(T_b), bus_voltage_V=col(V),
             bus_voltage_nominal_V=w.power["nominal_V"], hpt_bar=col(hpt), rate_rad_s=rate,
             time_since_leak_s=col(t - self.leak_onset_s), sensor_azimuth_rad=fx.sensor_azimuth_rad(self.R),
+            time_s=col(t), hpt_rate_bar_s=lambda: col(self._hpt_rate(t)), simulation_seed=self.seed,
+            accel_reference_temperature_degC=b.stack("t_ref_degC"),
             sun_azimuth_rad=lambda: col(sun_azimuth_rad(q, w.sun_direction_inertial)))
         specific_force = lambda: kinematics.specific_force(self.R, cm, rate, rate_dot, sigma0, cm_dot, cm_ddot)  # noqa: E731
         a_err = self.accels.in_flight_error(a_n, T, T_b, hpt, fx.apply(self.effects, "accel", ctx, b.accel_names,

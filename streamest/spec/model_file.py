@@ -194,6 +194,17 @@ def _per_element(tb: Table, name: str, k: int) -> list[float]:
     return [tb.float(name, positive=True)] * k
 
 
+def _noise_per_element(tb: Table, name: str, k: int) -> list[float]:
+    """A random-walk density for each of a block's k elements: one number for all (default 0), or a
+    list of k (the diagnosis' random-walk proposal for one sensor's bias)."""
+    if isinstance(tb.raw(name), list):
+        v = tb.vector(name, k)
+        if np.any(v < 0):
+            raise tb.error(name, f"every density must be >= 0, got {v.tolist()}")
+        return v.tolist()
+    return [tb.float(name, 0.0, min=0.0)] * k
+
+
 def _layout(t: Table, body: Body) -> StateLayout:
     st = t.table("state")
     chosen = st.strings("blocks")
@@ -222,7 +233,7 @@ def _layout(t: Table, body: Body) -> StateLayout:
         else:
             names += [f"{b.name}[{j}]" for j in range(k)]
         s0 += _per_element(sig, b.name, k)
-        qd += [q.float(b.name, 0.0, min=0.0)] * k
+        qd += _noise_per_element(q, b.name, k)
         i += k
     known_terms = {tt.key: tt.unit for tt in TERMS if tt.key not in ("bias", "scale")}
     known_terms.update({e.name: e.unit for e in fx.REGISTRY.values() if e.target == "accel"})
@@ -231,10 +242,19 @@ def _layout(t: Table, body: Body) -> StateLayout:
     known_gyro = {e.name: e.unit for e in fx.of_target("gyro", state_dependent=True)}
     torque_terms = st.strings("torque_terms", [])
     known_torque = {e.name: e.unit for e in fx.of_target("torque")}
-    for name, known, key in ((terms, known_terms, "accel_terms"), (gyro_terms, known_gyro, "gyro_terms"),
-                             (torque_terms, known_torque, "torque_terms")):
+    for name, known, key, target in ((terms, known_terms, "accel_terms", "accel"),
+                                     (gyro_terms, known_gyro, "gyro_terms", "gyro"),
+                                     (torque_terms, known_torque, "torque_terms", "torque")):
         for term in name:
-            if term not in known:
+            if fx.traced.is_traced(term) and target != "gyro":  # a traced term (effects/traced.py)
+                try:
+                    e = fx.get(term)
+                except ValueError as exc:
+                    raise st.error(key, str(exc)) from None
+                if e.target != target:
+                    raise st.error(key, f"{term!r} is a {e.target} term, not one of {key}")
+                known[term] = e.unit
+            elif term not in known:
                 raise st.error(key, f"unknown term {term!r}; known: {', '.join(sorted(known))}")
     term_sigma = sig.float("accel_terms", 1e-5, positive=True)
 
@@ -271,7 +291,7 @@ def _layout(t: Table, body: Body) -> StateLayout:
             if sig.has(b.name):
                 _per_element(sig, b.name, _size(b, body))
             if q.has(b.name):
-                q.float(b.name, min=0.0)
+                _noise_per_element(q, b.name, _size(b, body))
     for tb in (sig, q, st):
         tb.finish()
     return StateLayout(tuple(blocks), slices, tuple(names), np.array(s0), np.array(qd), tuple(stateful),

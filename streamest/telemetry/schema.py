@@ -110,6 +110,7 @@ MESSAGES.update({m.name: m for m in (
         Field("nis", "double", "M", "mean normalised innovation squared of the accepted updates (1 when consistent)"),
         Field("accepted", "double", "M", "updates accepted"),
         Field("rejected", "double", "M", "updates rejected by the gate or withheld (saturation, switch-on, manoeuvre)"),
+        Field("mean", "double", "M", "mean signed innovation of the accepted updates (m/s^2 or rad/s; the residual tracer's input)"),
         _EST_NAMES)),
 )})
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import chi2
 
-from ..diagnosis.scoring import rates, rms_over_clean
+from ..diagnosis.scoring import rates, rms_over_clean, trace_rates
 from .spec import Campaign, Task
 
 BOUNDS = (0.025, 0.975)  # two-sided 95 % chi-squared bounds
@@ -130,6 +130,10 @@ def aggregate(c: Campaign, results: dict[str, dict]) -> dict:
             d.pop("seconds_per_task", None)  # timing goes below, with the rest of it
     elif c.run == "compare":
         agg = {g: _compare_group(rs) for g, rs in groups.items()}
+    elif c.run == "trace":
+        rows = [{"case": _group(t), **results[t.key]} for t in c.tasks
+                if "error" not in results[t.key] and "score" in results[t.key]]
+        agg = trace_rates(rows) if rows else {}
     else:
         agg = {g: {"tasks": len(rs), "intervals": [r["intervals"] for r in rs]} for g, rs in groups.items()}
     secs = [results[t.key]["seconds"] for t in c.tasks]

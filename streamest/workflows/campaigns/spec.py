@@ -8,6 +8,8 @@
     seeds = 20                     # 1..20, or a list [3, 7, 11]; first_seed moves the range
     draw_truth = false             # replay: each seed's world draws its calibration errors from the prior
     ideal = false                  # the ideal unit (default: a real one, drawn per seed: sim/hardware.py)
+    plugins = "../tests/blind_effects.py"  # effects outside the registry the cases may name (a module
+                                   # defining plugins() -> {name: Effect}: simulated, never estimated)
     recordings = ["passes/*.mcap"] # ... or existing recordings (globs, relative to the spec) instead
 
     [cases]                        # named sets of undeclared extra effects (default: clean = [])
@@ -37,7 +39,7 @@ from ...config.builtin import builtin_path
 from ...config.tables import ConfigError, Table
 from ... import effects as fx
 
-RUNS = ("replay", "batch", "diagnose", "compare")
+RUNS = ("replay", "batch", "diagnose", "compare", "trace")
 TABLES = ("campaign", "cases", "settings")
 
 
@@ -56,6 +58,7 @@ class Task:
     draw_truth: bool = False
     ideal: bool = False  # the simulated unit: ideal, or drawn per seed (sim/hardware.py)
     recording: str | None = None  # absolute path, instead of a scenario
+    plugins: str | None = None  # absolute path of a module of effects outside the registry (plugin_effects)
     digests: tuple[tuple[str, str], ...] = field(default=(), compare=False)  # file -> sha256
 
     @property
@@ -64,7 +67,7 @@ class Task:
         d = asdict(self)
         # Files count by name and content, not by where they sit: a moved campaign keeps its results.
         d["content"] = sorted(h for _, h in d.pop("digests"))
-        for f in ("scenario", "model", "recording"):
+        for f in ("scenario", "model", "recording", "plugins"):
             if d[f] and Path(d[f]).is_absolute():
                 d[f] = Path(d[f]).name
         d["version"] = __version__
@@ -131,7 +134,33 @@ def _seeds(t: Table) -> list[int]:
     return list(raw)
 
 
-def _cases(root: Table) -> dict[str, tuple[str, ...]]:
+def plugin_effects(path: str | Path | None) -> dict[str, fx.Effect]:
+    """Fresh instances of a plugin module's effects (its plugins() -> {name: Effect}); {} without one."""
+    if path is None:
+        return {}
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"streamest_plugins_{Path(path).stem}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    if not callable(getattr(mod, "plugins", None)):
+        raise ValueError(f"{path}: a plugin module defines plugins() -> {{name: Effect}}")
+    return dict(mod.plugins())
+
+
+def expected_of(path: str | Path | None) -> dict:
+    """A plugin module's EXPECTED (for scoring only: each effect's right channel and mechanism); {} without."""
+    if path is None:
+        return {}
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"streamest_plugins_{Path(path).stem}_expected", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return dict(getattr(mod, "EXPECTED", {}))
+
+
+def _cases(root: Table, plugins: dict[str, fx.Effect]) -> dict[str, tuple[str, ...]]:
     if not root.has("cases"):
         return {"clean": ()}
     ct = root.table("cases")
@@ -140,7 +169,7 @@ def _cases(root: Table) -> dict[str, tuple[str, ...]]:
         specs = ct.strings(name)
         for s in specs:
             try:
-                fx.parse_spec(s)
+                fx.parse_spec(s, plugins=plugins)
             except (KeyError, ValueError) as exc:
                 raise ct.error(name, f"bad effect {s!r}: {exc}") from None
         out[name] = tuple(specs)
@@ -205,7 +234,12 @@ def load(spec: str | Path) -> Campaign:
         draw = c.bool("draw_truth", False)
         ideal = c.bool("ideal", False)
         seeds = _seeds(c)
-        cases = _cases(root)
+        plug = str(_resolve(c, "plugins", c.str("plugins"), base)) if c.has("plugins") else None
+        try:
+            plugins = plugin_effects(plug)
+        except (ValueError, SyntaxError, ImportError) as exc:
+            raise c.error("plugins", str(exc)) from None
+        cases = _cases(root, plugins)
         for sname, spath in scen:
             for case, effects in cases.items():
                 for setting, model in settings.items():
@@ -213,8 +247,10 @@ def load(spec: str | Path) -> Campaign:
                         digests = [(str(spath), _digest(spath))]
                         if model:
                             digests.append((model, _digest(Path(model))))
+                        if plug:
+                            digests.append((plug, _digest(Path(plug))))
                         tasks.append(Task(run, seed, sname, hours, case, effects, setting, model, draw,
-                                          ideal=ideal, digests=tuple(digests)))
+                                          ideal=ideal, plugins=plug, digests=tuple(digests)))
     c.finish()
     keys = [t.key for t in tasks]
     if len(set(keys)) != len(keys):

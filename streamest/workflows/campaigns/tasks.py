@@ -21,8 +21,9 @@ from ..compare import compare
 from ..consistency import drawn_world, nees_of
 from ..diagnosis import diagnose
 from ..diagnosis.run import model_for
-from ..diagnosis.scoring import score
-from .spec import Task
+from ..diagnosis.scoring import score, score_trace
+from ..diagnosis.trace_run import trace_pass
+from .spec import Task, expected_of, plugin_effects
 
 
 def _recording(task: Task, tmp: Path) -> Path:
@@ -35,7 +36,9 @@ def _recording(task: Task, tmp: Path) -> Path:
 
     world = drawn_world(task.seed, tmp) if task.draw_truth else None
     path = tmp / f"{task.case}_{task.seed}.mcap"
-    build(task.scenario, seed=task.seed, effects=list(task.effects), hours=task.hours, world=world,
+    plugins = plugin_effects(task.plugins)
+    effects = [fx.parse_spec(e, plugins=plugins) for e in task.effects]
+    build(task.scenario, seed=task.seed, effects=effects, hours=task.hours, world=world,
           ideal=task.ideal).run(path)
     return path
 
@@ -108,6 +111,26 @@ def _diagnose(task: Task, path: Path, tmp: Path) -> dict:
     return out
 
 
+def _trace(task: Task, path: Path) -> dict:
+    """The residual tracer alone on the pass (diagnosis/trace_run.py), scored against the injected
+    effects (and the plugin module's EXPECTED mechanisms) where the task simulated them."""
+    r = trace_pass(path, model_for(task.model, path))
+    keep = ("found", "not_carried", "proposals", "refused", "unexplained", "before", "after", "model_added",
+            "truth_check_max_abs_z", "seconds")
+    out = {k: r.get(k) for k in keep}
+    out["tracer_seconds"] = out.pop("seconds")
+    for key in ("found", "not_carried"):
+        out[key] = [{k: f.get(k) for k in ("channel", "target", "signal", "family", "operator", "lag_s", "z",
+                                            "coefficient", "path", "added")} for f in out[key] or []]
+    out["unexplained"] = [{"channel": u["channel"], "misfit_p": (u.get("misfit") or {}).get("p"),
+                           "allan_slope": ((u.get("signature") or {}).get("allan") or {}).get("slope")}
+                          for u in out["unexplained"] or []]
+    if not task.recording:  # scoring only: the estimators never saw it
+        out["score"] = score_trace(out, task.effects, expected_of(task.plugins))
+        out["true_effects"] = list(task.effects)
+    return out
+
+
 def run_task(task: Task, workdir: str | None = None) -> dict:
     """Run one task; never raises: a failure comes back as {"error", "traceback"}."""
     t0 = time.perf_counter()
@@ -121,6 +144,8 @@ def run_task(task: Task, workdir: str | None = None) -> dict:
                 out = _batch(task, path)
             elif task.run == "compare":
                 out = _compare(task, path)
+            elif task.run == "trace":
+                out = _trace(task, path)
             else:
                 out = _diagnose(task, path, tmp)
     except Exception as exc:  # a failed task is reported, it does not stop the campaign

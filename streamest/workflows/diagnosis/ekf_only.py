@@ -45,17 +45,18 @@ def mean_nis(e: dict) -> float:
     return float(np.mean(list(e["nis"].values()))) if "nis" in e else float("inf")
 
 
-def worse(after: dict, before: dict) -> str:
+def worse(after: dict, before: dict, nis_tol: float = 0.0, rms_tol: float = 0.0) -> str:
     """Why the model after fits worse than the one before ("" if it does not): it diverges, its mean
-    NIS is higher, or its innovations are larger (the geometric mean of the sensors' rms)."""
+    NIS is higher (by more than nis_tol), or its innovations are larger (the geometric mean of the
+    sensors' rms, by more than the fraction rms_tol)."""
     if "diverged" in after:
         return f"the filter with it diverges ({after['diverged']})"
     if "diverged" in before:
         return ""
-    if mean_nis(after) > mean_nis(before):
+    if mean_nis(after) > mean_nis(before) + nis_tol:
         return f"it raises the mean NIS from {mean_nis(before):.2f} to {mean_nis(after):.2f}"
     lr = lambda e: float(np.mean(np.log([max(v, 1e-300) for v in e["innovation_rms"].values()])))  # noqa: E731
-    if lr(after) > lr(before):
+    if lr(after) > lr(before) + np.log1p(rms_tol):
         return f"it raises the innovations (rms x {np.exp(lr(after) - lr(before)):.3f})"
     return ""
 

@@ -43,12 +43,15 @@ def _set_list(text: str, key: str, values: list[str]) -> str:
 
 
 def write_model(base: str | Path | None, effects: list[str], out: Path, priors: dict[str, float] | None = None,
-                known_torque: dict[str, float] | None = None) -> Path:
+                known_torque: dict[str, float] | None = None,
+                process_noise: dict[str, list[float]] | None = None) -> Path:
     """The model file `base` (None: the built-in) with `effects` added: accel effects to
     accel_terms, gyro effects to gyro_terms, each with the layout's default prior (10x the
     registry's realistic magnitude) unless `priors` gives its sigma; an internal rotor
     (internal_rotor:<channel>) as the state block rotor_momentum_kg_m2 and a [rotor] table;
-    torque effects with their coefficients (`known_torque`) to a [known_torque] table."""
+    torque effects with their coefficients (`known_torque`) to a [known_torque] table; traced
+    terms (effects/traced.py) to accel_terms or torque_terms; `process_noise` (block -> density per
+    element) replaces a block's random-walk density in [process_noise_density]."""
     src = Path(base) if base is not None else builtin_path("filter.toml")
     text = src.read_text()
     st = tomllib.loads(text)["state"]
@@ -61,9 +64,10 @@ def write_model(base: str | Path | None, effects: list[str], out: Path, priors: 
                 else text + f"\n[initial_sigma]\n{line}\n"
     rotors = [e[len(ROTOR):] for e in effects if e.startswith(ROTOR)]
     effects_reg = [e for e in effects if not e.startswith(ROTOR)]
-    for key, target in (("accel_terms", "accel"), ("gyro_terms", "gyro")):
+    for key, target in (("accel_terms", "accel"), ("gyro_terms", "gyro"), ("torque_terms", "torque")):
         old = list(st.get(key, []))
-        add = [e for e in effects_reg if fx.get(e).target == target and e not in old]
+        add = [e for e in effects_reg if fx.get(e).target == target and e not in old
+               and (target != "torque" or fx.traced.is_traced(e))]
         if add:
             text = _set_list(text, key, old + add)
     if rotors:
@@ -85,6 +89,15 @@ def write_model(base: str | Path | None, effects: list[str], out: Path, priors: 
             text = re.sub(r"(?m)^\[known_torque\][^\n]*\n", lambda m: m.group(0) + lines, text, count=1)
         else:
             text += f"\n[known_torque]  # added by streamest diagnose: torque laws found, the EKF's torque drifts by them\n{lines}"
-    added = [*effects, *(known_torque or {})]
+    for block, dens in (process_noise or {}).items():
+        line = f"{block} = [" + ", ".join(f"{float(v):.3e}" for v in dens) + "]"
+        if "[process_noise_density]" not in text:
+            text += "\n[process_noise_density]\n"
+        body = text.split("[process_noise_density]", 1)
+        tail, n = re.subn(rf"(?m)^{block}\s*=.*$", line, body[1], count=1)
+        if n == 0:
+            tail = f"\n{line}" + tail
+        text = body[0] + "[process_noise_density]" + tail
+    added = [*effects, *(known_torque or {}), *(f"{b} random walk" for b in (process_noise or {}))]
     out.write_text(f"# Written by streamest diagnose from {src.name}: added {', '.join(added) or 'nothing'}.\n" + text)
     return out

@@ -17,7 +17,7 @@ from ...ekf.replay import can_estimate, replay
 from ...interval_method.run import NoIntervalsError, database
 from ...interval_method.spin_torque import law_summary
 from ...outputs import write_report
-from ...report.diagnose_report import found_table
+from ...report.diagnose_report import found_table, tracer_finding, unexplained_line
 from ...serialise import json_safe
 from ...spec.model_file import load_model
 from ...telemetry.mcap_io import Recording
@@ -105,7 +105,9 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
     priors: dict = {}
     # The torque path's registry findings stand on the held-out intervals: neither estimator's
     # residuals can confirm a torque law (both free the torque), so there is no second opinion.
-    torque_found = [dict(f, path="batch-torque") for f in tr.found if not f["effect"].startswith("unregistered:")]
+    # (a traced torque term is the tracer's: trace_pass adds it as an estimated torque term)
+    torque_found = [dict(f, path="batch-torque") for f in tr.found
+                    if not f["effect"].startswith("unregistered:") and not fx.traced.is_traced(f["effect"])]
     if not ekf:  # the batch path alone: its registry findings are the result
         out["found"] = [d for d in batch.values() if not d["effect"].startswith("unregistered:")]
     else:
@@ -164,8 +166,10 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
              if d["path"] == "batch-torque"}
     out["model_known_torque"] = known
     # The batch path re-run with the effects added (and nothing else): its residuals after.
+    fit_after = r.after
     try:
         final, not_carried = r.refit(body, added)
+        fit_after = final
         out["after"]["residual_rms_m_s2"] = dict(zip(names, final.residual_std_per_accel_m_s2.tolist()))
         out["after"]["residual_std_m_s2"] = final.residual_std_m_s2
         if not_carried:
@@ -173,17 +177,45 @@ def diagnose(paths: list[str | Path], output_dir: str | Path | None = None, body
     except ValueError as exc:
         out["after"]["batch_refit_failed"] = str(exc)
     with tempfile.TemporaryDirectory() as tmp:
-        model_out = write_model(model, added, (od if od is not None else Path(tmp)) / "model.toml", priors, known)
+        folder = od if od is not None else Path(tmp)
+        model_out = write_model(model, added, folder / "model_registry.toml", priors, known)
+        final_model = model_out
+        if ekf:
+            # The tracer: the residuals left with the registry's findings, against the signals.
+            from .trace_run import trace_pass
+
+            tp = trace_pass(paths[0], model_out, body, alpha, say,
+                            batch=(_passes, db, body, [c[0] for c in r.intervals_used],
+                                   [c[1] for c in r.intervals_used], fit_after),
+                            torque=tr, out_model=folder / "model.toml")
+            out["tracer"] = {k: v for k, v in tp.items() if k not in ("before", "after", "ekf_summaries")}
+            out["tracer"]["ekf_before"], out["tracer"]["ekf_after"] = tp.get("before"), tp.get("after")
+            out["found"] += [tracer_finding(f) for f in tp.get("found", []) if f.get("added")]
+            out["unexplained"] = tp.get("unexplained", [])
+            if tp.get("model_added"):
+                final_model = folder / "model.toml"
+            out["ekf_model_effects"] = added + [t for t in tp.get("model_added", []) if fx.traced.is_traced(t)]
         if od is not None:
-            out["model_file"] = str(model_out)
+            if final_model == model_out:
+                (od / "model.toml").write_text(model_out.read_text())
+                final_model = od / "model.toml"
+            out["model_file"] = str(final_model)
         if ekf:
             say("EKF before and after, with the model file")
-            out["ekf"] = {"before": _ekf_summary(paths[0], model), "after": _ekf_summary(paths[0], model_out)}
+            # The tracer ran the EKF with the registry's model file and with its own: reused, and the
+            # base model replayed only where the registry added something.
+            ts = tp.get("ekf_summaries", {})
+            same = not added and not known and "before" in ts
+            out["ekf"] = {"before": ts["before"] if same else _ekf_summary(paths[0], model),
+                          "after": ts.get("after") or _ekf_summary(paths[0], final_model)}
+            out["ekf"]["before"]["model"] = str(model) if model else "built-in"
+            out["ekf"]["after"]["model"] = str(final_model)
             for k in ("before", "after"):  # the EKF's side of before/after: NIS and innovation rms per sensor
                 out[k]["nis"] = out["ekf"][k]["nis"]
                 out[k]["innovation_rms_m_s2"] = {n: out["ekf"][k]["innovation_rms"][n] for n in names}
             if od is None:
-                out["ekf"]["after"]["model"] = "the base model with: " + (", ".join([*added, *known]) or "nothing")
+                out["ekf"]["after"]["model"] = "the base model with: " + (
+                    ", ".join([*out["ekf_model_effects"], *known]) or "nothing")
     if od is not None:
         raw = out
         return write_report(od, json_safe(out), "diagnose.json", {"report.md": markdown},
@@ -296,6 +328,27 @@ def markdown(r: dict) -> str:
         if r.get(key):
             L += ["", f"## {title}", "", "| effect | sensor | evidence | why |", "|---|---|---|---|"]
             L += [f"| {u['effect']} | {u['sensor']} | {u['evidence']} | {u['why']} |" for u in r[key]]
+    if "tracer" in r:
+        t = r["tracer"]
+        L += ["", "## The tracer: residuals against the signals (effects/traced.py)", "",
+              f"Candidates: {t['candidates']['accel_innovations']} signals per EKF channel, "
+              f"{t['candidates']['batch_intervals']} per batch interval residual, {t['candidates']['torque']} for the "
+              "spin-axis torque; a signal counts at p below alpha / (candidates x channels), its z calibrated by "
+              "circular shifts, replicated on each half.", ""]
+        L += [f"- {f['reading']} ({f['path']}, z {f['z']:+.1f}): " + ("added" if f["added"] else "not added")
+              for f in t["found"]] or ["- Nothing traced."]
+        L += [f"- not carried: {f['reading']} (z {f['z']:+.1f}): {f['why']}" for f in t.get("not_carried", [])]
+        L += [f"- proposal: {p['why']}, density {p['density_per_sqrt_s']:.1e} per sqrt(s): "
+              + ("accepted" if p["accepted"] else "not accepted") for p in t.get("proposals", [])]
+        L += [f"- refused: {d['term']} on {d['channel']}: {d['why']}" for d in t.get("refused", [])]
+        if t.get("estimates_moved"):
+            L += ["", "Estimates that moved by more than 1 sigma with the tracer's terms:", "",
+                  "| state | before | after | shift (sigma) |", "|---|---:|---:|---:|"]
+            L += [f"| {k} | {v['before']:.4e} | {v['after']:.4e} | {v['shift_sigma']:+.1f} |"
+                  for k, v in t["estimates_moved"].items()]
+    if r.get("unexplained"):
+        L += ["", "## Unexplained (significant, and no signal explains it)", ""]
+        L += [f"- {unexplained_line(u)}" for u in r["unexplained"]]
     if r.get("ekf_path", {}).get("detection_limit"):
         lim = r["ekf_path"]["detection_limit"]
         L += ["", "## What this pass can reveal (EKF path, first round)", "",

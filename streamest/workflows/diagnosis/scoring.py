@@ -60,3 +60,53 @@ def rates(results: list[dict]) -> dict:
                 d[f"worst_{key}"] = float(max(ratios))
         out[case] = d
     return out
+
+
+def score_trace(r: dict, effects: tuple[str, ...], expected: dict) -> dict:
+    """Per injected effect: located (a finding or an unexplained misfit on its channel), right
+    mechanism (a finding on its channel of an expected family and operator, or for a random walk an
+    accepted proposal there), added to the model file; and what was added on other channels."""
+    out: dict = {"right_channel": {}, "right_mechanism": {}, "added": {}}
+    channels = set()
+    for text in effects:
+        name = text.split("=")[0].split(":")[0]
+        exp = expected.get(name, {})
+        sensor = text.split("=")[0].partition(":")[2] or exp.get("channel")
+        channels.add(sensor)
+        hits = [f for f in r["found"] if f["channel"] == sensor]
+        located = bool(hits) or any(u["channel"] == sensor for u in r["unexplained"]) or any(
+            p["channel"] == sensor for p in r["proposals"])
+        if exp.get("mechanism") == "random_walk":
+            right = [p for p in r["proposals"] if p["channel"] == sensor]
+            out["right_mechanism"][name] = bool(right)
+            out["added"][name] = any(p.get("accepted") for p in right)
+        else:
+            right = [f for f in hits if f["family"] in exp.get("family", ()) and f["operator"] in exp.get("operator", ())
+                     and f["signal"] in exp.get("signal", (f["signal"],))]
+            out["right_mechanism"][name] = bool(right)
+            out["added"][name] = any(f.get("added") for f in right)
+        out["right_channel"][name] = located
+    out["added_elsewhere"] = sorted({f["channel"] for f in r["found"] if f.get("added") and f["channel"] not in channels}
+                                    | {p["channel"] for p in r["proposals"]
+                                       if p.get("accepted") and p["channel"] not in channels})
+    out["anything_added"] = bool(r.get("model_added"))
+    out["unexplained_channels"] = sorted({u["channel"] for u in r["unexplained"]})
+    return out
+
+
+def trace_rates(results: list[dict]) -> dict:
+    """Per case: right-channel, right-mechanism and added rates per effect; false additions and unexplained misfits."""
+    out: dict = {}
+    for case in dict.fromkeys(r["case"] for r in results):
+        rs = [r for r in results if r["case"] == case]
+        n = len(rs)
+        d = {"seeds": n, "tracer_seconds": float(np.mean([r["tracer_seconds"] for r in rs])),
+             "seconds_per_task": float(np.mean([r["seconds"] for r in rs])),
+             "added_elsewhere": sum(bool(r["score"]["added_elsewhere"]) for r in rs) / n,
+             "anything_added": sum(r["score"]["anything_added"] for r in rs) / n,
+             "unexplained": sum(bool(r["score"]["unexplained_channels"]) for r in rs) / n}
+        for key in ("right_channel", "right_mechanism", "added"):
+            for name in rs[0]["score"][key]:
+                d[f"{key}.{name}"] = sum(r["score"][key][name] for r in rs) / n
+        out[case] = d
+    return out

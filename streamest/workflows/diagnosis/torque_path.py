@@ -34,7 +34,7 @@ from scipy.optimize import brentq
 
 from ...config.body import Body
 from ...interval_method.database import IntervalData, PassData
-from ...interval_method.effect_regressors import torque_column
+from ...interval_method.effect_regressors import interval_context, torque_column
 from ...interval_method.spin_torque import (SpinTorques, TorqueLaw, base_columns, fit_law, leak_onset,
                                            spin_torques)
 from ... import effects as fx
@@ -68,26 +68,40 @@ class TorqueResult:
     pool: dict = field(default_factory=dict)  # candidate name -> TorqueCandidate (regressors over the intervals)
 
 
-def build(db: list[IntervalData], st: SpinTorques, leak_onset: float) -> dict[str, TorqueCandidate]:
-    """Every candidate's regressor over the intervals (constant ones dropped)."""
+def traced_candidates(db: list[IntervalData], sols: list | None, body: Body, st: SpinTorques) -> list[TorqueCandidate]:
+    """The tracer's torque dictionary (effects/traced.py) as interval means about the spin axis: each a
+    candidate under its traced term's name, which the model file carries as a torque term."""
+    ctx = interval_context(db, sols if sols is not None else [None] * len(db), body, None)
+    out = []
+    for s in fx.traced.dictionary("torque"):
+        name = fx.traced.name("torque", s.name)
+        try:
+            g = np.broadcast_to(fx.get(name).regressor(ctx), (len(db), 3))
+        except (fx.SignalError, AttributeError, TypeError):
+            continue
+        out.append(TorqueCandidate(name, f"{s.name}: {s.meaning} ({s.unit}), about the spin axis", name,
+                                   np.einsum("jk,jk->j", g, st.spin_axis)))
+    return out
+
+
+def build(db: list[IntervalData], st: SpinTorques, leak_onset: float, body: Body | None = None,
+          sols: list | None = None) -> dict[str, TorqueCandidate]:
+    """Every candidate's regressor over the intervals (constant ones dropped); with the body, the
+    tracer's dictionary too."""
     spin = np.array([np.linalg.norm(iv.fit.mean_rate()) for iv in db])
-    tb = np.array([iv.box_temperature_degC for iv in db])
     hpt = np.array([iv.hpt_bar for iv in db])
     since = np.array([iv.since_firing_s for iv in db])
     specs = [TorqueCandidate(e.name, e.regressor_name + " (about the spin axis)", e.name,
                              torque_column(e.name, st, leak_onset))
              for e in fx.REGISTRY.values() if e.target == "torque"]
     specs += [
-        TorqueCandidate("time", "time since the first interval, h", None, (st.t_mid_s - st.t_mid_s[0]) / 3600.0),
         TorqueCandidate("spin_rate", "|Omega|, rad/s", None, spin),
-        TorqueCandidate("spin_squared", "|Omega|^2, (rad/s)^2", None, spin ** 2),
-        TorqueCandidate("box_temperature", "T_b - mean, degC", None, tb - tb.mean()),
         TorqueCandidate("hpt_squared", "HPT^2, bar^2 (a leak not proportional to pressure)", None, hpt ** 2),
-        TorqueCandidate("hpt_rate", "dHPT/dt, bar/s (a torque with the leak's flow)", None,
-                        np.array([iv.hpt_rate_bar_s for iv in db])),
         TorqueCandidate("after_firing", "exp(-(time since the latest firing) / 600 s)", None,
                         np.exp(-np.nan_to_num(since, nan=np.inf) / 600.0)),  # no firing before: 0
     ]
+    if body is not None:
+        specs += traced_candidates(db, sols, body, st)
     return {c.name: c for c in specs if np.all(np.isfinite(c.values)) and np.ptp(c.values) > 0}
 
 
@@ -115,7 +129,7 @@ def run(passes: list[PassData], db: list[IntervalData], body: Body, alpha: float
     """The loop over the intervals' spin-axis torques; `declared`: torque effects the model already has."""
     st = spin_torques(db, body.preflight_inertia_kg_m2, body.sample_rate_hz)
     t_on = leak_onset(passes, db)
-    pool = build(db, st, t_on)
+    pool = build(db, st, t_on, body)
     cols = base_columns(db)
     for name in declared:
         if name in pool:
@@ -139,7 +153,7 @@ def run(passes: list[PassData], db: list[IntervalData], body: Body, alpha: float
         for F, k, f in best:
             c = pool[k]
             value, sigma = float(f.coefficients[-1]), float(f.stderr[-1])
-            if c.effect is not None and abs(value) > PLAUSIBLE * abs(fx.get(c.effect).default):
+            if c.effect in fx.REGISTRY and abs(value) > PLAUSIBLE * abs(fx.get(c.effect).default):
                 tried[k]["implausible"] = True
                 continue
             halves = _halves(st, cols, c)
