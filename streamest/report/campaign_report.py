@@ -119,6 +119,19 @@ def _md_compare(name: str, g: dict) -> list[str]:
     return out + [""]
 
 
+def _md_trace(groups: dict) -> list[str]:
+    """The tracer grid: per case, right channel, right mechanism, added; added elsewhere, unexplained, time."""
+    L = ["| case | seeds | right channel | right mechanism | added | added elsewhere | unexplained | tracer s |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for name, g in groups.items():
+        def rate(key: str) -> str:
+            v = [x for k, x in g.items() if k.startswith(key + ".")]
+            return f"{100 * v[0]:.0f} %" if v else "-"
+        L.append(f"| {name} | {g['seeds']} | {rate('right_channel')} | {rate('right_mechanism')} | {rate('added')} | "
+                 f"{100 * g['added_elsewhere']:.0f} % | {100 * g['unexplained']:.0f} % | {g['tracer_seconds']:.1f} |")
+    return L + [""]
+
+
 def write(summary: dict, folder: str | Path) -> dict:
     """report.md and the figures in folder; returns {report, figures}."""
     folder = Path(folder)
@@ -136,6 +149,8 @@ def write(summary: dict, folder: str | Path) -> dict:
     elif summary["run"] == "compare":
         for name, g in agg["groups"].items():
             lines += _md_compare(name, g)
+    elif summary["run"] == "trace":
+        lines += _md_trace(agg["groups"])
     else:
         lines += [f"- {name}: {g['tasks']} tasks, intervals {g['intervals']}" for name, g in agg["groups"].items()] + [""]
     if agg["failed"]:
