@@ -197,7 +197,7 @@ def _per_element(tb: Table, name: str, k: int) -> list[float]:
 def _noise_per_element(tb: Table, name: str, k: int) -> list[float]:
     """A random-walk density for each of a block's k elements: one number for all (default 0), or a
     list of k (the diagnosis' random-walk proposal for one sensor's bias)."""
-    if isinstance(tb.raw(name), list):
+    if isinstance(tb.raw(name, None), list):
         v = tb.vector(name, k)
         if np.any(v < 0):
             raise tb.error(name, f"every density must be >= 0, got {v.tolist()}")
