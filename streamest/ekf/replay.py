@@ -60,8 +60,12 @@ class EkfRun:
 
     def __post_init__(self) -> None:
         if self.blocks is None:
+            L = self.model.layout
+            dyn = any(fx.traced.is_traced(t) and "housekeeping_dynamics" in fx.get(t).signals
+                      for t in (*L.accel_terms, *L.torque_terms))
             self.blocks = BlockBuilder(self.body, self.model.average_frames, self.model.switch_on_s,
-                                       self.model.settle_s, self.model.use_accelerometers)
+                                       self.model.settle_s, self.model.use_accelerometers,
+                                       dynamics=hk_dynamics.HkDynamics() if dyn else None)
 
     @property
     def duplicates(self) -> int:
@@ -111,9 +115,16 @@ def telemetry_context(rows: np.ndarray, m: int, body: Body,
                             box_temperature_degC=col(rows[:, m]), hpt_bar=col(rows[:, m + 1]),
                             bus_voltage_V=col(rows[:, m + 2]), bus_voltage_nominal_V=body.bus_nominal_V,
                             sensor_azimuth_rad=fx.sensor_azimuth_rad(body.stack("position_m")),
-                            housekeeping_dynamics=lambda: hk_dynamics.split(rows[:, 2 * m + 4:], m),
+                            housekeeping_dynamics=lambda: _dynamics_of(rows, m),
                             accel_reference_temperature_degC=body.stack("t_ref_degC"),
                             spin_axis=principal_axes(body.preflight_inertia_kg_m2).axes[:, 2], **extra)
+
+
+def _dynamics_of(rows: np.ndarray, m: int) -> dict[str, np.ndarray]:
+    """The housekeeping rows' dynamics columns by name; SignalError where the rows were built without them."""
+    if rows.shape[1] < row_width(m):
+        raise fx.SignalError("the housekeeping rows carry no dynamics (the block builder was made without them)")
+    return hk_dynamics.split(rows[:, 2 * m + 4:], m)
 
 
 def _gyro_reading(body: Body, rate_rad_s: np.ndarray) -> np.ndarray:

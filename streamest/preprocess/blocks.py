@@ -9,8 +9,9 @@ the heating: withheld while that is being seen); block means of `average_frames`
 housekeeping at each block's middle; and the firings' settling, during which the accelerometers
 are withheld and the process noise boosted. The builder carries what a span leaves to the next.
 
-Housekeeping rows are [T (M), T_b, HPT, V, dip, dT/dt (M), dynamics] (row_width(M) columns): the
-dynamics are the channels' causal rates and lags (preprocess/hk_dynamics.py), for the traced terms.
+Housekeeping rows are [T (M), T_b, HPT, V, dip, dT/dt (M)] and, where a model's traced terms need
+them, the dynamics: the channels' causal rates and lags (preprocess/hk_dynamics.py); row_width(M)
+columns either way.
 """
 
 from __future__ import annotations
@@ -33,19 +34,20 @@ def lag_frames(body: Body) -> int:
     return int(round(lowpass_group_delay_s(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order) * body.sample_rate_hz))
 
 
-def row_width(m: int) -> int:
-    """Columns of a housekeeping row for M accelerometers."""
-    return 2 * m + 4 + hk_dynamics.width(m)
+def row_width(m: int, dynamics: bool = True) -> int:
+    """Columns of a housekeeping row for M accelerometers, with or without the dynamics."""
+    return 2 * m + 4 + (hk_dynamics.width(m) if dynamics else 0)
 
 
-def hk_rows(hk, deficit: np.ndarray, slope: np.ndarray, dynamics: hk_dynamics.HkDynamics,
+def hk_rows(hk, deficit: np.ndarray, slope: np.ndarray, dynamics: hk_dynamics.HkDynamics | None,
             commit: bool = True) -> np.ndarray:
-    """Housekeeping rows [T (M), T_b, HPT, V, dip, dT/dt (M), dynamics] (N, row_width(M)); `dynamics`
-    carries the lags and rates on (commit=False: a look-ahead sample, leaving it as it was)."""
-    dyn = dynamics.step(hk.t_s, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V, hk.accel_temperature_degC,
-                        deficit, commit)
-    return np.column_stack([hk.accel_temperature_degC, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V,
-                            deficit, slope, dyn]).astype(float)
+    """Housekeeping rows [T (M), T_b, HPT, V, dip, dT/dt (M)] and, with `dynamics` (which carries the
+    lags and rates on; commit=False: a look-ahead sample, leaving it as it was), their columns too."""
+    cols = [hk.accel_temperature_degC, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V, deficit, slope]
+    if dynamics is not None:
+        cols.append(dynamics.step(hk.t_s, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V,
+                                  hk.accel_temperature_degC, deficit, commit))
+    return np.column_stack(cols).astype(float)
 
 
 @dataclass
@@ -81,7 +83,9 @@ class BlockBuilder:
     dip_history: tuple | None = None  # the bus-voltage tail that the causal dip baseline needs
     hk_prev: tuple | None = None  # (t_s, row) of the latest housekeeping sample, for the interpolation
     temperature_history: tuple | None = None  # the temperature tail that the causal dT/dt needs
-    dynamics: hk_dynamics.HkDynamics = field(default_factory=hk_dynamics.HkDynamics)  # lags and rates carried on
+    # the housekeeping's lags and rates, carried on; None: not computed (no term of the model needs them,
+    # and the EKF's per-span path does not pay for them)
+    dynamics: hk_dynamics.HkDynamics | None = None
     switch_on_at_s: float = np.nan  # the latest MSS switch-on
     candidate_s: float = np.nan  # a pass's first frame, not yet decided a switch-on or not (switch_on.py)
     candidate_hk: tuple = ((), ())  # its housekeeping so far: (t_s, accelerometer temperatures) pieces
@@ -122,12 +126,13 @@ class BlockBuilder:
             rows_hk = hk_rows(hk, deficit, slope, self.dynamics)
             hk_t, hk_all = self._samples(hk, rows_hk, hk_ahead)
         else:
-            rows_hk = np.zeros((0, row_width(m)))
+            rows_hk = np.zeros((0, row_width(m, self.dynamics is not None)))
         idx = np.searchsorted(hk.t_ns, f.t_ns, side="right") - 1 if len(hk) else np.full(len(t), -1)
         if self.hk_last is None and len(rows_hk):
             self.hk_last = rows_hk[0]
         default = self.hk_last if self.hk_last is not None else np.concatenate(
-            [body.stack("t_ref_degC"), [20.0, 0.0, body.bus_nominal_V, 0.0], np.zeros(m + hk_dynamics.width(m))])
+            [body.stack("t_ref_degC"), [20.0, 0.0, body.bus_nominal_V, 0.0],
+             np.zeros(row_width(m, self.dynamics is not None) - (m + 4))])
         rows = np.where((idx >= 0)[:, None], rows_hk[np.maximum(idx, 0)] if len(rows_hk) else default, default)
         if len(rows_hk):  # the latest sample, used or not: the next span's first frames come after it
             self.hk_last = rows_hk[-1]
