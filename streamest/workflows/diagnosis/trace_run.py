@@ -82,7 +82,7 @@ def moved(before: dict, after: dict, threshold_sigma: float = 1.0) -> dict:
     b, a = _flat(before.get("final", {})), _flat(after.get("final", {}))
     out = {}
     for k in sorted(set(a) & set(b)):
-        (vb, _sb), (va, sa) = b[k], a[k]
+        vb, (va, sa) = b[k][0], a[k]
         if sa > 0 and abs(va - vb) > threshold_sigma * sa:
             out[k] = {"before": vb, "after": va, "sigma_after": sa, "shift_sigma": (va - vb) / sa}
     return out

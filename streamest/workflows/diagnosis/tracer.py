@@ -148,17 +148,24 @@ def _project(N: np.ndarray, A: np.ndarray) -> np.ndarray:
 
 def _shift_spread(r: np.ndarray, D: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
     """Per column d of D, the spread (std) of d.r' over circular shifts of d between the SHIFT_FRACTION
-    bounds, r' = r - b d: the residual with the candidate's own fit taken off (under the null it is r;
-    under the alternative the effect itself would otherwise widen its own null)."""
+    bounds (N_SHIFTS of them at most), r' = r - b d: the residual with the candidate's own fit taken
+    off (under the null it is r; under the alternative the effect itself would otherwise widen its own null)."""
     K = len(r)
-    fr = np.fft.rfft(r, n=K)
-    fd = np.fft.rfft(D, n=K, axis=0)
-    cc = np.fft.irfft(np.conj(fd) * fr[:, None], n=K, axis=0)  # cc[s] = sum_k d[k] r[k + s]
-    if b is not None:
-        cc = cc - b[None, :] * np.fft.irfft(np.conj(fd) * fd, n=K, axis=0)
     lo, hi = int(SHIFT_FRACTION[0] * K), int(SHIFT_FRACTION[1] * K)
     idx = np.linspace(lo, hi, min(N_SHIFTS, max(hi - lo, 1))).astype(int)
-    return cc[idx].std(axis=0)
+    return _spread(r[:, None], D[:, None, :], b, idx)
+
+
+def _spread(r: np.ndarray, D: np.ndarray, b: np.ndarray | None, shifts: np.ndarray) -> np.ndarray:
+    """The spread over the given circular shifts (along axis 0, every column of r alike) of
+    sum d[k] r'[k + s] for each candidate of D (K, M, Q) against r (K, M), r' = r - b d."""
+    K = r.shape[0]
+    fr = np.fft.rfft(r, n=K, axis=0)
+    fd = np.fft.rfft(D, n=K, axis=0)
+    cc = np.fft.irfft(np.einsum("fmk,fm->fk", np.conj(fd), fr), n=K, axis=0)  # cc[s] = sum d[k] r[k + s]
+    if b is not None:
+        cc = cc - b[None, :] * np.fft.irfft(np.einsum("fmk,fmk->fk", np.conj(fd), fd), n=K, axis=0)
+    return cc[shifts].std(axis=0)
 
 
 def _zscores(r: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -328,15 +335,10 @@ def _rate_jacobians(ivs: list, body: Body, fit) -> np.ndarray:
 
 def _block_shift_spread(r: np.ndarray, D: np.ndarray, b: np.ndarray) -> np.ndarray:
     """_shift_spread for stacked data: r (J, M), candidates D (J, M, K), shifted along the intervals
-    (every sensor alike), with each candidate's own fit b (K,) taken off."""
+    (every sensor alike) by each whole number of intervals between the bounds."""
     J = r.shape[0]
-    fr = np.fft.rfft(r, n=J, axis=0)  # (F, M)
-    fd = np.fft.rfft(D, n=J, axis=0)  # (F, M, K)
-    cc = np.fft.irfft(np.einsum("fmk,fm->fk", np.conj(fd), fr), n=J, axis=0)
-    cc = cc - b[None, :] * np.fft.irfft(np.einsum("fmk,fmk->fk", np.conj(fd), fd), n=J, axis=0)
     lo, hi = int(SHIFT_FRACTION[0] * J), int(SHIFT_FRACTION[1] * J)
-    idx = np.arange(lo, max(hi, lo + 1))
-    return cc[idx].std(axis=0)
+    return _spread(r, D, b, np.arange(lo, max(hi, lo + 1)))
 
 
 def _finding(ch: str, tg: str, signal: str, coef: float, z: float, t: float, hz: dict, drop: float,
