@@ -16,14 +16,15 @@ HERE = Path(__file__).resolve().parent
 def main() -> None:
     args = campaign_cli.parser(__doc__, HERE / "campaign_tracer.toml").parse_args()
     r, out = campaign_cli.run(args, "streamest-trace-")
-    print(f"{'case':<34} {'seeds':>5} {'channel':>8} {'mechanism':>9} {'added':>6} {'added elsewhere':>15} "
-          f"{'unexplained':>11} {'s/task':>7}")
+    print(f"{'case':<34} {'seeds':>5} {'channel':>8} {'mechanism':>9} {'added':>6} {'wrong term':>10} "
+          f"{'added elsewhere':>15} {'unexplained':>11} {'s/task':>7}")
     for name, g in r["aggregate"]["groups"].items():
         ch = [v for k, v in g.items() if k.startswith("right_channel.")]
         me = [v for k, v in g.items() if k.startswith("right_mechanism.")]
         ad = [v for k, v in g.items() if k.startswith("added.")]
+        wr = [v for k, v in g.items() if k.startswith("wrong_term_added.")]
         fmt = lambda v: f"{100 * v[0]:.0f} %" if v else "-"  # noqa: E731
-        print(f"{name:<34} {g['seeds']:>5} {fmt(ch):>8} {fmt(me):>9} {fmt(ad):>6} "
+        print(f"{name:<34} {g['seeds']:>5} {fmt(ch):>8} {fmt(me):>9} {fmt(ad):>6} {fmt(wr):>10} "
               f"{100 * g['added_elsewhere']:>14.0f} % {100 * g['unexplained']:>10.0f} % {g['tracer_seconds']:>7.1f}")
     print(campaign_cli.footer(r, args, out))
 

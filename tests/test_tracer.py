@@ -91,17 +91,60 @@ def test_selection_finds_the_signal_and_nothing_in_noise():
     assert false <= 1  # alpha = 0.01 over 20 noise draws: one at most (p = 0.017)
 
 
-def test_signature_tells_a_random_walk_from_white_noise():
+def test_walk_evidence_tells_a_followed_random_walk_from_white_noise_and_a_late_step():
+    """A walk the filter follows in part (high-passed at 3000 s, as the EKF's states leave it) wanders on
+    each half and gets its density back within the 60 s estimator's scatter (relative 20 % on q at this
+    size, and the largest window's pick biases up): 0.6-2 x. White noise and a step in the last fifth
+    (a misfit confined to one part of the pass) are not walks; the Allan slope of the followed walk
+    is shown too, but it is not the test."""
     rng = np.random.default_rng(8)
-    K, q = 21600, 3e-7
+    K, q = 21600, 5e-7
     t = np.arange(K, dtype=float)
     white = 4e-5 * rng.standard_normal(K)
-    walk = np.cumsum(q * rng.standard_normal(K)) + white
-    sw = tracer.signature(walk, t, np.full(K, np.nan), 0.3)
-    sn = tracer.signature(white, t, np.full(K, np.nan), 0.3)
-    assert sw["allan"]["slope"] > 0.25 and 0.5 * q < sw["random_walk_density_per_sqrt_s"] < 2 * q
-    assert sn["allan"]["slope"] < 0.0 and "random_walk_density_per_sqrt_s" not in sn  # -0.5 within the long taus' scatter
-    assert tracer.misfit(walk, 1.0)["p"] < 1e-6 and tracer.misfit(white, 1.0)["p"] > 1e-3
+    w = np.cumsum(q * rng.standard_normal(K))
+    slow = np.zeros(K)
+    for i in range(1, K):
+        slow[i] = slow[i - 1] + (w[i] - slow[i - 1]) / 3000.0
+    followed = w - slow + white
+    ew, en = tracer.walk_evidence(followed, 1.0), tracer.walk_evidence(white, 1.0)
+    assert ew["replicated"] and 0.6 * q < ew["density_per_sqrt_s"] < 2 * q
+    assert not en["replicated"] and min(en["halves_p"]) > tracer.WALK_HALF_P
+    late = white + np.where(t > 0.8 * K, 3e-6, 0.0)
+    assert tracer.misfit(late, 1.0)["p"] < 0.01 and not tracer.walk_evidence(late, 1.0)["replicated"]
+    sw = tracer.signature(followed, t, np.full(K, np.nan), 0.3)
+    assert sw["random_walk"]["replicated"] and sw["random_walk_density_per_sqrt_s"] == ew["density_per_sqrt_s"]
+    assert "random_walk_density_per_sqrt_s" not in tracer.signature(white, t, np.full(K, np.nan), 0.3)
+    assert tracer.misfit(followed, 1.0)["p"] < 1e-6 and tracer.misfit(white, 1.0)["p"] > 1e-3
+
+
+def test_interval_misfit_is_calibrated_after_the_projection_and_finds_a_wander():
+    """Interval residuals after a least-squares fit are anticorrelated by the projection alone; the test
+    compares with white data after the same projection. On 56 intervals x 6 sensors with a constant
+    and a slow ramp per sensor projected out, white data fail it at about its level (p < 0.01: at most
+    4 of 120 sensor draws, binomial 1.2 expected), and a random walk on one sensor fails it."""
+    J, M = 56, 6
+    tj = np.arange(J, dtype=float)
+    cols = []
+    for m in range(M):
+        for f in (np.ones(J), tj / J, np.sin(tj / 9.0)):
+            c = np.zeros((J, M))
+            c[:, m] = f
+            cols.append(c.ravel())
+    B, _ = np.linalg.qr(np.column_stack(cols))
+    h = 5
+    null = tracer.interval_null(B, M, h)
+    assert np.all(null[0] < 0)  # the projection's anticorrelation
+    rng = np.random.default_rng(12)
+    low = 0
+    for _draw in range(20):
+        r = tracer._project(B, rng.standard_normal(J * M)).reshape(J, M)
+        low += sum(tracer.interval_misfit(r[:, m], tj, (null[0][m], null[1][m]), h)["p"] < 0.01 for m in range(M))
+    assert low <= 4
+    y = rng.standard_normal((J, M))
+    y[:, 4] += np.cumsum(0.8 * rng.standard_normal(J))
+    r = tracer._project(B, y.ravel()).reshape(J, M)
+    p = [tracer.interval_misfit(r[:, m], tj, (null[0][m], null[1][m]), h)["p"] for m in range(M)]
+    assert p[4] < 1e-4 and min(p[:4] + p[5:]) > 1e-3
 
 
 def test_a_traced_term_is_carried_by_the_model_file_the_ekf_and_the_batch(pass_recording, tmp_path):
@@ -129,19 +172,25 @@ def test_a_traced_term_is_carried_by_the_model_file_the_ekf_and_the_batch(pass_r
 
 
 @pytest.mark.slow
-def test_a_blind_lag_is_traced_to_its_sensor_and_mechanism_and_added(tmp_path):
+def test_a_blind_lag_and_a_random_walk_are_traced_to_their_sensors_and_mechanisms_and_added(tmp_path):
     """A bias following the box temperature through 400 s on Z4 (the dictionary has 60, 300 and
-    1200 s lags): traced on Z4 to the box temperature's dynamics, added, and the fit improves."""
+    1200 s lags) and a bias random walk on X5 (1e-6 per sqrt(s)), on one 3 h pass: the lag traced
+    on Z4 to the box temperature's dynamics and added, the walk proposed and accepted as process
+    noise on X5's bias with its density within 2x (the window estimator's scatter and bias), no
+    term added on X5, and the fit improves."""
     from streamest.workflows.diagnosis.trace_run import trace_pass
 
     path = tmp_path / "blind.mcap"
-    spec = fx.parse_spec("blind_bias_box_lag400=3.2e-4", plugins=blind_effects.plugins())
-    streamest.simulate("pass", path, hours=3.0, seed=4, effects=[spec])
+    pl = blind_effects.plugins()
+    specs = [fx.parse_spec(s, plugins=pl) for s in ("blind_bias_box_lag400=3.2e-4", "blind_bias_walk=1e-6")]
+    streamest.simulate("pass", path, hours=3.0, seed=4, effects=specs)
     r = trace_pass(path)
     exp = blind_effects.EXPECTED["blind_bias_box_lag400"]
     hits = [f for f in r["found"] if f["channel"] == "Z4"]
     assert hits and hits[0]["family"] in exp["family"] and hits[0]["operator"] in exp["operator"]
     assert hits[0]["added"] and r["model_added"]
     assert not [f for f in r["found"] if f.get("added") and f["channel"] != "Z4"]
+    walks = [p for p in r["proposals"] if p["accepted"]]
+    assert [p["channel"] for p in walks] == ["X5"] and 0.5e-6 < walks[0]["density_per_sqrt_s"] < 2e-6
     assert np.mean(list(r["after"]["nis"].values())) <= np.mean(list(r["before"]["nis"].values())) + 6e-3
     assert r["truth_check_max_abs_z"]["accel_bias_m_s2"]["after"] < r["truth_check_max_abs_z"]["accel_bias_m_s2"]["before"]

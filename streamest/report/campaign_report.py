@@ -120,15 +120,16 @@ def _md_compare(name: str, g: dict) -> list[str]:
 
 
 def _md_trace(groups: dict) -> list[str]:
-    """The tracer grid: per case, right channel, right mechanism, added; added elsewhere, unexplained, time."""
-    L = ["| case | seeds | right channel | right mechanism | added | added elsewhere | unexplained | tracer s |",
-         "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    """The tracer grid: per case, right channel, right mechanism, added, a wrong term on the channel; added
+    elsewhere, unexplained, time."""
+    L = ["| case | seeds | right channel | right mechanism | added | wrong term there | added elsewhere | unexplained "
+         "| tracer s |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name, g in groups.items():
         def rate(key: str) -> str:
             v = [x for k, x in g.items() if k.startswith(key + ".")]
             return f"{100 * v[0]:.0f} %" if v else "-"
         L.append(f"| {name} | {g['seeds']} | {rate('right_channel')} | {rate('right_mechanism')} | {rate('added')} | "
-                 f"{100 * g['added_elsewhere']:.0f} % | {100 * g['unexplained']:.0f} % | {g['tracer_seconds']:.1f} |")
+                 f"{rate('wrong_term_added')} | {100 * g['added_elsewhere']:.0f} % | {100 * g['unexplained']:.0f} % | {g['tracer_seconds']:.1f} |")
     return L + [""]
 
 

@@ -38,10 +38,17 @@ def unexplained_line(u: dict) -> str:
         parts.append(f"largest at {sig['when']['largest_minute_at_s']:.0f} s, quarters {sig['when']['quarters_share']}")
     if "quarters_share" in sig:
         parts.append(f"quarters {sig['quarters_share']}")
+    if "lag1_autocorrelation" in sig:
+        parts.append(f"neighbouring intervals' correlation {sig['lag1_autocorrelation']:+.2f}")
     a = sig.get("allan") or {}
     if a.get("slope") is not None:
         parts.append(f"Allan slope {a['slope']:+.2f} (white -0.5, random walk +0.5)")
-    return f"{u['channel']}: " + ", ".join(p for p in parts if p)
+    w = sig.get("random_walk") or {}
+    if w.get("replicated"):
+        parts.append(f"wanders on each half (p {w['halves_p'][0]:.0e}, {w['halves_p'][1]:.0e}): "
+                     f"a random walk of {w['density_per_sqrt_s']:.1e} per sqrt(s)?")
+    where = f" ({u['path']})" if u.get("path") else ""
+    return f"{u['channel']}{where}: " + ", ".join(p for p in parts if p)
 
 
 def tracer_finding(f: dict) -> dict:

@@ -122,7 +122,7 @@ def _trace(task: Task, path: Path) -> dict:
     for key in ("found", "not_carried"):
         out[key] = [{k: f.get(k) for k in ("channel", "target", "signal", "family", "operator", "lag_s", "z",
                                             "coefficient", "path", "added")} for f in out[key] or []]
-    out["unexplained"] = [{"channel": u["channel"], "misfit_p": (u.get("misfit") or {}).get("p"),
+    out["unexplained"] = [{"channel": u["channel"], "path": u.get("path"), "misfit_p": (u.get("misfit") or {}).get("p"),
                            "allan_slope": ((u.get("signature") or {}).get("allan") or {}).get("slope")}
                           for u in out["unexplained"] or []]
     if not task.recording:  # scoring only: the estimators never saw it

@@ -64,9 +64,10 @@ def rates(results: list[dict]) -> dict:
 
 def score_trace(r: dict, effects: tuple[str, ...], expected: dict) -> dict:
     """Per injected effect: located (a finding or an unexplained misfit on its channel), right
-    mechanism (a finding on its channel of an expected family and operator, or for a random walk an
-    accepted proposal there), added to the model file; and what was added on other channels."""
-    out: dict = {"right_channel": {}, "right_mechanism": {}, "added": {}}
+    mechanism (a finding on its channel of an expected family and operator, or for a random walk a
+    proposal there), added to the model file, a wrong term added on its channel; and what was
+    added on other channels."""
+    out: dict = {"right_channel": {}, "right_mechanism": {}, "added": {}, "wrong_term_added": {}}
     channels = set()
     for text in effects:
         name = text.split("=")[0].split(":")[0]
@@ -80,11 +81,13 @@ def score_trace(r: dict, effects: tuple[str, ...], expected: dict) -> dict:
             right = [p for p in r["proposals"] if p["channel"] == sensor]
             out["right_mechanism"][name] = bool(right)
             out["added"][name] = any(p.get("accepted") for p in right)
+            right = []
         else:
             right = [f for f in hits if f["family"] in exp.get("family", ()) and f["operator"] in exp.get("operator", ())
                      and f["signal"] in exp.get("signal", (f["signal"],))]
             out["right_mechanism"][name] = bool(right)
             out["added"][name] = any(f.get("added") for f in right)
+        out["wrong_term_added"][name] = any(f.get("added") and not any(f is g for g in right) for f in hits)
         out["right_channel"][name] = located
     out["added_elsewhere"] = sorted({f["channel"] for f in r["found"] if f.get("added") and f["channel"] not in channels}
                                     | {p["channel"] for p in r["proposals"]
@@ -105,7 +108,7 @@ def trace_rates(results: list[dict]) -> dict:
              "added_elsewhere": sum(bool(r["score"]["added_elsewhere"]) for r in rs) / n,
              "anything_added": sum(r["score"]["anything_added"] for r in rs) / n,
              "unexplained": sum(bool(r["score"]["unexplained_channels"]) for r in rs) / n}
-        for key in ("right_channel", "right_mechanism", "added"):
+        for key in ("right_channel", "right_mechanism", "added", "wrong_term_added"):
             for name in rs[0]["score"][key]:
                 d[f"{key}.{name}"] = sum(r["score"][key][name] for r in rs) / n
         out[case] = d

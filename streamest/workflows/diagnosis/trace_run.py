@@ -5,11 +5,20 @@ selected): the batch intervals' (slow effects, which the EKF's random walks part
 spin-axis torque per interval (torque_path.py, the dictionary among its candidates) and the EKF's
 innovations (fast ones: once per revolution, the dips; and the gyros). What is found becomes a
 term of the model file (a traced term: coefficient x the named signal, carried by the EKF and the
-batch path like any effect); a random-walk-like residual becomes a proposal of process noise on
-that sensor's bias. The EKF is run with the new model file and, while it fits worse than the one
-before (ekf_only.worse: it diverges, raises the mean NIS or the innovations), the weakest
-addition is dropped and reported under `refused`. What stays significant with the final model
-is reported under `unexplained`, with its signature.
+batch path like any effect). The EKF is run with the new model file and, while it fits worse
+than the one before (ekf_only.worse: it diverges, raises the mean NIS or the innovations), the
+weakest addition is dropped and reported under `refused`.
+
+Then the random walks: a channel whose innovations, with the terms, still wander on each half
+of the pass (tracer.walk_evidence) gets a proposal of process noise on that sensor's bias, one
+channel at a time, the clearest first. It is kept if the EKF fits no worse and the channel's
+600 s misfit shrinks by RW_GAIN; a traced term on the same channel is then dropped if the walk
+alone fits as well (a slow signal fitted to a walk: the batch intervals see a walk as a slow
+wander that a housekeeping lag or the time can follow for one pass).
+
+What stays significant with the final model is reported under `unexplained`, with its
+signature: the EKF's channels, the torque law and the batch intervals' residuals
+(tracer.interval_misfit).
 """
 
 from __future__ import annotations
@@ -42,6 +51,7 @@ MAX_RETRIES = 3  # model files tried after the first, each with its weakest addi
 # a slow effect's term changes the innovations' rms by parts in 1e4 either way.
 NIS_TOL = 6e-3
 RMS_TOL = 1e-3
+MAX_WALKS = 3  # random-walk proposals tried, one at a time
 RW_GAIN = 0.3  # a random-walk proposal is kept where its channel's 600 s chi2 per dof drops by this fraction
 
 
@@ -158,18 +168,7 @@ def trace_pass(path: str | Path, model: str | Path | None = None, body: Body | N
             not_carried.append({**f, "why": "the EKF has no telemetry gyro terms: reported, not added"})
             continue
         terms.setdefault(f["term"], f)
-    proposals = []
     L = fm.layout
-    for c in te.channels:
-        q = (c.signature or {}).get("random_walk_density_per_sqrt_s")
-        if q is None:
-            continue
-        block = "accel_bias_m_s2" if c.target == "accel" else "gyro_bias_rad_s"
-        names = list(body.accel_names) if c.target == "accel" else list(body.gyro.names)
-        proposals.append({"channel": c.channel, "block": block, "element": names.index(c.channel),
-                          "density_per_sqrt_s": q, "allan_slope": c.signature["allan"]["slope"],
-                          "why": "the residual wanders like a random walk (Allan deviation slope "
-                                 f"{c.signature['allan']['slope']:+.2f}): process noise on {c.channel}'s bias"})
     from .ekf_only import worse
 
     refused = []
@@ -190,40 +189,52 @@ def trace_pass(path: str | Path, model: str | Path | None = None, body: Body | N
         refused.append({**_brief(cand[-1]), "why": f"the model file fits worse with it: {why}"})
         cand.pop()
     refused += [{**_brief(a), "why": "not tried: the retries ran out"} for a in (cand if not used else [])]
-    # Then the random walks: each kept only where its channel's slow wander shrinks.
-    if proposals:
-        say(f"tracer: the EKF with {len(proposals)} random-walk proposal(s)")
-        before_m = {c.channel: c.misfit_after for c in (te if run is run0 else
-                                                           tracer.trace(run, Recording(path), alpha, max_terms=0)).channels}
-        keep = list(proposals)
-        for _attempt in range(2):
-            run2, est2 = _ekf(path, _write(model, used + keep, target, L, body))
-            why = worse(est2, est, NIS_TOL, RMS_TOL)
-            if why:
-                refused += [{**_brief(p), "why": f"the model file fits worse with it: {why}"} for p in keep]
-                keep = []
-                break
-            after_m = {c.channel: c.misfit_after for c in tracer.trace(run2, Recording(path), alpha, max_terms=0).channels}
-            shrank = [p for p in keep if _slow(after_m[p["channel"]]) <= (1 - RW_GAIN) * _slow(before_m[p["channel"]])]
-            for p in keep:
-                if p not in shrank:
-                    refused.append({**_brief(p), "why": f"its channel's slow wander did not shrink by {RW_GAIN:.0%} "
-                                                        f"(600 s chi2/dof {_slow(before_m[p['channel']]):.2f} -> "
-                                                        f"{_slow(after_m[p['channel']]):.2f})"})
-            if len(shrank) == len(keep):
-                est, run, used = est2, run2, used + keep
-                break
-            keep = shrank
-            if not keep:
-                break
+    # Then the random walks, from what stays after the terms, one at a time, the clearest first (a
+    # walk on one sensor moves the c.m. and so the others' residuals): each kept only where its
+    # channel's slow wander shrinks; then a term on the walk's channel is kept only if the walk
+    # alone fits worse.
+    current = te if run is run0 else tracer.trace(run, Recording(path), alpha, max_terms=0)
+    proposals, tried_walk = [], set()
+    for _round in range(MAX_WALKS):
+        fresh = [p for p in _walk_proposals(current, body) if p["channel"] not in tried_walk]
+        if not fresh:
+            break
+        p = min(fresh, key=lambda p: max(p["halves_p"]))
+        tried_walk.add(p["channel"])
+        proposals.append(p)
+        say(f"tracer: the EKF with a random walk on {p['channel']}")
+        run2, est2 = _ekf(path, _write(model, used + [p], target, L, body))
+        why = worse(est2, est, NIS_TOL, RMS_TOL)
+        if why:
+            refused.append({**_brief(p), "why": f"the model file fits worse with it: {why}"})
+            continue
+        tr2 = tracer.trace(run2, Recording(path), alpha, max_terms=0)
+        b_slow = _slow(next(c.misfit_after for c in current.channels if c.channel == p["channel"]))
+        a_slow = _slow(next(c.misfit_after for c in tr2.channels if c.channel == p["channel"]))
+        if not a_slow <= (1 - RW_GAIN) * b_slow:
+            refused.append({**_brief(p), "why": f"its channel's slow wander did not shrink by {RW_GAIN:.0%} "
+                                                f"(600 s chi2/dof {b_slow:.2f} -> {a_slow:.2f})"})
+            continue
+        est, run, used, current = est2, run2, used + [p], tr2
+        shadowed = [a for a in used if "term" in a and a["channel"] == p["channel"]]
+        if shadowed:
+            say(f"tracer: the EKF with the random walk on {p['channel']} alone, without its {len(shadowed)} term(s)")
+            rest = [a for a in used if a not in shadowed]
+            run3, est3 = _ekf(path, _write(model, rest, target, L, body))
+            if not worse(est3, est, NIS_TOL, RMS_TOL):
+                refused += [{**_brief(a), "why": f"a random walk on {a['channel']} fits as well without it: "
+                                                 "the term had followed the walk"} for a in shadowed]
+                est, run, used = est3, run3, rest
+                current = tracer.trace(run, Recording(path), alpha, max_terms=0)
     _write(model, used, target, L, body)
-    final = te if run is run0 else tracer.trace(run, Recording(path), alpha, max_terms=0)
-    unexplained = final.unexplained
+    final = current
+    unexplained = [{**u, "path": "ekf-innovations"} for u in final.unexplained]
+    unexplained += _batch_unexplained(ti, used)
     tu = torque_unexplained(torque)
     if tu is not None and not any(f["channel"] == "torque" for f in used):
         unexplained.append(tu)
     for u in unexplained:
-        u["why"] = "significant misfit that no signal of the dictionary explains"
+        u.setdefault("why", "significant misfit that no signal of the dictionary explains")
     out = {
         "found": [{**f, "added": any(a is f for a in used)} for f in terms.values()],
         "not_carried": not_carried,
@@ -249,6 +260,42 @@ def trace_pass(path: str | Path, model: str | Path | None = None, body: Body | N
                                         for k in est0["truth_check"]}
     out["seconds"] = time.perf_counter() - t0
     tmp.cleanup()
+    return out
+
+
+def _batch_unexplained(ti: tracer.TraceResult, used: list[dict]) -> list[dict]:
+    """The sensors whose interval residuals stay serially correlated (tracer.interval_misfit) with what was
+    added: after the interval findings where all of them were added, else before them."""
+    added = {a["term"] for a in used if "term" in a}
+    out = []
+    M = sum(c.target == "accel" for c in ti.channels)
+    for c in ti.channels:
+        if c.target != "accel" or not c.misfit_after:
+            continue
+        m = c.misfit_after if all(f["term"] in added for f in c.found) else c.misfit_before
+        if m["p"] < tracer.MISFIT_P / M:
+            out.append({"channel": c.channel, "target": "accel", "path": "batch-intervals", "misfit": m,
+                        "signature": {k: v for k, v in m.items() if k != "p"}})
+            if any("block" in a and a["channel"] == c.channel for a in used):
+                out[-1]["why"] = (f"the interval fit holds each bias constant: the random walk on {c.channel} "
+                                  "that the EKF now carries is not a term the batch path can take")
+    return out
+
+
+def _walk_proposals(tr: tracer.TraceResult, body: Body) -> list[dict]:
+    """Process noise on a sensor's bias wherever the residual wanders like a random walk (tracer.walk_evidence)."""
+    out = []
+    for c in tr.channels:
+        q = (c.signature or {}).get("random_walk_density_per_sqrt_s")
+        if q is None:
+            continue
+        block = "accel_bias_m_s2" if c.target == "accel" else "gyro_bias_rad_s"
+        names = list(body.accel_names) if c.target == "accel" else list(body.gyro.names)
+        hp = c.signature["random_walk"]["halves_p"]
+        out.append({"channel": c.channel, "block": block, "element": names.index(c.channel), "density_per_sqrt_s": q,
+                    "allan_slope": c.signature["allan"]["slope"], "halves_p": hp,
+                    "why": f"the residual wanders on each half of the pass (white-noise p {hp[0]:.0e}, {hp[1]:.0e}): "
+                           f"process noise on {c.channel}'s bias"})
     return out
 
 

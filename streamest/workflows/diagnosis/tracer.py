@@ -23,8 +23,14 @@ hk_rows) and from the filter's state (rate, c.m.: the reading by Eq. 16). Per ch
    differences show, at WINDOWS_S; Bonferroni over the windows) is `unexplained`, with its
    signature: spectrum peak, once- and twice-per-revolution amplitude, when in the pass, and the
    Allan deviation's slope (allantools): about -0.5 for white residue, 0 for flicker, +0.5 for a
-   random walk. A random-walk-like channel gets a proposal (process noise on that sensor's
-   bias, from the Allan deviation), tested like any model change by the caller (run.py).
+   random walk. The slope of the innovations does not show a walk the filter's states partly
+   follow (they are a walk high-passed), so the walk test is walk_evidence: the misfit on each
+   half alone. A channel that passes it gets a proposal (process noise on that sensor's bias, with
+   the density from the window means), tested like any model change by the caller (trace_run.py).
+
+The batch intervals (trace_intervals) are traced jointly over the sensors, and each sensor's
+interval residuals get their own white-noise test (interval_misfit: their autocorrelation in time
+order against that of white data after the same projection).
 """
 
 from __future__ import annotations
@@ -44,11 +50,17 @@ from .loop import ALPHA
 
 MAX_TERMS = 2  # per channel
 HALF_Z = 2.0
+CONSISTENT_Z = 3.0  # the halves' coefficients may differ by this many of their (shift-calibrated) sigmas
 MISFIT_P = 1e-3
 WINDOWS_S = (60.0, 600.0)
+LB_LAGS = 5  # the interval residuals' white-noise test: autocorrelations up to this lag
+LB_DRAWS = 400  # white draws for that test's null
 SHIFT_FRACTION = (0.1, 0.9)
 N_SHIFTS = 400
-RANDOM_WALK_SLOPE = 0.25  # an Allan slope above this: the residual wanders like a random walk
+WALK_HALF_P = 0.01  # a random walk: the white-noise test fails on each half of the pass alone at this p
+WALK_WINDOWS_S = (60.0, 200.0, 600.0)  # windows for a walk's density
+SHARED_WINDOW_S = 200.0
+WALK_SHARED = 0.5  # a wander sharing a quarter of its slow variance with another sensor is not one sensor's walk
 ALLAN_TAUS_S = (10.0, 2000.0)
 # The interval means see the slow effects (the EKF's random walks follow part of them): every
 # family but the revolution phase, which an interval mean averages out.
@@ -216,6 +228,43 @@ def misfit(r: np.ndarray, dt_s: float) -> dict:
     return out
 
 
+def _autocorrelation_sum(X: np.ndarray, h: int) -> np.ndarray:
+    """Sum of the lag 1..h autocorrelations of each column of X (J, n), in time order."""
+    X = X - X.mean(axis=0)
+    den = np.maximum(np.einsum("ij,ij->j", X, X), 1e-300)
+    return sum(np.einsum("ij,ij->j", X[k:], X[:-k]) for k in range(1, h + 1)) / den
+
+
+def interval_null(B: np.ndarray, M: int, h: int, draws: int = LB_DRAWS, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, sd) per sensor of _autocorrelation_sum for white data after the projection off B (J M, rank):
+    the projection alone makes neighbouring residuals anticorrelated (rho1 about -0.25 on a 6 h pass)."""
+    rng = np.random.default_rng(seed)
+    E = _project(B, rng.standard_normal((B.shape[0], draws))) if B.shape[1] else rng.standard_normal((B.shape[0], draws))
+    J = B.shape[0] // M
+    S = np.array([_autocorrelation_sum(E.reshape(J, M, draws)[:, m, :], h) for m in range(M)])
+    return S.mean(axis=1), S.std(axis=1)
+
+
+def interval_misfit(r: np.ndarray, t_s: np.ndarray, null: tuple[float, float], h: int) -> dict:
+    """The white-noise test of one sensor's interval residuals (their noise is not known a priori): the sum of
+    the lag 1..h autocorrelations in time order against its spread for white data after the same
+    projection (null: mean, sd); one-sided, since a slow misfit makes neighbours alike. With its
+    signature: lag-1 autocorrelation, the largest interval, when in the pass."""
+    x = np.asarray(r, float) - np.mean(r)
+    J = len(x)
+    den = float(x @ x)
+    if J < 10 or den <= 0 or not null[1] > 0:
+        return {"p": 1.0, "intervals": J}
+    a = float(_autocorrelation_sum(x[:, None], h)[0])
+    z = (a - null[0]) / null[1]
+    i = int(np.argmax(np.abs(x)))
+    share = np.array([float(np.sum(q ** 2)) for q in np.array_split(x, 4)])
+    return {"p": float(stats.norm.sf(z)), "z": float(z), "autocorrelation_sum": a, "lags": h, "intervals": J,
+            "lag1_autocorrelation": float(x[1:] @ x[:-1] / den), "rms_m_s2": float(np.sqrt(den / J)),
+            "largest_interval_at_s": float(t_s[i]), "largest_residual_m_s2": float(x[i]),
+            "quarters_share": (share / max(share.sum(), 1e-300)).round(3).tolist()}
+
+
 def signature(r: np.ndarray, t_s: np.ndarray, sun: np.ndarray, spin_rad_s: float) -> dict:
     """What an unexplained residual looks like: spectrum peak, per-revolution content, when, Allan slope."""
     import allantools
@@ -253,10 +302,35 @@ def signature(r: np.ndarray, t_s: np.ndarray, sun: np.ndarray, spin_rad_s: float
     slope = float(np.polyfit(lt[long], la[long], 1)[0]) if long.sum() >= 3 else np.nan
     out["allan"] = {"tau_s": tau.tolist(), "adev": adev.tolist(), "slope": slope,
                     "slope_all_taus": float(np.polyfit(lt, la, 1)[0]) if good.sum() >= 3 else None}
-    if np.isfinite(slope) and slope > RANDOM_WALK_SLOPE:
-        # a random walk of density q has ADEV(tau) = q sqrt(tau / 3): its density from the longest taus
-        out["random_walk_density_per_sqrt_s"] = float(np.median(adev[good][-3:] * np.sqrt(3.0 / tau[good][-3:])))
+    walk = walk_evidence(r, dt)
+    out["random_walk"] = walk
+    if walk["replicated"]:
+        out["random_walk_density_per_sqrt_s"] = walk["density_per_sqrt_s"]
     return out
+
+
+def walk_evidence(r: np.ndarray, dt_s: float) -> dict:
+    """Whether a residual wanders like a random walk the filter follows only in part, and the walk's density.
+
+    The filter's states take a walk's slowest part (the innovations are a walk high-passed, so the
+    Allan slope of the innovations stays near -0.5 to 0 and does not show it); what a walk leaves is
+    a slow misfit throughout the pass, where a deterministic misfit is often confined to one
+    part. So: the white-noise test (misfit) fails on each half alone (p < WALK_HALF_P), and the
+    density comes from the excess variance of the differences of successive window means,
+    var = 2 sigma^2 / W + (2/3) q^2 W for a walk of density q, at the window that gives most."""
+    half = len(r) // 2
+    ps = [misfit(h - h.mean(), dt_s)["p"] for h in (r[:half], r[half:])]
+    sigma2 = 0.5 * np.var(np.diff(r))
+    q2 = 0.0
+    for w_s in WALK_WINDOWS_S:
+        W = max(2, int(round(w_s / dt_s)))
+        n = len(r) // W
+        if n < 8:
+            continue
+        means = r[:n * W].reshape(n, W).mean(axis=1)
+        q2 = max(q2, (np.var(np.diff(means)) - 2 * sigma2 / W) / (2.0 / 3.0 * W * dt_s))
+    return {"halves_p": ps, "replicated": bool(max(ps) < WALK_HALF_P and q2 > 0),
+            "density_per_sqrt_s": float(np.sqrt(max(q2, 0.0)))}
 
 
 @dataclass
@@ -366,6 +440,7 @@ def trace(run: EkfRun, rec: Recording, alpha: float = ALPHA, max_terms: int = MA
     dt = float(np.median(np.diff(res.t_s)))
     spin = float(np.median(np.linalg.norm(res.rate_rad_s, axis=1)))
     out = []
+    left = np.full(res.y.shape, np.nan)  # each channel's residual after what was found
     for j, (ch, tg) in enumerate(zip(res.channels, res.targets)):
         jj = j if tg == "accel" else j - body.n_accel
         ok = np.isfinite(res.y[:, j])
@@ -380,10 +455,36 @@ def trace(run: EkfRun, rec: Recording, alpha: float = ALPHA, max_terms: int = MA
         ctr.found = [_finding(ch, tg, names[k], b, z, t, hz, drop, thr, "ekf-innovations")
                      for k, b, z, t, hz, drop in sel]
         ctr.rms_after, ctr.misfit_after = float(r.std()), misfit(r, dt)
+        left[ok, j] = r
         if ctr.misfit_after["p"] < MISFIT_P:
             ctr.signature = signature(r, res.t_s[ok], sig["sun"][ok], spin)
         out.append(ctr)
+    _shared(out, left, targets=res.targets, dt_s=dt)
     return TraceResult(out, Q, thr, dt)
+
+
+def _shared(channels: list[ChannelTrace], left: np.ndarray, targets: tuple[str, ...], dt_s: float) -> None:
+    """Mark in each unexplained channel's signature how its slow residual goes with the other sensors'
+    of its kind (the correlation of SHARED_WINDOW_S means): a bias walk is one sensor's, so a wander
+    shared with another sensor (as a c.m. or rate misfit is, on a pair) is not proposed as a walk."""
+    W = max(2, int(round(SHARED_WINDOW_S / dt_s)))
+    for j, c in enumerate(channels):
+        if c.signature is None:
+            continue
+        same = [k for k in range(len(channels)) if k != j and targets[k] == targets[j]]
+        cor = {}
+        for k in same:
+            ok = np.isfinite(left[:, j]) & np.isfinite(left[:, k])
+            n = int(ok.sum()) // W
+            if n >= 8:
+                a, b = (left[ok][:n * W, i].reshape(n, W).mean(axis=1) for i in (j, k))
+                cor[channels[k].channel] = float(np.corrcoef(a, b)[0, 1])
+        c.signature["slow_correlation"] = cor
+        walk = c.signature.get("random_walk")
+        if walk and cor and max(abs(v) for v in cor.values()) >= WALK_SHARED:
+            other = max(cor, key=lambda k: abs(cor[k]))
+            walk.update(replicated=False, shared_with=other)
+            c.signature.pop("random_walk_density_per_sqrt_s", None)
 
 
 def trace_intervals(ivs: list, sols: list, fit, body: Body, alpha: float = ALPHA,
@@ -441,6 +542,7 @@ def trace_intervals(ivs: list, sols: list, fit, body: Body, alpha: float = ALPHA
     allnames = names + gnames
     thr = alpha / (len(labels))
     C = np.column_stack(cols)  # (J M, candidates)
+    B0 = B
     r = _project(B, y)
     rms0 = [float(r[sensor_of == m].std()) for m in range(M)]
     chosen, tried, found = [], [], []
@@ -464,15 +566,23 @@ def trace_intervals(ivs: list, sols: list, fit, body: Body, alpha: float = ALPHA
         k = int(order[0])
         if p[k] >= thr:
             break
-        hz = {}
+        hz, hb = {}, {}
+        # the shift calibration's inflation of the white-noise sigma, carried to the halves
+        kappa = max(abs((Cp[:, k] @ r) / z[k]) / (sigma * nrm[k]), 1.0) if z[k] else 1.0
         for key, half in (("even", interval_of % 2 == 0), ("odd", interval_of % 2 == 1),
                           ("first", interval_of < J // 2), ("second", interval_of >= J // 2)):
             c, rr = Cp[half, k], r[half]
-            hz[key] = float((c @ rr) / max(sigma * np.sqrt(c @ c), 1e-300))
-        # Beyond HALF_Z on the even and the odd intervals; the same sign on the first and second half
-        # of the pass (a drift fitted to a random walk turns with it; an effect keeps its sign).
+            cc = max(float(c @ c), 1e-300)
+            hz[key] = float((c @ rr) / (sigma * np.sqrt(cc)))
+            hb[key] = (float(c @ rr) / cc, kappa * sigma / np.sqrt(cc))
+        (b1, s1), (b2, s2) = hb["first"], hb["second"]
+        hz["first_vs_second"] = float((b1 - b2) / np.hypot(s1, s2))
+        # Beyond HALF_Z on the even and the odd intervals; on the first and the second half of the
+        # pass the same sign and the same coefficient within CONSISTENT_Z (a drift or a slow
+        # signal fitted to a random walk turns or changes size with it; an effect keeps both).
         replicated = (all(np.sign(hz[h]) == np.sign(z[k]) and abs(hz[h]) > HALF_Z for h in ("even", "odd"))
-                      and all(np.sign(hz[h]) == np.sign(z[k]) for h in ("first", "second")))
+                      and all(np.sign(hz[h]) == np.sign(z[k]) for h in ("first", "second"))
+                      and abs(hz["first_vs_second"]) < CONSISTENT_Z)
         tried[-1][0].update(halves_z=hz, replicated=replicated)
         if not replicated:
             break
@@ -485,10 +595,19 @@ def trace_intervals(ivs: list, sols: list, fit, body: Body, alpha: float = ALPHA
         found.append((m, q, float(b[k]), float(z[k]), hz, float(drop)))
         r = r_new
     out = []
+    t_mid = np.array([0.5 * (iv.t0_s + iv.t1_s) for iv in ivs])
+    h = int(min(LB_LAGS, max(J // 10, 1)))
+    null0 = interval_null(B0, M, h)
+    null1 = interval_null(B, M, h) if B.shape[1] > B0.shape[1] else null0
     for m, ch in enumerate(channels):
         tg = "accel" if m < M else "gyro"
         ctr = ChannelTrace(ch, tg, rms_before=rms0[m] if m < M else np.nan,
                            rms_after=float(r[sensor_of == m].std()) if m < M else np.nan)
+        if m < M:
+            ctr.misfit_before = interval_misfit(_project(B0, y)[sensor_of == m], t_mid, (null0[0][m], null0[1][m]), h)
+            ctr.misfit_after = interval_misfit(r[sensor_of == m], t_mid, (null1[0][m], null1[1][m]), h)
+            if ctr.misfit_after["p"] < MISFIT_P / M:
+                ctr.signature = {k: v for k, v in ctr.misfit_after.items() if k != "p"}
         ctr.found = [_finding(ch, tg, allnames[q], bq, zq, zq, hz, drop, thr, "batch-intervals")
                      for mm, q, bq, zq, hz, drop in found if mm == m]
         ctr.tried = tried if m == 0 else []
