@@ -32,6 +32,7 @@ from . import cm_rate, regression
 from .database import IntervalData
 
 MAX_ITERATIONS = 10
+STEP_TOL = 1e-3  # converged: every step below this fraction of its standard error
 RCOND = 1e-6  # relative; directions the data do not determine are left at zero
 
 
@@ -98,9 +99,15 @@ class GlobalFit:
 
 
 def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None = None,
-        keys: tuple[str, ...] = TERM_KEYS, extra_gyro: dict[str, np.ndarray] | None = None) -> GlobalFit:
+        keys: tuple[str, ...] = TERM_KEYS, extra_gyro: dict[str, np.ndarray] | None = None,
+        init: GlobalFit | None = None, step_tol: float = STEP_TOL) -> GlobalFit:
     """Joint least squares over the intervals; `extra` adds candidate regressors (J, M) by name,
-    `extra_gyro` gyro error regressors (J, 3): the rate correction becomes -b - sum_c k_c * x_c."""
+    `extra_gyro` gyro error regressors (J, 3): the rate correction becomes -b - sum_c k_c * x_c.
+
+    Gauss-Newton, converged when every step is below step_tol of its standard error. It converges
+    only linearly here (about 0.4 per iteration near the solution on a 6 h pass: the rate and c.m.
+    enter Eq. 16 quadratically along weakly determined directions), so a fit that differs from a
+    known one by a term or two starts from it (init: the same parameters where the names match)."""
     if len(db) < 3:
         raise ValueError(f"the global Eq. 20 fit needs at least 3 iterated intervals, got {len(db)}")
     S, R = body.stack("direction"), body.stack("position_m")
@@ -114,6 +121,16 @@ def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None 
     NG = NA + NGY
     g = np.zeros(NG)
     g[3:6] = body.cm_predicted_m
+    if init is not None:
+        g[0:3], g[3:6], g[6:9] = init.gyro_bias_rad_s, init.cm_zero_spin_m, init.cm_spin_shift_m_per_rad2_s2
+        Delta0 = g[9:NA].reshape(M, K)
+        for k, name in enumerate(names):
+            if name in init.keys:
+                Delta0[:, k] = init.coefficients[:, list(init.keys).index(name)]
+        kg0 = g[NA:].reshape(-1, 3)
+        for c, name in enumerate(extra_gyro or {}):
+            if name in init.gyro_keys:
+                kg0[c] = init.gyro_coefficients[init.gyro_keys.index(name)]
     pre = [(iv.fit.rates(iv.t_s), iv.fit.rate_dots(iv.t_s), float(np.sum(iv.fit.mean_rate() ** 2))) for iv in db]
     T = np.array([iv.temperature_degC for iv in db])
     Tb = np.array([iv.box_temperature_degC for iv in db])
@@ -159,7 +176,7 @@ def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None 
         s2_now = float(r_now @ r_now) / max(len(y) - int(keep.sum()), 1)
         se_now = np.sqrt(np.maximum(np.einsum("ij,ij->j", Vt[keep] / s[keep][:, None], Vt[keep] / s[keep][:, None])
                                     * s2_now, 0.0)) / sc
-        if np.all(np.abs(step) <= 1e-3 * np.maximum(se_now, 1e-300)):
+        if np.all(np.abs(step) <= step_tol * np.maximum(se_now, 1e-300)):
             break
     r = y - G @ step
     dof = max(len(y) - int(keep.sum()), 1)

@@ -32,6 +32,7 @@ from . import candidates as cands
 ALPHA = 0.01
 MAX_ROUNDS = 4
 HALF_T = 2.0
+LOOP_STEP_TOL = 0.02  # a candidate fit, started from the current one, stops within 2 % of its sigmas (about 1 % left)
 PLAUSIBLE = 100.0  # a registry effect's coefficient beyond this many times its realistic magnitude is not it
 
 
@@ -85,15 +86,18 @@ def _coefficient(f: global_fit.GlobalFit, name: str) -> tuple[np.ndarray, np.nda
     return f.coefficients[:, j], f.stderr[:, j]
 
 
-def _fit(ivs, body, extra: dict, extra_gyro: dict) -> global_fit.GlobalFit:
-    return global_fit.fit(ivs, body, extra=extra or None, extra_gyro=extra_gyro or None)
+def _fit(ivs, body, extra: dict, extra_gyro: dict, init: global_fit.GlobalFit | None = None) -> global_fit.GlobalFit:
+    """A candidate's joint fit, from the current one (init) and to LOOP_STEP_TOL of its standard errors."""
+    return global_fit.fit(ivs, body, extra=extra or None, extra_gyro=extra_gyro or None, init=init,
+                          step_tol=LOOP_STEP_TOL if init is not None else global_fit.STEP_TOL)
 
 
-def _halves(db, body, extra, extra_gyro, name) -> dict:
+def _halves(db, body, extra, extra_gyro, name, init: global_fit.GlobalFit | None = None) -> dict:
     out = {}
     for key, sl in (("even", slice(0, None, 2)), ("odd", slice(1, None, 2))):
         try:
-            f = _fit(db[sl], body, {k: v[sl] for k, v in extra.items()}, {k: v[sl] for k, v in extra_gyro.items()})
+            f = _fit(db[sl], body, {k: v[sl] for k, v in extra.items()}, {k: v[sl] for k, v in extra_gyro.items()},
+                     init)
         except ValueError:
             return {}
         out[key] = _coefficient(f, name)
@@ -127,8 +131,8 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
         best = {}
         for k, c in left.items():
             try:
-                f = (_fit(ivs, body, {**extra, k: c.values}, extra_gyro) if c.kind == "accel"
-                     else _fit(ivs, body, extra, {**extra_gyro, k: c.values}))
+                f = (_fit(ivs, body, {**extra, k: c.values}, extra_gyro, current) if c.kind == "accel"
+                     else _fit(ivs, body, extra, {**extra_gyro, k: c.values}, current))
             except ValueError:
                 continue
             rss1, _, r1 = _rss(f)
@@ -158,7 +162,7 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
                 continue
             ex, eg = ({**extra, k: pool[k].values}, extra_gyro) if pool[k].kind == "accel" else \
                 (extra, {**extra_gyro, k: pool[k].values})
-            halves = _halves(ivs, body, ex, eg, k)
+            halves = _halves(ivs, body, ex, eg, k, current)
             strongest = max(named, key=lambda m: abs(t[m]))
             ok = bool(halves) and all(
                 np.sign(halves[h][0][strongest]) == np.sign(coef[strongest])

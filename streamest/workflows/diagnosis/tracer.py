@@ -209,17 +209,23 @@ class ChannelTrace:
     signature: dict | None = None
 
 
+def _window_means(r: np.ndarray, w_s: float, dt_s: float, min_windows: int) -> tuple[np.ndarray | None, int]:
+    """(means of r over consecutive windows of w_s, or None if fewer than min_windows fit; the window in samples)."""
+    W = max(2, int(round(w_s / dt_s)))
+    n = len(r) // W
+    return (r[:n * W].reshape(n, W).mean(axis=1), W) if n >= min_windows else (None, W)
+
+
 def misfit(r: np.ndarray, dt_s: float) -> dict:
     """The white-noise test of a residual: chi-squared of window means against the sample-to-sample noise, per WINDOWS_S."""
     sigma2 = 0.5 * np.var(np.diff(r))
     out = {"noise_rms": float(np.sqrt(sigma2)), "windows": {}}
     ps = []
     for w_s in WINDOWS_S:
-        W = max(2, int(round(w_s / dt_s)))
-        n = len(r) // W
-        if n < 4:
+        means, W = _window_means(r, w_s, dt_s, 4)
+        if means is None:
             continue
-        means = r[:n * W].reshape(n, W).mean(axis=1)
+        n = len(means)
         chi2 = float(np.sum((means - means.mean()) ** 2) / (sigma2 / W))
         p = float(stats.chi2.sf(chi2, n - 1))
         out["windows"][f"{w_s:.0f}s"] = {"chi2_per_dof": chi2 / (n - 1), "dof": n - 1, "p": p}
@@ -288,9 +294,8 @@ def signature(r: np.ndarray, t_s: np.ndarray, sun: np.ndarray, spin_rad_s: float
             out[f"per_revolution_{h}_r2"] = float(1 - np.var(r[ph] - fit) / max(np.var(r[ph]), 1e-300))
     q = np.array_split(np.arange(len(x)), 4)
     share = np.array([np.sum(x[i] ** 2) for i in q])
-    W = max(2, int(round(60.0 / dt)))
-    n = len(x) // W
-    means = x[:n * W].reshape(n, W).mean(axis=1) if n else np.zeros(1)
+    means, W = _window_means(x, 60.0, dt, 1)
+    means = np.zeros(1) if means is None else means
     out["when"] = {"largest_minute_at_s": float(t_s[0] + (int(np.argmax(np.abs(means))) + 0.5) * W * dt),
                    "quarters_share": (share / max(share.sum(), 1e-300)).round(3).tolist()}
     taus = np.logspace(np.log10(ALLAN_TAUS_S[0]), np.log10(min(ALLAN_TAUS_S[1], 0.1 * len(x) * dt)), 15)
@@ -323,11 +328,9 @@ def walk_evidence(r: np.ndarray, dt_s: float) -> dict:
     sigma2 = 0.5 * np.var(np.diff(r))
     q2 = 0.0
     for w_s in WALK_WINDOWS_S:
-        W = max(2, int(round(w_s / dt_s)))
-        n = len(r) // W
-        if n < 8:
+        means, W = _window_means(r, w_s, dt_s, 8)
+        if means is None:
             continue
-        means = r[:n * W].reshape(n, W).mean(axis=1)
         q2 = max(q2, (np.var(np.diff(means)) - 2 * sigma2 / W) / (2.0 / 3.0 * W * dt_s))
     return {"halves_p": ps, "replicated": bool(max(ps) < WALK_HALF_P and q2 > 0),
             "density_per_sqrt_s": float(np.sqrt(max(q2, 0.0)))}
@@ -467,7 +470,6 @@ def _shared(channels: list[ChannelTrace], left: np.ndarray, targets: tuple[str, 
     """Mark in each unexplained channel's signature how its slow residual goes with the other sensors'
     of its kind (the correlation of SHARED_WINDOW_S means): a bias walk is one sensor's, so a wander
     shared with another sensor (as a c.m. or rate misfit is, on a pair) is not proposed as a walk."""
-    W = max(2, int(round(SHARED_WINDOW_S / dt_s)))
     for j, c in enumerate(channels):
         if c.signature is None:
             continue
@@ -475,9 +477,9 @@ def _shared(channels: list[ChannelTrace], left: np.ndarray, targets: tuple[str, 
         cor = {}
         for k in same:
             ok = np.isfinite(left[:, j]) & np.isfinite(left[:, k])
-            n = int(ok.sum()) // W
-            if n >= 8:
-                a, b = (left[ok][:n * W, i].reshape(n, W).mean(axis=1) for i in (j, k))
+            a, _w = _window_means(left[ok, j], SHARED_WINDOW_S, dt_s, 8)
+            b, _w = _window_means(left[ok, k], SHARED_WINDOW_S, dt_s, 8)
+            if a is not None:
                 cor[channels[k].channel] = float(np.corrcoef(a, b)[0, 1])
         c.signature["slow_correlation"] = cor
         walk = c.signature.get("random_walk")
