@@ -227,8 +227,7 @@ def trace_pass(path: str | Path, model: str | Path | None = None, body: Body | N
                 est, run, used = est3, run3, rest
                 current = tracer.trace(run, Recording(path), alpha, max_terms=0)
     _write(model, used, target, L, body)
-    final = current
-    unexplained = [{**u, "path": "ekf-innovations"} for u in final.unexplained]
+    unexplained = [{**u, "path": "ekf-innovations"} for u in current.unexplained]
     unexplained += _batch_unexplained(ti, used)
     tu = torque_unexplained(torque)
     if tu is not None and not any(f["channel"] == "torque" for f in used):

@@ -545,7 +545,7 @@ def trace_intervals(ivs: list, sols: list, fit, body: Body, alpha: float = ALPHA
     thr = alpha / (len(labels))
     C = np.column_stack(cols)  # (J M, candidates)
     B0 = B
-    r = _project(B, y)
+    r = r0 = _project(B, y)
     rms0 = [float(r[sensor_of == m].std()) for m in range(M)]
     chosen, tried, found = [], [], []
     channels = list(body.accel_names) + list(body.gyro.names)
@@ -606,7 +606,7 @@ def trace_intervals(ivs: list, sols: list, fit, body: Body, alpha: float = ALPHA
         ctr = ChannelTrace(ch, tg, rms_before=rms0[m] if m < M else np.nan,
                            rms_after=float(r[sensor_of == m].std()) if m < M else np.nan)
         if m < M:
-            ctr.misfit_before = interval_misfit(_project(B0, y)[sensor_of == m], t_mid, (null0[0][m], null0[1][m]), h)
+            ctr.misfit_before = interval_misfit(r0[sensor_of == m], t_mid, (null0[0][m], null0[1][m]), h)
             ctr.misfit_after = interval_misfit(r[sensor_of == m], t_mid, (null1[0][m], null1[1][m]), h)
             if ctr.misfit_after["p"] < MISFIT_P / M:
                 ctr.signature = {k: v for k, v in ctr.misfit_after.items() if k != "p"}
