@@ -105,9 +105,10 @@ def fit(db: list[IntervalData], body: Body, extra: dict[str, np.ndarray] | None 
     `extra_gyro` gyro error regressors (J, 3): the rate correction becomes -b - sum_c k_c * x_c.
 
     Gauss-Newton, converged when every step is below step_tol of its standard error. It converges
-    only linearly here (about 0.4 per iteration near the solution on a 6 h pass: the rate and c.m.
-    enter Eq. 16 quadratically along weakly determined directions), so a fit that differs from a
-    known one by a term or two starts from it (init: the same parameters where the names match)."""
+    only linearly here (about 0.4 per iteration near the solution on a 6 h pass, along the gyro
+    bias z and c.m. y; the Jacobian checks exact by finite differences, the cause is not pinned
+    down), so a fit that differs from a known one by a term or two starts from it (init: the same
+    parameters where the names match)."""
     if len(db) < 3:
         raise ValueError(f"the global Eq. 20 fit needs at least 3 iterated intervals, got {len(db)}")
     S, R = body.stack("direction"), body.stack("position_m")
