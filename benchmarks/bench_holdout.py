@@ -6,6 +6,8 @@ variants made from every log: resampled to 4000-4500 Hz with +-20 % jittered int
 throws whose NIS rose after the diagnosis, and throws with a misfit left unexplained. Then the
 calibration held out: the flywheel's J_r fitted on one set's proof body, the other set's proof
 body reproduced with it; and the grid objects calibrated on their own set and on the other.
+Last, leave one grid object out: the release margin (free_flight.RELEASE_S) chosen on the other
+objects' errors, and the left-out object's error with it.
 The logs stay in the dataset's folder; imports and variants go to a temporary folder or -o.
 """
 
@@ -32,10 +34,12 @@ from streamest.workflows.diagnosis.ekf_only import mean_nis  # noqa: E402
 from streamest.workflows import tumbling as T  # noqa: E402
 from streamest.workflows.diagnosis.model_file import write_model  # noqa: E402
 from streamest.config.builtin import builtin_path  # noqa: E402
+from streamest.preprocess import free_flight as FF  # noqa: E402
 
 DATA = Path(os.environ.get("STREAMEST_MEASURED", ROOT.parent / "shared" / "measured" / "tumbling-body"))
 ROTOR = "internal_rotor:flywheel_rad_s"
 CUT_S = 0.45  # a log cut this long after release (the flywheel is being driven)
+RELEASE_GRID_S = (0.0, 0.01, 0.02, 0.03, 0.05)  # the release margins the leave-one-out chooses among
 
 
 def _diagnose_all(csvs: dict, out: Path, truth: dict) -> list[dict]:
@@ -85,6 +89,47 @@ def _calibration_tables(throws: list, truth: dict) -> None:
                 kind = ("own set" + (" (fitted on it)" if key.endswith("proof_body") else "")) if a == own else "the other set (held out)"
                 print(f"| {key} | {a}: {kind} | " + ("no usable throw | |" if o is None else
                       ", ".join(f"{100 * v:+.1f} %" for v in o["diag_error"]) + f" | {o['principal_axes_error_deg']:.1f} |"))
+
+
+def _object_errors(recs: list[Path], model: Path, truth: dict) -> dict:
+    """est -> configuration -> the largest |diagonal error| of its object, the report's EKF and batch."""
+    throws = T.run_throws(recs, model, lambda _s: None)
+    out: dict = {}
+    for est in T.ESTIMATORS:
+        use = T.usable(throws, est)
+        _calib, objects = T.inertia_tables(est, dict(use), use, truth, {k: {} for k in use})
+        out[est] = {k: max(abs(e) for e in o["diag_error"]) for k, o in objects.items()}
+    return out
+
+
+def _leave_one_configuration_out(recs: list[Path], model: Path, truth: dict) -> None:
+    """For the one setting chosen this round, the release margin (free_flight.RELEASE_S): per grid
+    object left out, the margin with the smallest mean error over the other objects, and the
+    left-out object's error with it, beside its error at the shipped margin. config_b and its
+    throw at another site (mavlab_config_b) are one object, left out together."""
+    shipped = FF.RELEASE_S
+    errs = {}
+    try:
+        for rel in RELEASE_GRID_S:
+            FF.RELEASE_S = rel
+            errs[rel] = _object_errors(recs, model, truth)
+    finally:
+        FF.RELEASE_S = shipped
+    group = lambda key: key.split("__")[1].removeprefix("mavlab_")  # noqa: E731
+    print(f"\n## Leave one grid object out: the release margin chosen on the others ({', '.join(f'{1e3 * r:.0f}' for r in RELEASE_GRID_S)} ms)")
+    print("| left out | estimator | margin chosen (ms) | its max diag error there | at the shipped "
+          f"{1e3 * shipped:.0f} ms | at 0 ms (before) |")
+    print("|---|---|---:|---:|---:|---:|")
+    for est in T.ESTIMATORS:
+        keys = sorted(errs[shipped][est])
+        for g in sorted({group(k) for k in keys}):
+            out_keys = [k for k in keys if group(k) == g]
+            rest = [k for k in keys if group(k) != g]
+            score = {r: np.mean([errs[r][est].get(k, np.inf) for k in rest]) for r in RELEASE_GRID_S}
+            best = min(score, key=score.get)
+            for k in out_keys:
+                print(f"| {k.split('__')[1]} | {est} | {1e3 * best:.0f} | {100 * errs[best][est].get(k, np.nan):.1f} % | "
+                      f"{100 * errs[shipped][est].get(k, np.nan):.1f} % | {100 * errs[0.0][est].get(k, np.nan):.1f} % |")
 
 
 def main() -> None:
@@ -138,6 +183,8 @@ def main() -> None:
         print(f"\n## {split} logs: the report's EKF over {len(throws)} throws in {time.perf_counter() - t2:.0f} s; "
               "left out: " + (", ".join(f"{d['log']} ({d['reason']})" for d in left) or "none"))
         _calibration_tables(throws, truth)
+        if split == "shared":
+            _leave_one_configuration_out(recs, model, truth)
     print(f"\noutputs in {out}")
 
 

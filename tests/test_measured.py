@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import streamest
+from streamest.preprocess.free_flight import RELEASE_S
 from streamest.workflows.diagnosis.model_file import write_model
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,10 +42,11 @@ def runs(tmp_path_factory):
 
 
 def test_replay_filters_the_free_flight_only(runs):
+    # The dataset's own free flight, less the release's RELEASE_S (both logs run to their last frame).
     truth, out = runs
     for log in LOGS:
         t = truth["logs"][log]
-        n_free = (t["free_flight_end_s"] - t["free_flight_start_s"]) * t["sample_rate_hz"]
+        n_free = (t["free_flight_end_s"] - t["free_flight_start_s"] - RELEASE_S) * t["sample_rate_hz"]
         assert abs(out[log]["rotor"]["frames"] - n_free) < 10, (out[log]["rotor"]["frames"], n_free)
 
 

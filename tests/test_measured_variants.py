@@ -81,17 +81,25 @@ def test_the_flywheel_is_tried_first(tmp_path):
 
 
 def test_a_log_cut_in_flight_imports_and_reports_what_it_cannot_explain(tmp_path, original):
-    # Cut 0.3 s after release: the flywheel has barely left idle, nothing is found, and the gyro
-    # whose NIS stays above 3 is listed as unexplained, never dropped in silence.
+    # Cut 0.45 s after release, the flywheel driven for about 0.2 s: the rotor is found (the rigid
+    # model gates out a third of the updates, and its accepted innovations alone looked smaller),
+    # the NIS falls, and every sensor whose NIS stays above 3 is listed as unexplained, never
+    # dropped in silence. Cut 0.3 s after release, the flywheel has barely left idle: nothing
+    # is added and the NIS does not rise.
     info0, _ = original
-    csv = V.cut(MEASURED / f"{DEVICE}.csv.gz", tmp_path / "cut.csv.gz", info0["free_flight"]["start_s"] + 0.3)
-    info = streamest.import_csv(csv, "tumbling_body", tmp_path / "cut.mcap")
-    assert info["free_flight"]["end_reason"] == "end of log"
-    dg = streamest.diagnose(info["output"], tmp_path / "dg", workers=1)
-    assert ekf_only.mean_nis(dg["ekf"]["after"]) <= ekf_only.mean_nis(dg["ekf"]["before"])
-    high = {n for n, v in dg["ekf"]["after"]["nis"].items() if v > ekf_only.UNEXPLAINED_NIS}
-    assert high and {u["channel"] for u in dg["unexplained"]} == high
-    assert "## Unexplained" in (tmp_path / "dg" / "report.md").read_text()
+    for cut_s, rotor in ((0.45, True), (0.3, False)):
+        csv = V.cut(MEASURED / f"{DEVICE}.csv.gz", tmp_path / f"cut{cut_s}.csv.gz", info0["free_flight"]["start_s"] + cut_s)
+        info = streamest.import_csv(csv, "tumbling_body", tmp_path / f"cut{cut_s}.mcap")
+        assert info["free_flight"]["end_reason"] == "end of log"
+        dg = streamest.diagnose(info["output"], tmp_path / f"dg{cut_s}", workers=1)
+        assert ekf_only.mean_nis(dg["ekf"]["after"]) <= ekf_only.mean_nis(dg["ekf"]["before"])
+        assert any(f["effect"] == ROTOR for f in dg["found"]) == rotor, dg["found"]
+        high = {n for n, v in dg["ekf"]["after"]["nis"].items() if v > ekf_only.UNEXPLAINED_NIS}
+        assert {u["channel"] for u in dg["unexplained"]} == high
+        if rotor:
+            assert high and "## Unexplained" in (tmp_path / f"dg{cut_s}" / "report.md").read_text()
+        else:
+            assert dg["found"] == []
 
 
 def test_a_model_that_fits_worse_is_never_kept(tmp_path, original, monkeypatch):
@@ -101,7 +109,7 @@ def test_a_model_that_fits_worse_is_never_kept(tmp_path, original, monkeypatch):
 
     def spoiled(path, model):
         e = real(path, model)
-        if model is not None and "model.toml" in str(model):  # the model file with the findings
+        if model is not None and "model_step" in str(model):  # a model file with a finding
             e["nis"] = {k: 1e6 for k in e["nis"]}  # above any NIS the rigid model gives
         return e
 
@@ -142,3 +150,26 @@ def test_one_bad_throw_never_stops_the_report(tmp_path, monkeypatch):
     assert bad in (tmp_path / "rep" / "tumbling_report.md").read_text()
     truth = tomllib.loads((MEASURED / "truth.toml").read_text())
     assert truth["configs"]["prelim_tests__config_empty"]["calibration_set"] == "prelim_calibration"
+
+
+PRELIM = ("prelim_calibration__device_only__LOG00096", "prelim_calibration__device_only__LOG00097",
+          "prelim_calibration__proof_body__LOG00070_Calibr_NewMotor_1",
+          "prelim_calibration__proof_body__LOG00071_Calibr_NewMotor_2",
+          "prelim_calibration__proof_body__LOG00072_Calibr_NewMotor_3")
+CONFIG_C = tuple(f"prelim_tests__config_c__LOG0010{i}" for i in (6, 7, 8, 9))
+
+
+def test_the_ekf_object_of_the_heaviest_grid_body(tmp_path):
+    # config_c (16 blocks, 20 times the device's inertia), calibrated on the prelim set. Over the
+    # whole detected window the filter lost two of its four throws once in the body's units (the
+    # hand's release needs 70 rad/s^2 x C of torque in the first 50 ms) and kept the device-unit
+    # pass, 13-32 % high: the object came out 15-21 % high. Tolerances: the acceptance lines
+    # (object within 10 %, axes within 3 degrees; the dataset's authors report 2-9 % and 2-3
+    # degrees); measured here 2.9 % and 1.6 degrees.
+    recs = [_import(tmp_path, MEASURED / f"{log}.csv.gz", log) for log in PRELIM + CONFIG_C]
+    r = streamest.tumbling_report(recs, MEASURED / "truth.toml")
+    c = r["configs"]["prelim_tests__config_c"]
+    assert c["not_followed"] == [] and c["without_flywheel"] == [], c
+    o = r["objects"]["ekf"]["prelim_tests__config_c"]
+    assert o["throws"] == 4 and max(abs(e) for e in o["diag_error"]) < 0.10, o["diag_error"]
+    assert o["principal_axes_error_deg"] < 3.0, o["principal_axes_error_deg"]

@@ -184,7 +184,8 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None, u_out=None):
 
 @njit(cache=True)
 def _count(stats, k, ok, nis, y):
-    """Book one update of sensor k: accepted (with its NIS, squared and signed innovation) or rejected, and the rejection run."""
+    """Book one update of sensor k: accepted (with its NIS, squared and signed innovation) or rejected
+    (with its squared innovation), and the rejection run."""
     if ok:
         stats[0, k] += 1
         stats[2, k] += nis
@@ -194,6 +195,7 @@ def _count(stats, k, ok, nis, y):
     else:
         stats[1, k] += 1
         stats[3, k] += 1
+        stats[7, k] += y * y
 
 
 @njit(cache=True)
@@ -231,11 +233,12 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
     nominal interval (gaps are predicted through), then the gyros and the accelerometers as
     scalar updates (models.gyro_measurement, models.accel_measurement). While fr.boost the
     process noise tu.q_boost is added (manoeuvres, slosh), and while boost or freeze (switch-on)
-    the gyro updates move only the states where tu.boost_gain is 1. stats (7, M + 3): accepted,
+    the gyro updates move only the states where tu.boost_gain is 1. stats (8, M + 3): accepted,
     rejected by the gate, the sum of NIS of accepted updates, the current run of consecutive
     rejections (after MAX_REJECTED in a row the gate lets the next one through, so that a filter
     that has lost track re-acquires instead of coasting away), withheld (not offered to the
-    filter), the sums of squared and of signed innovations of accepted updates. An output sample (Output) is
+    filter), the sums of squared and of signed innovations of accepted updates, and the sum of
+    squared innovations of rejected ones. An output sample (Output) is
     written after each update where fr.emit (the caller marks them by absolute block number, so
     the output does not depend on how the stream was cut into spans); st (Store) keeps what the
     smoother needs. Returns updates done = -1 - f when the state stops being finite at update f.

@@ -111,6 +111,9 @@ def summary(run, recording: Recording | None = None) -> dict:
            "accepted": dict(zip(sensors, st[0].astype(int).tolist())),
            "nis": dict(zip(sensors, (st[2] / np.maximum(st[0], 1)).tolist())),
            "innovation_rms": dict(zip(sensors, np.sqrt(st[5] / np.maximum(st[0], 1)).tolist())),
+           # over every update offered, the gated ones too: a model that gets its worst innovations
+           # gated out does not look better for it (the residual loop's comparison, ekf_only.worse)
+           "innovation_rms_offered": dict(zip(sensors, np.sqrt((st[5] + st[7]) / np.maximum(st[0] + st[1], 1)).tolist())),
            "final": final, "not_yet_observed": not_observed, "model": run.model.source,
            "acquisition": run.acquisition.result}
     if run.window_s is not None:

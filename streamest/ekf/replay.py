@@ -21,6 +21,7 @@ from ..model.kinematics import readings
 from ..model.sensor_output import lowpass_noise_gain
 from ..preprocess import convert, dips, hk_dynamics
 from ..preprocess.blocks import BlockBuilder, lag_frames, row_width
+from ..preprocess.free_flight import recording_window_s
 from ..preprocess.leak_onset import leak_onset_s
 from ..preprocess.pipeline import RESTART_GAP_S
 from ..spec.model_file import FilterModel, load_model
@@ -331,7 +332,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
     decim = max(1, int(round(body.sample_rate_hz / nb)))  # about one output per second
     emit = (blk % decim == 0).astype(np.uint8)  # by absolute block number: the same outputs however cut
     if run.stats.shape[1] == 0:
-        run.stats = np.zeros((7, m + 3))
+        run.stats = np.zeros((8, m + 3))
     ix, tm = kernel_inputs.index(L), kernel_inputs.terms(L, body)
     geo = kf.Geometry(body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
                       body.cm_predicted_m, p.axes, body.preflight_major_moment_kg_m2, prior_ratios)
@@ -502,13 +503,17 @@ def _acquire(run: EkfRun, Q0: np.ndarray) -> np.ndarray | None:
 def replay(path: str | Path, model_path: str | Path | None = None, body: Body | None = None,
            progress: Callable[[float], None] | None = None, smooth: bool = False,
            window_s: tuple[float, float] | None = None, afresh_at: tuple[float, str] | None = None,
-           prior_mean: dict[str, np.ndarray] | None = None) -> EkfRun:
+           prior_mean: dict[str, np.ndarray] | None = None,
+           noise_window_s: tuple[float, float] | None = None) -> EkfRun:
     """Run the EKF over a recording (truth topics are never read); smooth=True adds the RTS pass (run.smoothed).
 
     prior_mean: block name -> the prior's mean for that block instead of initial_state's (an
     iterated filter re-centring a block the body does not describe, e.g. a rotor's k).
 
     window_s = (start, end), s of recording time: filter only the telemetry in [start, end).
+    noise_window_s: where a model file's noise = "from_data" is measured, if not on the window
+    filtered (a part of a throw filtered with the whole throw's noise, so that the two filters
+    weigh the data alike).
     afresh_at = (t_s, block): at t_s the zero-mean block (an error term) starts again from its
     prior, uncorrelated, while the rest of the state carries on; run.before_afresh = (x, P) just
     before. The block's final estimate then rests on the data after t_s alone (the diagnosis'
@@ -518,7 +523,7 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
     body = body or rec.body()
     model = load_model(body, model_path)
     if window_s is None:
-        window_s = rec.free_flight_s()  # an imported log: only its free flight is rigid-body motion
+        window_s = recording_window_s(rec)  # an imported log: only its free flight is rigid-body motion
     run = None
     end_ns = max((c.end_ns for c in rec.chunks), default=1)
     start_ns = min((c.start_ns for c in rec.chunks), default=0)
@@ -542,7 +547,7 @@ def replay(path: str | Path, model_path: str | Path | None = None, body: Body | 
                 x0[model.layout.slices[name]] = mean
             run = EkfRun(model, body, x0, P0, window_s=window_s)
             if model.noise_from_data:
-                run.noise_var = measure_noise(rec, run, window_s)
+                run.noise_var = measure_noise(rec, run, noise_window_s or window_s)
         if smooth and run.calls is None:
             run.calls = smoother.Calls()
         if afresh_at is not None and len(span.frames) and span.frames.t_s[-1] >= afresh_at[0]:

@@ -23,6 +23,34 @@ from .lowpass import lowpass_with_rate
 from ..model.kinematics import specific_force
 
 
+# The detector's zero-phase 40 Hz filter spreads the release (and a catch) over about 1 / 40 s, so
+# its window's first frames may still carry the hand: an estimator fitting the rigid-body model
+# leaves this much out at the start, and at an end the detector found (a catch), none at the
+# log's end. Over the whole window, the EKF's first pass on LOG00107 needs a torque of 70 rad/s^2
+# times C in its first 50 ms, and LOG00126 is not followed (mean NIS 21). Chosen on the
+# calibration sets' throws alone (first pass, mean NIS over the 15 throws, margins 0-50 ms):
+# 2.83 at 0 ms (max 21), 1.24-1.34 at 10-20 ms, 1.21 at 30 ms (max 1.6, the lowest), 1.29 at
+# 50 ms. Leave one grid object out (benchmarks/bench_holdout.py) chooses 30-50 ms on the others.
+RELEASE_S = 0.03
+
+
+def estimation_window_s(window_s: tuple[float, float] | None, end_reason: str | None) -> tuple[float, float] | None:
+    """The part of a detected free flight (start, end), s, that the EKF fits: RELEASE_S in from
+    the release, and from an end the detector found (a catch), none from the log's end."""
+    if window_s is None:
+        return None
+    start, end = window_s
+    margin_end = 0.0 if end_reason == "end of log" else RELEASE_S
+    if end - start <= 2 * RELEASE_S + margin_end:
+        return window_s  # too short to trim: the whole window, as detected
+    return start + RELEASE_S, end - margin_end
+
+
+def recording_window_s(rec) -> tuple[float, float] | None:
+    """estimation_window_s of an imported recording's free flight (telemetry.mcap_io.Recording); None without one."""
+    return estimation_window_s(rec.free_flight_s(), rec.free_flight_end_reason())
+
+
 class FreeFlightError(ValueError):
     """No free flight could be found (the message says what was looked for)."""
 

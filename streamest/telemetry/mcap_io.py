@@ -424,6 +424,11 @@ class Recording:
         ff = (self.metadata("streamest.import") or {}).get("free_flight")
         return (float(ff["start_s"]), float(ff["end_s"]) + 1e-6) if ff else None
 
+    def free_flight_end_reason(self) -> str | None:
+        """How the imported log's free flight ends ("end of log", "residual above threshold"); None without one."""
+        ff = (self.metadata("streamest.import") or {}).get("free_flight")
+        return ff.get("end_reason") if ff else None
+
     def body(self):
         """The body description the recording carries (metadata streamest.body)."""
         from ..config.body import body_from_dict

@@ -140,13 +140,18 @@ def replay_iterated(rec: Path, model: Path, passes: int = 3, k_ref_kg_m2: float 
             best, best_i, best_body = s, i, body
         if best is None:
             break
-        f = best["final"]
+        # The next pass is centred on this one's estimate, followed or not, unless it diverged: a
+        # pass the filter did not follow can still be nearer (LOG00123's second pass gated out
+        # 21 %, the third, centred on it, 0.5 %), and centred again on the kept pass the filter
+        # would only repeat the pass it did not follow.
+        centre, centre_body = (s, body) if s is not None else (best, best_body)
+        f = centre["final"]
         k = np.array(f["rotor_momentum_kg_m2"]["value"]) if "rotor_momentum_kg_m2" in f else None
         scale = 1.0
         if k_ref_kg_m2 is not None and k is not None and np.linalg.norm(k) > 5.0 * np.linalg.norm(f["rotor_momentum_kg_m2"]["sigma"]):
             scale = k_ref_kg_m2 / float(np.linalg.norm(k))
-        J = scale * filter_inertia(f, best_body)
-        body = dataclasses.replace(best_body, preflight_inertia_kg_m2=J,
+        J = scale * filter_inertia(f, centre_body)
+        body = dataclasses.replace(centre_body, preflight_inertia_kg_m2=J,
                                    preflight_major_moment_kg_m2=float(np.linalg.eigvalsh(J)[-1]),
                                    cm_predicted_m=np.array(f["cm_m"]["value"]))
         prior = None if k is None else {"rotor_momentum_kg_m2": scale * k}

@@ -32,7 +32,8 @@ def _estimates(path: str, model) -> dict:
     except FloatingPointError as exc:
         return {"diverged": str(exc), "model": str(model) if model else "built-in"}
     keep = ("cm_m", "inertia_ratios", "inertia_axes_rad", "rotor_momentum_kg_m2", "accel_bias_m_s2", "gyro_bias_rad_s")
-    return {"nis": s["nis"], "innovation_rms": s["innovation_rms"], "rejected": s["rejected"],
+    return {"nis": s["nis"], "innovation_rms": s["innovation_rms"],
+            "innovation_rms_offered": s["innovation_rms_offered"], "rejected": s["rejected"],
             "accepted": s["accepted"], "final": {k: v for k, v in s["final"].items() if k in keep},
             "model": str(model) if model else "built-in", "window_s": s.get("window_s")}
 
@@ -48,14 +49,15 @@ def mean_nis(e: dict) -> float:
 def worse(after: dict, before: dict, nis_tol: float = 0.0, rms_tol: float = 0.0) -> str:
     """Why the model after fits worse than the one before ("" if it does not): it diverges, its mean
     NIS is higher (by more than nis_tol), or its innovations are larger (the geometric mean of the
-    sensors' rms, by more than the fraction rms_tol)."""
+    sensors' rms over every update offered, gated ones too, by more than the fraction rms_tol: the
+    accepted ones alone reward a model that gets its worst innovations gated out)."""
     if "diverged" in after:
         return f"the filter with it diverges ({after['diverged']})"
     if "diverged" in before:
         return ""
     if mean_nis(after) > mean_nis(before) + nis_tol:
         return f"it raises the mean NIS from {mean_nis(before):.2f} to {mean_nis(after):.2f}"
-    lr = lambda e: float(np.mean(np.log([max(v, 1e-300) for v in e["innovation_rms"].values()])))  # noqa: E731
+    lr = lambda e: float(np.mean(np.log([max(v, 1e-300) for v in e.get("innovation_rms_offered", e["innovation_rms"]).values()])))  # noqa: E731
     if lr(after) > lr(before) + np.log1p(rms_tol):
         return f"it raises the innovations (rms x {np.exp(lr(after) - lr(before)):.3f})"
     return ""
@@ -102,20 +104,28 @@ def diagnose_ekf_only(path: str, output_dir: str | Path | None, body: Body | Non
     with tempfile.TemporaryDirectory() as tmp:
         say("EKF before and after, with the model file")
         before = _estimates(path, model)
-        # Never worse: a model file that fits worse than the one before (the found effects'
-        # priors differ from those tested, and effects found one by one can spoil each other)
-        # loses its last-found effect until it fits no worse; what was dropped is reported.
+        # Never worse, step by step: each found effect, in the order found, must make the model
+        # file fit no worse than the one without it (the found effects' priors differ from those
+        # tested, and an effect found after the rotor can spoil it while the whole still beats the
+        # rigid model: on a resampled throw a cross-axis tilt after the rotor took the mean NIS
+        # from 1.25 to 1.97). One that fits worse is dropped and reported; the next is tried on
+        # the model kept so far.
         out["refused"] = []
-        while True:
-            added = [d["effect"] for d in out["found"]]
-            model_out = write_model(model, added, (od if od is not None else Path(tmp)) / "model.toml", er.priors)
-            after = _estimates(path, model_out) if added else before
-            why = worse(after, before) if added else ""
-            if not why:
-                break
-            d = out["found"].pop()
-            say(f"EKF path: {d['effect']} dropped: with it the model file fits worse ({why})")
-            out["refused"].append({"effect": d["effect"], "reason": why, "coefficient": d["coefficient"]})
+        kept, after, found = [], before, out["found"]
+        out["found"] = []
+        for d in found:
+            trial = write_model(model, [*kept, d["effect"]], Path(tmp) / f"model_step{len(kept) + 1}.toml", er.priors)
+            with_it = _estimates(path, trial)
+            why = worse(with_it, after)
+            if why:
+                say(f"EKF path: {d['effect']} dropped: with it the model file fits worse ({why})")
+                out["refused"].append({"effect": d["effect"], "reason": why, "coefficient": d["coefficient"]})
+                continue
+            kept.append(d["effect"])
+            out["found"].append(d)
+            after = with_it
+        added = kept
+        model_out = write_model(model, added, (od if od is not None else Path(tmp)) / "model.toml", er.priors)
         out["ekf_model_effects"] = added
         if od is not None:
             out["model_file"] = str(model_out)

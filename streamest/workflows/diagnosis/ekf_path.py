@@ -46,8 +46,10 @@ from scipy import stats
 from ...config.body import Body
 from ...ekf.replay import can_estimate, replay
 from ... import effects as fx
+from ...preprocess.free_flight import recording_window_s
 from ...telemetry.mcap_io import AUX_TOPIC, Recording
 from .loop import ALPHA, PLAUSIBLE
+from ...preprocess.lowpass import lowpass_with_rate
 from .model_file import ROTOR, declared, rotor_channel, rotor_prior, write_model
 
 MAX_ROUNDS = 3
@@ -161,8 +163,8 @@ def _test(effect: str, body: Body, L, x: np.ndarray, P: np.ndarray, nis: dict) -
 
 
 def test_effect(path: str | Path, model: str | Path | None, effect: str, body: Body, workdir: Path,
-                window_s: tuple[float, float] | None = None, afresh_at_s: float | None = None
-                ) -> Test | tuple[Test, Test] | None:
+                window_s: tuple[float, float] | None = None, afresh_at_s: float | None = None,
+                noise_window_s: tuple[float, float] | None = None) -> Test | tuple[Test, Test] | None:
     """Replay with the effect's coefficients in the state; the joint chi-squared of their estimate.
 
     With afresh_at_s, the coefficients start again from their prior at that time (the rest of the
@@ -172,7 +174,7 @@ def test_effect(path: str | Path, model: str | Path | None, effect: str, body: B
     m = write_model(model, [effect], workdir / f"with_{effect.replace(':', '_')}.toml")
     afresh = None if afresh_at_s is None else (afresh_at_s, _block(effect))
     try:
-        run = replay(path, m, body, window_s=window_s, afresh_at=afresh)
+        run = replay(path, m, body, window_s=window_s, afresh_at=afresh, noise_window_s=noise_window_s)
     except FloatingPointError:
         return None
     st = run.stats
@@ -203,7 +205,7 @@ def without_prior(c: np.ndarray, var: np.ndarray, prior_var: np.ndarray) -> tupl
     return value, np.sqrt(var_d)
 
 
-def _rotor_halves(path, model, effect, body, wd, full: Test, first_window) -> tuple[Test, Test] | None:
+def _rotor_halves(path, model, effect, body, wd, full: Test, first_window, span) -> tuple[Test, Test] | None:
     """A rotor's halves: the first filtered alone, the second as what the whole window adds to it.
 
     A rotor's k cannot restart mid-window as an error term does: at zero, with the rotor spinning
@@ -212,7 +214,10 @@ def _rotor_halves(path, model, effect, body, wd, full: Test, first_window) -> tu
     (c_d = var_d (c_f / var_f - c_h / var_h), 1 / var_d = 1 / var_f - 1 / var_h), exact for a
     linear filter.
     """
-    first = test_effect(path, model, effect, body, wd, window_s=first_window)
+    # The first half with the whole window's measured noise: with its own (the flywheel idle,
+    # less vibration) its k came out surer than the whole window's, and the subtraction had
+    # nothing left for the second half.
+    first = test_effect(path, model, effect, body, wd, window_s=first_window, noise_window_s=span)
     if first is None:
         return None
     # Per component, like without_prior: a full-matrix subtraction is not positive definite where
@@ -238,10 +243,13 @@ def _consistency(run) -> float:
 
 
 def _log_rms(run) -> float:
-    """The mean over the sensors of ln(rms of the accepted innovations): a lower NIS alone could
-    come from a wider covariance rather than a better fit."""
+    """The mean over the sensors of ln(rms of the innovations of every update offered, gated ones
+    too): a lower NIS alone could come from a wider covariance rather than a better fit, and the
+    accepted updates' rms alone rewards a model that gets its worst innovations gated out (on a
+    throw cut 0.45 s after release the rigid model gated out 32 % and so looked 17 % better than
+    the rotor)."""
     st = run.stats
-    return float(np.mean(np.log(np.sqrt(st[5] / np.maximum(st[0], 1)) + 1e-300)))
+    return float(np.mean(np.log(np.sqrt((st[5] + st[7]) / np.maximum(st[0] + st[1], 1)) + 1e-300)))
 
 
 def _fit_quality(path, model, body: Body) -> tuple[float, float]:
@@ -284,7 +292,7 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
     out = EkfLoopResult()
     current = model
     added: list[str] = []
-    t0, t1 = rec.free_flight_s() or _time_span_s(path)
+    t0, t1 = recording_window_s(rec) or _time_span_s(path)
     # Where a speed channel exists, the rotor's own model is tried first, alone: the flywheel is
     # the known large effect, and with it unmodelled a smaller candidate (a scale, K2) can take
     # part of its signature and make the throw worse.
@@ -367,14 +375,19 @@ def run(path: str | Path, body: Body, model: str | Path | None = None, alpha: fl
                  for j in range(t.dof)}, t.chi2, t.dof, t.p_value, p_thr, halves))
             say(f"EKF path: found {n} on {', '.join(out.found[-1].sensors)} (chi2 {t.chi2:.1f} on {t.dof} dof)")
             added.append(n)
-            # The prior of a found effect: wide against what was found, so that it does not pull it.
+            # The prior of a found effect: wide against what was found, so that it does not pull it
+            # (10x with housekeeping). A rotor, and on a short throw every effect, keeps the prior
+            # it was tested with where that holds the estimate within its sigma, else 3x the
+            # estimate: a model file wider than the filter tested is a different, less stable
+            # filter (a rotor's wider prior loses the throw at the first spin-up, docs/method.md;
+            # a resampled throw's rotor written at 3x |k|, 5e-6 against the tested 3e-6, gave a
+            # mean NIS of 4.7 where the tested filter gave 1.3).
             found_max = float(np.max(np.abs(t.value[named])))
-            # (A rotor's prior stays near its own: wider, the filter is lost at the first spin-up
-            # before it has learnt k, docs/method.md.)
-            # Without housekeeping (a short throw) the same holds for every effect: a model file whose
-            # prior is far wider than the one tested is a different, less stable filter.
-            wide = 3.0 if is_rotor(n) or not housekeeping else 10.0
-            out.priors[n] = max(10.0 * realistic(n, current), wide * found_max)
+            tested = 10.0 * realistic(n, current)
+            if not housekeeping or is_rotor(n):
+                out.priors[n] = tested if found_max <= tested else 3.0 * found_max
+            else:
+                out.priors[n] = max(tested, 10.0 * found_max)
             current = write_model(model, added, wd / f"model_round{rnd + 1}.toml", out.priors)
     finally:
         if tmp is not None:
@@ -400,6 +413,33 @@ def joint_tests(path: str | Path, model: str | Path | None, effects: list[str], 
     return {e: _test(e, body, L, run.x, run.P, {}) for e in effects}
 
 
+HALF_SPLIT_BOUNDS = (0.25, 0.75)  # a rotor's halves split no nearer an end than this fraction of the window
+SPLIT_LOWPASS_HZ = 40.0  # the speed's change is summed in the free-flight detector's band
+
+
+def _excitation_midpoint_s(path, channel: str, span: tuple[float, float]) -> float:
+    """Where a rotor's halves split, s: the time by which its speed channel has made half of its
+    total change over the window (sum of |dw|), within HALF_SPLIT_BOUNDS of the window.
+
+    A rotor's k is seen where its speed changes (h' = k w') far more than at a steady speed; split
+    at the window's middle, a throw cut 0.45 s after release has the flywheel idle through its
+    first half, which then says nothing of k and was counted as a failed replication (14 of 32
+    cut throws). Split by the change, each half holds half of the rotor's excitation."""
+    lo, hi = (span[0] + f * (span[1] - span[0]) for f in HALF_SPLIT_BOUNDS)
+    aux = Recording(path).read(*span).aux
+    if aux is None or channel not in aux.accel_names or len(aux.t_ns) < 3:
+        return 0.5 * (span[0] + span[1])
+    # In the detector's band (40 Hz): the speed telemetry's jitter at idle, summed sample by
+    # sample, is as large as a spin-up's change.
+    t = aux.t_ns.astype(float) / 1e9
+    w = lowpass_with_rate(t, aux.value[:, aux.accel_names.index(channel)].astype(float), SPLIT_LOWPASS_HZ)[0]
+    change = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(w)))])
+    if change[-1] <= 0:
+        return 0.5 * (span[0] + span[1])
+    t_half = float(aux.t_ns[np.searchsorted(change, 0.5 * change[-1])]) / 1e9
+    return min(max(t_half, lo), hi)
+
+
 def _replicate(path, model, effect, body, wd, named, full: Test, span) -> dict | None:
     """Each half of the pass on its own, along the whole pass's pattern: None unless both halves show it.
 
@@ -416,7 +456,8 @@ def _replicate(path, model, effect, body, wd, named, full: Test, span) -> dict |
     c = full.value[named]
     mid = 0.5 * (span[0] + span[1])
     if is_rotor(effect):
-        halves = _rotor_halves(path, model, effect, body, wd, full, (span[0], mid))
+        mid = _excitation_midpoint_s(path, effect[len(ROTOR):], span)
+        halves = _rotor_halves(path, model, effect, body, wd, full, (span[0], mid), span)
     else:
         halves = test_effect(path, model, effect, body, wd, afresh_at_s=mid)
     if halves is None or any(h is None for h in halves):
