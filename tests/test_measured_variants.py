@@ -15,7 +15,9 @@ import pytest
 
 import log_variants as V
 import streamest
+from streamest.ekf.replay import replay
 from streamest.workflows.diagnosis import ekf_only
+from streamest.workflows.diagnosis.model_file import write_model
 from streamest.workflows import tumbling
 from streamest.telemetry.csv_import import CsvRateWarning
 from streamest.telemetry.mcap_io import Recording
@@ -161,15 +163,47 @@ CONFIG_C = tuple(f"prelim_tests__config_c__LOG0010{i}" for i in (6, 7, 8, 9))
 
 def test_the_ekf_object_of_the_heaviest_grid_body(tmp_path):
     # config_c (16 blocks, 20 times the device's inertia), calibrated on the prelim set. Over the
-    # whole detected window the filter lost two of its four throws once in the body's units (the
-    # hand's release needs 70 rad/s^2 x C of torque in the first 50 ms) and kept the device-unit
-    # pass, 13-32 % high: the object came out 15-21 % high. Tolerances: the acceptance lines
-    # (object within 10 %, axes within 3 degrees; the dataset's authors report 2-9 % and 2-3
-    # degrees); measured here 2.9 % and 1.6 degrees.
-    recs = [_import(tmp_path, MEASURED / f"{log}.csv.gz", log) for log in PRELIM + CONFIG_C]
+    # whole detected window (the hand's release needs 70 rad/s^2 x C of torque in the first 50
+    # ms) LOG00106 and LOG00107 came out 33 and 16 % above the batch fit; with the release margin
+    # each throw's EKF G is within 1.1-5.7 % of the batch fit's (max over the diagonal). Tolerances: 10 % per throw (the two estimators' own errors,
+    # a few % each); the object within 10 % and its axes within 3 degrees (the acceptance lines;
+    # the dataset's authors report 2-9 % and 2-3 degrees). Measured: 6.2 % and 1.6 degrees.
+    recs = [Path(_import(tmp_path, MEASURED / f"{log}.csv.gz", log)) for log in PRELIM + CONFIG_C]
+    model = write_model(ROOT / "config" / "filter_tumbling.toml", [ROTOR], tmp_path / "m.toml")
+    heavy = [t for t in tumbling.run_throws(recs, model, lambda _s: None) if t.config == "config_c"]
+    assert len(heavy) == 4 and all(t.followed and t.scaled for t in heavy)
+    for t in heavy:
+        off = np.max(np.abs(np.diag(tumbling._g(t)) / np.diag(t.G_batch) - 1))
+        assert off < 0.10, (t.log, off)
     r = streamest.tumbling_report(recs, MEASURED / "truth.toml")
-    c = r["configs"]["prelim_tests__config_c"]
-    assert c["not_followed"] == [] and c["without_flywheel"] == [], c
     o = r["objects"]["ekf"]["prelim_tests__config_c"]
     assert o["throws"] == 4 and max(abs(e) for e in o["diag_error"]) < 0.10, o["diag_error"]
     assert o["principal_axes_error_deg"] < 3.0, o["principal_axes_error_deg"]
+
+
+def test_the_ekf_weights_each_element_by_its_own_sigma(tmp_path, original):
+    # g_sigma carries the filter's covariance of (A/C, B/C, axes, k) to G = J / |k|: it matches
+    # the spread of G over draws from that covariance (2000 draws: the sigma of a sigma is
+    # 1.6 %; tolerance 10 %), and on the slow prelim proof-body throw LOG00071, turning mostly
+    # about z, xx and yy are the poorly fixed elements the J_r fit must weigh down.
+    info, _ = original
+    model = write_model(ROOT / "config" / "filter_tumbling.toml", [ROTOR], tmp_path / "m.toml")
+    run = replay(info["output"], model)
+    body = Recording(info["output"]).body()
+    sig = tumbling.g_sigma(run, body)
+    L = run.model.layout
+    blocks = ("inertia_ratios", "inertia_axes_rad", "rotor_momentum_kg_m2")
+    idx = np.concatenate([np.arange(L.slices[b].start, L.slices[b].stop) for b in blocks])
+    rng = np.random.default_rng(0)
+    draws = rng.multivariate_normal(run.x[idx], run.P[np.ix_(idx, idx)], 2000)
+    G = []
+    for d in draws:
+        x = run.x.copy()
+        x[idx] = d
+        G.append(np.diag(tumbling._inertia(x[L.slices["inertia_ratios"]], x[L.slices["inertia_axes_rad"]], body))
+                 / np.linalg.norm(x[L.slices["rotor_momentum_kg_m2"]]))
+    np.testing.assert_allclose(np.diag(sig), np.std(G, axis=0), rtol=0.10)
+    recs = [_import(tmp_path, MEASURED / f"{log}.csv.gz", log) for log in PRELIM[:2] + PRELIM[3:4]]
+    slow = tumbling.run_throws([Path(r) for r in recs], model, lambda _s: None)[-1]
+    rel = np.diag(slow.G_sigma) / np.abs(np.diag(tumbling._g(slow)))
+    assert rel[0] > 3 * rel[2] and rel[1] > 3 * rel[2], rel

@@ -63,6 +63,7 @@ class Throw:
     rejected_fraction: float = 0.0  # of the updates offered, those the gate refused
     G_batch: np.ndarray | None = None  # J / J_r from the batch path (interval_method/throw_fit.py)
     G_batch_sigma: np.ndarray | None = None
+    G_sigma: np.ndarray | None = None  # the EKF's 1-sigma of J / |k| (g_sigma)
 
     @property
     def followed(self) -> bool:
@@ -82,13 +83,42 @@ def pa(r: np.ndarray) -> np.ndarray:
     return (r @ r) * np.eye(3) - np.outer(r, r)
 
 
+def _inertia(ratios: np.ndarray, theta: np.ndarray, body) -> np.ndarray:
+    J, Ji, M, Q = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    inertia(principal_axes(body.preflight_inertia_kg_m2).axes, body.preflight_major_moment_kg_m2, ratios, theta, J, Ji, M, Q)
+    return J
+
+
 def filter_inertia(final: dict, body) -> np.ndarray:
     """J_filter from a replay summary's final inertia ratios and axes (ekf.models.inertia)."""
     ratios = np.array([final["inertia_ratios"]["A_over_C"]["value"], final["inertia_ratios"]["B_over_C"]["value"]])
     theta = np.array(final["inertia_axes_rad"]["value"]) if "inertia_axes_rad" in final else np.zeros(3)
-    J, Ji, M, Q = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
-    inertia(principal_axes(body.preflight_inertia_kg_m2).axes, body.preflight_major_moment_kg_m2, ratios, theta, J, Ji, M, Q)
-    return J
+    return _inertia(ratios, theta, body)
+
+
+def g_sigma(run, body) -> np.ndarray | None:
+    """The 1-sigma of G = J / |k|'s elements (3, 3) from the run's covariance of its inertia ratios,
+    axes and rotor k (to first order, central differences); None without k in the state."""
+    L = run.model.layout
+    if not L.has("rotor_momentum_kg_m2") or not L.has("inertia_ratios"):
+        return None
+    blocks = [b for b in ("inertia_ratios", "inertia_axes_rad", "rotor_momentum_kg_m2") if L.has(b)]
+    idx = np.concatenate([np.arange(L.slices[b].start, L.slices[b].stop) for b in blocks])
+
+    def G(x: np.ndarray) -> np.ndarray:
+        theta = x[L.slices["inertia_axes_rad"]] if L.has("inertia_axes_rad") else np.zeros(3)
+        return (_inertia(x[L.slices["inertia_ratios"]], theta, body) / np.linalg.norm(x[L.slices["rotor_momentum_kg_m2"]])).ravel()
+
+    if np.linalg.norm(run.x[L.slices["rotor_momentum_kg_m2"]]) == 0:
+        return None
+    h = 1e-3 * np.sqrt(np.maximum(np.diag(run.P)[idx], 1e-30))
+    jac = np.empty((9, len(idx)))
+    for j, (i, hj) in enumerate(zip(idx, h)):
+        up, dn = run.x.copy(), run.x.copy()
+        up[i] += hj
+        dn[i] -= hj
+        jac[:, j] = (G(up) - G(dn)) / (2 * hj)
+    return np.sqrt(np.maximum(np.diag(jac @ run.P[np.ix_(idx, idx)] @ jac.T), 0.0)).reshape(3, 3)
 
 
 def follows(nis_mean: float, rejected_fraction: float) -> bool:
@@ -131,7 +161,10 @@ def replay_iterated(rec: Path, model: Path, passes: int = 3, k_ref_kg_m2: float 
     best, best_i, best_body = None, 0, body
     for i in range(passes):
         try:
-            s = summary(replay(rec, model, body, prior_mean=prior), R)
+            run = replay(rec, model, body, prior_mean=prior)
+            s = summary(run, R)
+            gs = g_sigma(run, body)
+            s["G_sigma"] = None if gs is None else gs.tolist()
         except FloatingPointError:
             s = None
         lower = best is not None and s is not None and np.mean(list(s["nis"].values())) < np.mean(list(best["nis"].values()))
@@ -213,7 +246,8 @@ def _throw(rec: Path, parts: list[str], model: Path, say: Callable[[str], None],
     return Throw(name, parts[0], parts[1], np.array(f["cm_m"]["value"]), np.array(f["cm_m"]["sigma"]),
                  k, np.array(f["rotor_momentum_kg_m2"]["sigma"]), filter_inertia(f, body), s["nis"], kept,
                  rejected_fraction(s),
-                 None if fit is None else fit.G, None if fit is None else fit.G_sigma)
+                 None if fit is None else fit.G, None if fit is None else fit.G_sigma,
+                 None if s.get("G_sigma") is None else np.array(s["G_sigma"]))
 
 
 ESTIMATORS = ("batch", "ekf")
@@ -225,9 +259,12 @@ def _g(t: Throw, est: str = "ekf") -> np.ndarray:
 
 
 def _w(t: Throw, est: str) -> np.ndarray:
-    """Per diagonal element, the weight of a throw's G in averages: 1 / sigma^2 for the batch fit
-    (a throw turning mostly about z fixes xx and yy poorly), equal for the EKF."""
-    return 1.0 / np.diag(t.G_batch_sigma) ** 2 if est == "batch" else np.ones(3)
+    """Per diagonal element, the weight of a throw's G in averages and in the J_r fit: 1 / sigma^2
+    of each estimator's own (a throw turning mostly about z fixes xx and yy poorly). With equal
+    weights the EKF's prelim J_r came out 1.561e-6, pulled down by LOG00071's xx and yy, where the
+    proof body's zz gives 1.57-1.62e-6 (docs/method.md)."""
+    sig = t.G_batch_sigma if est == "batch" else t.G_sigma
+    return 1.0 / np.diag(sig) ** 2 if sig is not None else np.ones(3)
 
 
 def _wmean(tensors: list[np.ndarray], weights: list[np.ndarray]) -> np.ndarray:
