@@ -30,7 +30,9 @@ from ..model.kinematics import specific_force
 # times C in its first 50 ms, and LOG00126 is not followed (mean NIS 21). Chosen on the
 # calibration sets' throws alone (first pass, mean NIS over the 15 throws, margins 0-50 ms):
 # 2.83 at 0 ms (max 21), 1.24-1.34 at 10-20 ms, 1.21 at 30 ms (max 1.6, the lowest), 1.29 at
-# 50 ms. Leave one grid object out (benchmarks/bench_holdout.py) chooses 30-50 ms on the others.
+# 50 ms. The objects are not the criterion: leave one grid object out (benchmarks/bench_holdout.py)
+# chose 30-50 ms with equal weights and cannot tell the margins apart with each element weighted by
+# its sigma; what the margin changes is each heavy throw followed in its own units (docs/method.md).
 RELEASE_S = 0.03
 
 
