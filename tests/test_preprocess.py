@@ -199,3 +199,13 @@ def test_switch_on_only_where_there_is_one(pass_recording, body):
     assert withheld_s(warm, 1) == pytest.approx(60.0, abs=1.0)
     assert withheld_s(warm, 40) == pytest.approx(60.0, abs=1.0)
     assert withheld_s(cold, 40) == pytest.approx(500.0, abs=1.0)
+
+
+def test_the_estimation_window_leaves_out_the_release_and_a_catch():
+    from streamest.preprocess.free_flight import RELEASE_S, estimation_window_s
+
+    assert estimation_window_s((1.0, 1.6), "end of log") == (1.0 + RELEASE_S, 1.6)
+    assert estimation_window_s((1.0, 1.6), "residual above threshold") == (1.0 + RELEASE_S, 1.6 - RELEASE_S)
+    short = (1.0, 1.0 + 2.5 * RELEASE_S)  # trimmed at both ends, under RELEASE_S would be left
+    assert estimation_window_s(short, "residual above threshold") == short
+    assert estimation_window_s(None, None) is None

@@ -43,8 +43,8 @@ def estimation_window_s(window_s: tuple[float, float] | None, end_reason: str | 
         return None
     start, end = window_s
     margin_end = 0.0 if end_reason == "end of log" else RELEASE_S
-    if end - start <= 2 * RELEASE_S + margin_end:
-        return window_s  # too short to trim: the whole window, as detected
+    if end - margin_end - (start + RELEASE_S) <= RELEASE_S:
+        return window_s  # trimmed, under RELEASE_S would be left: the whole window, as detected
     return start + RELEASE_S, end - margin_end
 
 

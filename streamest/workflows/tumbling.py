@@ -100,7 +100,8 @@ def g_sigma(run, body) -> np.ndarray | None:
     """The 1-sigma of G = J / |k|'s elements (3, 3) from the run's covariance of its inertia ratios,
     axes and rotor k (to first order, central differences); None without k in the state."""
     L = run.model.layout
-    if not L.has("rotor_momentum_kg_m2") or not L.has("inertia_ratios"):
+    if not L.has("rotor_momentum_kg_m2") or not L.has("inertia_ratios") \
+            or np.linalg.norm(run.x[L.slices["rotor_momentum_kg_m2"]]) == 0:
         return None
     blocks = [b for b in ("inertia_ratios", "inertia_axes_rad", "rotor_momentum_kg_m2") if L.has(b)]
     idx = np.concatenate([np.arange(L.slices[b].start, L.slices[b].stop) for b in blocks])
@@ -109,8 +110,6 @@ def g_sigma(run, body) -> np.ndarray | None:
         theta = x[L.slices["inertia_axes_rad"]] if L.has("inertia_axes_rad") else np.zeros(3)
         return (_inertia(x[L.slices["inertia_ratios"]], theta, body) / np.linalg.norm(x[L.slices["rotor_momentum_kg_m2"]])).ravel()
 
-    if np.linalg.norm(run.x[L.slices["rotor_momentum_kg_m2"]]) == 0:
-        return None
     h = 1e-3 * np.sqrt(np.maximum(np.diag(run.P)[idx], 1e-30))
     jac = np.empty((9, len(idx)))
     for j, (i, hj) in enumerate(zip(idx, h)):

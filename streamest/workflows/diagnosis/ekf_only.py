@@ -50,7 +50,9 @@ def worse(after: dict, before: dict, nis_tol: float = 0.0, rms_tol: float = 0.0)
     """Why the model after fits worse than the one before ("" if it does not): it diverges, its mean
     NIS is higher (by more than nis_tol), or its innovations are larger (the geometric mean of the
     sensors' rms over every update offered, gated ones too, by more than the fraction rms_tol: the
-    accepted ones alone reward a model that gets its worst innovations gated out)."""
+    accepted ones alone reward a model that gets its worst innovations gated out). Estimates
+    without innovation_rms_offered are compared on the accepted rms: the tracer's (trace_run),
+    whose tolerances were set on it."""
     if "diverged" in after:
         return f"the filter with it diverges ({after['diverged']})"
     if "diverged" in before:

@@ -47,9 +47,9 @@ from ...config.body import Body
 from ...ekf.replay import can_estimate, replay
 from ... import effects as fx
 from ...preprocess.free_flight import recording_window_s
+from ...preprocess.lowpass import lowpass_with_rate
 from ...telemetry.mcap_io import AUX_TOPIC, Recording
 from .loop import ALPHA, PLAUSIBLE
-from ...preprocess.lowpass import lowpass_with_rate
 from .model_file import ROTOR, declared, rotor_channel, rotor_prior, write_model
 
 MAX_ROUNDS = 3
