@@ -165,9 +165,10 @@ def test_the_ekf_object_of_the_heaviest_grid_body(tmp_path):
     # config_c (16 blocks, 20 times the device's inertia), calibrated on the prelim set. Over the
     # whole detected window (the hand's release needs 70 rad/s^2 x C of torque in the first 50
     # ms) LOG00106 and LOG00107 came out 33 and 16 % above the batch fit; with the release margin
-    # each throw's EKF G is within 1.1-5.7 % of the batch fit's (max over the diagonal). Tolerances: 10 % per throw (the two estimators' own errors,
-    # a few % each); the object within 10 % and its axes within 3 degrees (the acceptance lines;
-    # the dataset's authors report 2-9 % and 2-3 degrees). Measured: 6.2 % and 1.6 degrees.
+    # each throw's EKF G is within 1.1-5.7 % of the batch fit's (max over the diagonal).
+    # Tolerances: 10 % per throw (the two estimators' own errors, a few % each); the object within
+    # 10 % and its axes within 3 degrees (the acceptance lines; the dataset's authors report 2-9 %
+    # and 2-3 degrees). Measured: 6.2 % and 1.6 degrees.
     recs = [Path(_import(tmp_path, MEASURED / f"{log}.csv.gz", log)) for log in PRELIM + CONFIG_C]
     model = write_model(ROOT / "config" / "filter_tumbling.toml", [ROTOR], tmp_path / "m.toml")
     heavy = [t for t in tumbling.run_throws(recs, model, lambda _s: None) if t.config == "config_c"]

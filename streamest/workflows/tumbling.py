@@ -154,22 +154,19 @@ def replay_iterated(rec: Path, model: Path, passes: int = 3, k_ref_kg_m2: float 
     (summary, pass, the body it ran with)."""
     import dataclasses
 
-
     R = Recording(rec)
     body, prior = R.body(), None
-    best, best_i, best_body = None, 0, body
+    best, best_i, best_body, best_run = None, 0, body, None
     for i in range(passes):
         try:
             run = replay(rec, model, body, prior_mean=prior)
             s = summary(run, R)
-            gs = g_sigma(run, body)
-            s["G_sigma"] = None if gs is None else gs.tolist()
         except FloatingPointError:
             s = None
         lower = best is not None and s is not None and np.mean(list(s["nis"].values())) < np.mean(list(best["nis"].values()))
         if s is not None and (best is None or (lower and (k_ref_kg_m2 is None or not followed_summary(best)))
                               or (k_ref_kg_m2 is not None and i > 0 and followed_summary(s))):
-            best, best_i, best_body = s, i, body
+            best, best_i, best_body, best_run = s, i, body, run
         if best is None:
             break
         # The next pass is centred on this one's estimate, followed or not, unless it diverged: a
@@ -189,6 +186,8 @@ def replay_iterated(rec: Path, model: Path, passes: int = 3, k_ref_kg_m2: float 
         prior = None if k is None else {"rotor_momentum_kg_m2": scale * k}
     if best is None:
         raise FloatingPointError(f"{rec}: the EKF diverges on this throw")
+    gs = g_sigma(best_run, best_body)  # of the kept pass only
+    best["G_sigma"] = None if gs is None else gs.tolist()
     return best, best_i, best_body
 
 

@@ -126,9 +126,8 @@ def diagnose_ekf_only(path: str, output_dir: str | Path | None, body: Body | Non
             kept.append(d["effect"])
             out["found"].append(d)
             after = with_it
-        added = kept
-        model_out = write_model(model, added, (od if od is not None else Path(tmp)) / "model.toml", er.priors)
-        out["ekf_model_effects"] = added
+        model_out = write_model(model, kept, (od if od is not None else Path(tmp)) / "model.toml", er.priors)
+        out["ekf_model_effects"] = kept
         if od is not None:
             out["model_file"] = str(model_out)
         out["ekf"] = {"before": before, "after": after}
