@@ -166,8 +166,15 @@ def main() -> None:
     for c in sorted({r["config"] for r in rows["shared"] if r["set"] == "prelim_tests"}):
         print(_line(f"  prelim_tests {c}", [r for r in rows["shared"] if r["set"] == "prelim_tests" and r["config"] == c]))
     print(_line("all shared logs", rows["shared"]))
-    print(_line("resampled 4000-4500 Hz, +-20 % jitter", rows["resampled"]))
-    print(_line(f"cut {CUT_S} s after release", rows["cut"]))
+    families = (("shared", "shared logs"), ("resampled", "resampled 4000-4500 Hz, +-20 % jitter"),
+                ("cut", f"cut {CUT_S} s after release"))
+    for fam, label in families[1:]:
+        print(_line(label, rows[fam]))
+        for s in ("final_calibration", "prelim_calibration", "prelim_tests"):
+            print(_line(f"  {fam}: {s}", [r for r in rows[fam] if r["set"] == s]))
+    for fam, label in families:  # the misses by name: a split's count alone hides which throw
+        missed = [r["log"] for r in rows[fam] if r["imported"] and r["runs"] and not r["found"]]
+        print(f"\n{label}: flywheel not found on " + (", ".join(missed) or "none"))
 
     # The calibration held out: the throws once through the report's EKF (with the flywheel's k).
     model = write_model(builtin_path(T.RIGID_MODEL), [ROTOR], out / "model_flywheel.toml")

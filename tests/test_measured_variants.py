@@ -86,22 +86,26 @@ def test_a_log_cut_in_flight_imports_and_reports_what_it_cannot_explain(tmp_path
     # Cut 0.45 s after release, the flywheel driven for about 0.2 s: the rotor is found (the rigid
     # model gates out a third of the updates, and its accepted innovations alone looked smaller),
     # the NIS falls, and every sensor whose NIS stays above 3 is listed as unexplained, never
-    # dropped in silence. Cut 0.3 s after release, the flywheel has barely left idle: nothing
-    # is added and the NIS does not rise.
-    info0, _ = original
-    for cut_s, rotor in ((0.45, True), (0.3, False)):
-        csv = V.cut(MEASURED / f"{DEVICE}.csv.gz", tmp_path / f"cut{cut_s}.csv.gz", info0["free_flight"]["start_s"] + cut_s)
+    # dropped in silence (LOG00129: GZ stays at about 4, its noise measured without the braking).
+    # Cut 0.3 s after release, the flywheel has only started and idled: its start from rest
+    # (0 to 210 rad/s, read late by the ESC: preprocess/rotor_speed.py) alone gives k, within 10 %
+    # of the whole throw's.
+    for log, cut_s in (("final_calibration__device_only__LOG00129", 0.45), (DEVICE, 0.3)):
+        start_s = (original[0] if log == DEVICE else streamest.import_csv(
+            MEASURED / f"{log}.csv.gz", "tumbling_body", tmp_path / "whole.mcap"))["free_flight"]["start_s"]
+        csv = V.cut(MEASURED / f"{log}.csv.gz", tmp_path / f"cut{cut_s}.csv.gz", start_s + cut_s)
         info = streamest.import_csv(csv, "tumbling_body", tmp_path / f"cut{cut_s}.mcap")
         assert info["free_flight"]["end_reason"] == "end of log"
         dg = streamest.diagnose(info["output"], tmp_path / f"dg{cut_s}", workers=1)
         assert ekf_only.mean_nis(dg["ekf"]["after"]) <= ekf_only.mean_nis(dg["ekf"]["before"])
-        assert any(f["effect"] == ROTOR for f in dg["found"]) == rotor, dg["found"]
+        assert [f["effect"] for f in dg["found"]][:1] == [ROTOR], dg["found"]
         high = {n for n, v in dg["ekf"]["after"]["nis"].items() if v > ekf_only.UNEXPLAINED_NIS}
         assert {u["channel"] for u in dg["unexplained"]} == high
-        if rotor:
+        if log != DEVICE:
             assert high and "## Unexplained" in (tmp_path / f"dg{cut_s}" / "report.md").read_text()
         else:
-            assert dg["found"] == []
+            whole = next(f["rotor"]["inertia_kg_m2"] for f in original[1]["found"] if f["effect"] == ROTOR)
+            assert abs(dg["found"][0]["rotor"]["inertia_kg_m2"] / whole - 1) < 0.1, (dg["found"][0]["rotor"], whole)
 
 
 def test_a_model_that_fits_worse_is_never_kept(tmp_path, original, monkeypatch):
@@ -208,3 +212,27 @@ def test_the_ekf_weights_each_element_by_its_own_sigma(tmp_path, original):
     slow = tumbling.run_throws([Path(r) for r in recs], model, lambda _s: None)[-1]
     rel = np.diag(slow.G_sigma) / np.abs(np.diag(tumbling._g(slow)))
     assert rel[0] > 3 * rel[2] and rel[1] > 3 * rel[2], rel
+
+
+def test_the_speed_channel_lag_is_there_on_throws_it_was_not_chosen_on(tmp_path):
+    # The ESC's eRPM lags the flywheel by about one commutation (body speed_lag_rad, chosen on the
+    # final calibration set's device throws). On other throws (a prelim device throw, a grid
+    # object) the batch fit's residual and the EKF's NIS are both lower with it than without.
+    import dataclasses
+    from streamest.config.builtin import builtin_path
+    from streamest.interval_method.throw_fit import fit_throw
+
+    model = write_model(builtin_path(tumbling.RIGID_MODEL), [ROTOR], tmp_path / "flywheel.toml")
+    for log in ("prelim_calibration__device_only__LOG00097", "prelim_tests__config_b__LOG00103"):
+        rec = _import(tmp_path, MEASURED / f"{log}.csv.gz", log)
+        body = Recording(rec).body()
+        lag = body.rotors["flywheel_rad_s"]
+        assert lag.speed_lag_rad > 0
+        none = dataclasses.replace(body, rotors={"flywheel_rad_s": dataclasses.replace(lag, speed_lag_rad=0.0)})
+        nis, rms = [], []
+        for b in (body, none):
+            run = replay(rec, model, b)
+            nis.append(float(np.mean(run.stats[2] / np.maximum(run.stats[0], 1))))
+            k = run.x[run.model.layout.slices["rotor_momentum_kg_m2"]]
+            rms.append(fit_throw(rec, "flywheel_rad_s", k, body=b).residual_rms_rad_s2)
+        assert nis[0] < nis[1] and rms[0] < rms[1], (log, nis, rms)

@@ -37,6 +37,14 @@ class Accelerometer:
 
 
 @dataclass(frozen=True)
+class RotorChannel:
+    """An internal rotor's speed channel ([body.rotor.<channel>]): what the hardware states of it."""
+
+    speed_lag_rad: float = 0.0  # the channel reads the speed this much of the rotor's turn late (preprocess/rotor_speed)
+    first_reading_rad_s: float = 0.0  # the channel's nominal first reading after a start (before it, 0 while turning)
+
+
+@dataclass(frozen=True)
 class Gyro:
     """The rate gyros: names, sensitive axes (rows, body axes), noise and range."""
 
@@ -68,6 +76,7 @@ class Body:
     extra: dict = field(default_factory=dict)
     filter_model: str = ""  # the EKF/batch model that fits this body: a built-in name or a file; "" = filter.toml
     bus_nominal_V: float = 28.0  # the bus voltage the MSS is calibrated at ([mss] bus_nominal_V)
+    rotors: dict = field(default_factory=dict)  # auxiliary channel -> RotorChannel: an internal rotor's speed
 
     @property
     def model_file(self) -> Path | None:
@@ -131,6 +140,7 @@ class Body:
                      "preflight": {"inertia_kg_m2": self.preflight_inertia_kg_m2.tolist(),
                                    "major_moment_kg_m2": self.preflight_major_moment_kg_m2},
                      **({"filter_model": self.filter_model} if self.filter_model else {}),
+                     **({"rotor": {c: vars(r) for c, r in self.rotors.items()}} if self.rotors else {}),
                      **self.extra},
             "mss": {"sample_rate_hz": self.sample_rate_hz,
                     "housekeeping_rate_hz": self.housekeeping_rate_hz, "packet_s": self.packet_s,
@@ -202,6 +212,20 @@ def _filter_model(b: Table, source: str) -> str:
     return str(p.resolve()) if p.is_file() else fm
 
 
+def _rotors(b: Table) -> dict:
+    """[body.rotor.<channel>]: an internal rotor's speed channel, per auxiliary channel name."""
+    rotors, out = b.table("rotor", {}), {}
+    for name in list(rotors.data):
+        t = rotors.table(name)
+        out[name] = RotorChannel(t.float("speed_lag_rad", 0.0, min=0.0), t.float("first_reading_rad_s", 0.0, min=0.0))
+        if out[name].speed_lag_rad > 0 and out[name].first_reading_rad_s <= 0:
+            raise t.error("first_reading_rad_s", "a channel with speed_lag_rad needs its first reading (> 0): "
+                                                 "the lag at a speed it cannot read")
+        t.finish()
+    rotors.finish()
+    return out
+
+
 def body_from_table(root: Table) -> Body:
     """Build a Body from a parsed TOML (or JSON) table, validating every key."""
     b = root.table("body")
@@ -251,6 +275,7 @@ def body_from_table(root: Table) -> Body:
         source=root.source,
         extra={k: b.raw(k) for k in ("tank_volume_l",) if b.has(k)},
         filter_model=_filter_model(b, root.source),
+        rotors=_rotors(b),
     )
     mss.raw("origin_OM_m", None)
     pre.finish()

@@ -24,8 +24,9 @@ from ..preprocess.blocks import BlockBuilder, lag_frames, row_width
 from ..preprocess.free_flight import recording_window_s
 from ..preprocess.leak_onset import leak_onset_s
 from ..preprocess.pipeline import RESTART_GAP_S
+from ..preprocess.rotor_speed import channel_speed_rad_s
 from ..spec.model_file import FilterModel, load_model
-from ..telemetry.frames import Telemetry
+from ..telemetry.frames import Series, Telemetry
 from ..telemetry.mcap_io import Recording
 from . import acquisition, filter as kf, kernel_inputs, smoother
 from .noise import block_mean_noise
@@ -272,19 +273,20 @@ def run_span(run: EkfRun, tel: Telemetry, final: bool = False) -> None:
     # The held-back tail's first counts complete the last frames' accelerometer pairs, unless a
     # new pass starts there.
     held = run.pending.frames if run.pending is not None else None
-    lookahead = hk_ahead = None
+    lookahead = hk_ahead = aux_ahead = None
     if held is not None and len(held) and len(t_all) and held.t_ns[0] - t_all[-1] <= RESTART_GAP_S * 1e9:
         lookahead = held.accel_counts[:lag_frames(run.body)]
-        hk_ahead = run.pending.housekeeping
+        hk_ahead, aux_ahead = run.pending.housekeeping, run.pending.aux
     cuts = np.flatnonzero(np.diff(t_all) > RESTART_GAP_S * 1e9) + 1 if len(t_all) > 1 else []
     if len(cuts):
         # Events before the first frame go with the first piece, those after the last with the last.
         edges = [None] + [int(t_all[i]) for i in cuts] + [None]
         for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
             last = k == len(edges) - 2
-            _run_piece(run, tel.between(a, b), lookahead if last else None, hk_ahead if last else None)
+            _run_piece(run, tel.between(a, b), lookahead if last else None, hk_ahead if last else None,
+                       aux_ahead if last else None)
     else:
-        _run_piece(run, tel, lookahead, hk_ahead)
+        _run_piece(run, tel, lookahead, hk_ahead, aux_ahead)
 
 
 def finish(run: EkfRun) -> None:
@@ -293,7 +295,8 @@ def finish(run: EkfRun) -> None:
         run_span(run, Telemetry.concat([], run.body.accel_names), final=True)
 
 
-def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None, hk_ahead=None) -> None:
+def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None, hk_ahead=None,
+               aux_ahead=None) -> None:
     body, model, L = run.body, run.model, run.model.layout
     b = run.blocks.build(tel, run.t_last, lookahead, hk_ahead)
     if b is None:
@@ -319,7 +322,8 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
     boost_gain[L.slices["rate_rad_s"]] = 1.0
     if L.has("torque_N_m"):
         boost_gain[L.slices["torque_N_m"]] = 1.0
-    inputs = np.hstack([_rotor_input(run, tel, f, starts, t, restarted), torque_regressors(run, tel, t, rows, g)])
+    inputs = np.hstack([_rotor_input(run, tel, f, starts, t, restarted, aux_ahead),
+                        torque_regressors(run, tel, t, rows, g)])
     inputs[:, 8:11] = known_torque_rate(run, tel, t)
     a0 = body.accelerometers[0]
     white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)
@@ -422,11 +426,14 @@ def torque_regressors(run: EkfRun, tel: Telemetry, t_blk: np.ndarray, rows: np.n
     return out
 
 
-def _rotor_input(run: EkfRun, tel: Telemetry, f, starts: np.ndarray, t_blk: np.ndarray, restarted: bool) -> np.ndarray:
+def _rotor_input(run: EkfRun, tel: Telemetry, f, starts: np.ndarray, t_blk: np.ndarray, restarted: bool,
+                 aux_ahead=None) -> np.ndarray:
     """(blocks, 11): an internal rotor over the interval ending at each block, [h, h', w, w'] (models.rotor_momentum),
     and zeros for the known torque drift (known_torque_rate fills columns 8-10).
 
-    w is the block mean of the rotor's speed channel (interpolated to the frame times), held at
+    w is the block mean of the rotor's speed (its channel interpolated to the frame times, its lag
+    taken out: preprocess/rotor_speed.py, body.rotors; aux_ahead, the held-back tail's channel,
+    for the reading past the piece's end), held at
     the interval's mean, and w' its change from the previous block over the interval, so that the
     prediction between two blocks exchanges exactly the momentum the rotor took. A rotor given in
     the model file (J_r, axis) fills h and h'; one in the state (rotor_momentum_kg_m2 = k) w, w'.
@@ -440,8 +447,9 @@ def _rotor_input(run: EkfRun, tel: Telemetry, f, starts: np.ndarray, t_blk: np.n
         have = ", ".join(aux.accel_names) if aux is not None else "none"
         raise ValueError(f"the model's rotor needs the auxiliary channel {rotor.channel!r}; "
                          f"the recording has {have}")
-    j = aux.accel_names.index(rotor.channel)
-    w_r = np.interp(f.t_ns, aux.t_ns, aux.value[:, j].astype(float))
+    if aux_ahead is not None and len(aux_ahead.t_ns):  # the channel's lag reads a little past the piece
+        aux = Series.concat([aux, aux_ahead], "Auxiliary", aux.accel_names)
+    w_r = channel_speed_rad_s(f.t_ns, aux, rotor.channel, run.body)
     ends = np.r_[starts[1:], len(w_r)]
     w = np.add.reduceat(w_r, starts) / (ends - starts)
     prev_t, prev_w = (t_blk[0], w[0]) if run.rotor_last is None or restarted else run.rotor_last

@@ -19,12 +19,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config.body import Body
 from ..model.rigid_body import inertia_from_elements, inertia_regressor
 from ..preprocess.lowpass import lowpass_with_rate
+from ..preprocess.rotor_speed import channel_speed_rad_s
 from ..telemetry.mcap_io import Recording
 
 LOWPASS_HZ = 40.0  # the detector's band: at 20 Hz the heavy grid throws spread 35-50 % (the spin-up is fast), at 40 Hz 4-7 %
 EDGE_S = 0.02  # the zero-phase filter's edges are not used
+AUX_AHEAD_S = 0.02  # the speed channel is read this far past the window, for its lag (7 ms at the first reading)
 
 
 @dataclass(frozen=True)
@@ -39,8 +42,10 @@ class ThrowFit:
 
 
 def fit_throw(recording: str | Path, rotor_channel: str, rotor_axis: np.ndarray, lowpass_hz: float = LOWPASS_HZ,
-              decimate: int = 4) -> ThrowFit:
-    """Least-squares J / J_r (and a constant torque) over the recording's free-flight window."""
+              decimate: int = 4, body: Body | None = None) -> ThrowFit:
+    """Least-squares J / J_r (and a constant torque) over the recording's free-flight window.
+
+    body: the recording's unless given (its rotor channel's lag, preprocess/rotor_speed.py)."""
     rec = Recording(recording)
     window = rec.free_flight_s()
     if window is None:
@@ -48,10 +53,12 @@ def fit_throw(recording: str | Path, rotor_channel: str, rotor_axis: np.ndarray,
     tel = rec.read(*window)
     if tel.aux is None or rotor_channel not in tel.aux.accel_names:
         raise ValueError(f"{recording}: no auxiliary channel {rotor_channel!r}")
-    body = rec.body()
+    body = body or rec.body()
     t = tel.frames.t_s
     w = tel.frames.gyro_rad_s.astype(float) @ np.linalg.pinv(body.gyro.axes).T
-    speed = np.interp(tel.frames.t_ns, tel.aux.t_ns, tel.aux.value[:, tel.aux.accel_names.index(rotor_channel)])
+    # The channel's lag taken out (preprocess/rotor_speed.py), read a little past the window for it.
+    aux = rec.read(window[0], window[1] + AUX_AHEAD_S).aux
+    speed = channel_speed_rad_s(tel.frames.t_ns, aux, rotor_channel, body)
     w, wd = lowpass_with_rate(t, w, lowpass_hz)  # jittered intervals read onto a uniform grid
     speed, sd = lowpass_with_rate(t, speed, lowpass_hz)
     keep = np.flatnonzero((t >= t[0] + EDGE_S) & (t <= t[-1] - EDGE_S))[::decimate]
