@@ -286,18 +286,46 @@ def object_inertia(j_r: float, total: Throw, g_dev: np.ndarray, c_dev: np.ndarra
     return j_r * (_g(total, est) - g_dev) - m_dev * pa(c_dev - c_tot) - m_obj * pa(c_obj - c_tot)
 
 
+def pa_sigma_kg_m2(total: Throw, c_dev: np.ndarray, m_dev: float, m_obj: float) -> np.ndarray:
+    """Per diagonal element, the 1-sigma (kg m^2) of object_inertia's parallel-axis terms from the
+    throw's c.m. sigma (independent normal components).
+
+    The two terms are m_dev (1 + m_dev / m_obj) PA(d), d = c_tot - c_dev (c_obj - c_tot = m_dev d /
+    m_obj), and the diagonal of PA(d) is |d|^2 - d_i^2: element i is the sum of d_j^2 over j != i,
+    and d_j^2 has the variance 4 d_j^2 s_j^2 + 2 s_j^4 (the second term is 13 % of the sigma where
+    s_j is 0.7 d_j, as on the slow proof-body throws). On a slow throw the term is most of xx and
+    yy (the prelim proof body's LOG00071: 6.4 times the rotor's term in xx) and the c.m. least
+    sure (12 mm in z), which the fit's sigma of G knows nothing of."""
+    d = np.asarray(total.cm_m, float) - np.asarray(c_dev, float)
+    s = np.asarray(total.cm_sigma_m, float)
+    mu = m_dev * (1.0 + m_dev / m_obj)
+    part = mu ** 2 * (4.0 * d ** 2 * s ** 2 + 2.0 * s ** 4)  # var of mu d_j^2, in every element but j's own
+    return np.sqrt(part.sum() - part)
+
+
+def _w_obj(t: Throw, est: str, j_r: float, c_dev: np.ndarray, m_dev: float, m_obj: float) -> np.ndarray:
+    """Per diagonal element, the weight of a throw's object tensor (or its proof-body residual):
+    1 / sigma^2 in G's units of J_r G and the parallel-axis terms together."""
+    return 1.0 / (1.0 / _w(t, est) + (pa_sigma_kg_m2(t, c_dev, m_dev, m_obj) / j_r) ** 2)
+
+
 def calibrate_rotor(proof: list[Throw], g_dev: np.ndarray, c_dev: np.ndarray, m_dev: float, m_pb: float,
                     J_pb: np.ndarray, est: str = "ekf") -> float:
-    """J_r (kg m^2) fitted so that the proof-body throws give its known tensor (least squares, diagonal)."""
-    num = den = 0.0
-    for t in proof:
-        c_obj = ((m_dev + m_pb) * t.cm_m - m_dev * c_dev) / m_pb
-        g = np.diag(_g(t, est) - g_dev)
-        p = np.diag(m_dev * pa(c_dev - t.cm_m) + m_pb * pa(c_obj - t.cm_m))
-        w = _w(t, est)
-        num += float(np.sum(w * g * (np.diag(J_pb) + p)))
-        den += float(np.sum(w * g * g))
-    return num / den
+    """J_r (kg m^2) fitted so that the proof-body throws give its known tensor (weighted least
+    squares, diagonal). Each element's weight counts the parallel-axis terms' sigma beside G's
+    (pa_sigma_kg_m2), which depends on J_r: three passes from the weights of G alone."""
+    j_r = None
+    for _ in range(3):
+        num = den = 0.0
+        for t in proof:
+            c_obj = ((m_dev + m_pb) * t.cm_m - m_dev * c_dev) / m_pb
+            g = np.diag(_g(t, est) - g_dev)
+            p = np.diag(m_dev * pa(c_dev - t.cm_m) + m_pb * pa(c_obj - t.cm_m))
+            w = _w(t, est) if j_r is None else _w_obj(t, est, j_r, c_dev, m_dev, m_pb)
+            num += float(np.sum(w * g * (np.diag(J_pb) + p)))
+            den += float(np.sum(w * g * g))
+        j_r = num / den
+    return j_r
 
 
 def principal_angle_deg(J_est: np.ndarray, J_true: np.ndarray) -> float:
@@ -334,11 +362,12 @@ def object_estimate(est: str, followed: dict, truth: dict, key: str, j_r: float,
     g_dev = _mean_g(dev, est)
     c_dev = np.mean([t.cm_m for t in dev], axis=0)
     J_true = np.array(c["object_inertia_kg_m2"])
-    ests = [object_inertia(j_r, t, g_dev, c_dev, truth["calibration"][device_set]["device_mass_kg"],
-                           c["object_mass_kg"], est) for t in ts]
-    J_mean = _wmean(ests, [_w(t, est) for t in ts])
-    # The batch fit's own sigma of the mean diagonal (white-residual LS: a lower bound); None for the EKF.
-    sig = j_r / np.sqrt(np.sum([_w(t, est) for t in ts], axis=0)) if est == "batch" else None
+    m_dev = truth["calibration"][device_set]["device_mass_kg"]
+    ests = [object_inertia(j_r, t, g_dev, c_dev, m_dev, c["object_mass_kg"], est) for t in ts]
+    ws = [_w_obj(t, est, j_r, c_dev, m_dev, c["object_mass_kg"]) for t in ts]
+    J_mean = _wmean(ests, ws)
+    # The batch fit's own sigma of the mean diagonal with the c.m.s' (white-residual LS: a lower bound); None for the EKF.
+    sig = j_r / np.sqrt(np.sum(ws, axis=0)) if est == "batch" else None
     return {"throws": len(ts), "inertia_kg_m2": J_mean.tolist(),
             "diag_error": (np.diag(J_mean) / np.diag(J_true) - 1).tolist(),
             "diag_sigma_fraction_white_lower_bound": None if sig is None else (sig / np.diag(J_true)).tolist(),
@@ -383,7 +412,8 @@ def inertia_tables(est: str, by_config: dict, followed: dict, truth: dict, confi
                                                               "device_inertia_kg_m2")}}
         # The proof body back from its own calibration (a check of the fit, not an independent test).
         pbs = [object_inertia(j_r, t, g_dev, c_dev, m_dev, m_pb, est) for t in proof]
-        entry["proof_body_reproduced_diag_error"] = (np.diag(_wmean(pbs, [_w(t, est) for t in proof]))
+        entry["proof_body_reproduced_diag_error"] = (np.diag(_wmean(pbs, [_w_obj(t, est, j_r, c_dev, m_dev, m_pb)
+                                                                           for t in proof]))
                                                      / np.diag(J_pb) - 1).tolist()
         calibration[cal_set] = entry
     for key, ts in sorted(followed.items()):  # the whole body's tensor, about its c.m., IMU-frame axes
