@@ -50,15 +50,15 @@ def fit_throw(recording: str | Path, rotor_channel: str, rotor_axis: np.ndarray,
     window = rec.free_flight_s()
     if window is None:
         raise ValueError(f"{recording}: no free-flight window (an imported log's streamest.import metadata)")
-    tel = rec.read(*window)
+    # The speed channel a little past the window, for its lag (preprocess/rotor_speed.py).
+    ahead = rec.read(window[0], window[1] + AUX_AHEAD_S)
+    tel = ahead.between(None, int(round(window[1] * 1e9)))
     if tel.aux is None or rotor_channel not in tel.aux.accel_names:
         raise ValueError(f"{recording}: no auxiliary channel {rotor_channel!r}")
     body = body or rec.body()
     t = tel.frames.t_s
     w = tel.frames.gyro_rad_s.astype(float) @ np.linalg.pinv(body.gyro.axes).T
-    # The channel's lag taken out (preprocess/rotor_speed.py), read a little past the window for it.
-    aux = rec.read(window[0], window[1] + AUX_AHEAD_S).aux
-    speed = channel_speed_rad_s(tel.frames.t_ns, aux, rotor_channel, body)
+    speed = channel_speed_rad_s(tel.frames.t_ns, ahead.aux, rotor_channel, body)
     w, wd = lowpass_with_rate(t, w, lowpass_hz)  # jittered intervals read onto a uniform grid
     speed, sd = lowpass_with_rate(t, speed, lowpass_hz)
     keep = np.flatnonzero((t >= t[0] + EDGE_S) & (t <= t[-1] - EDGE_S))[::decimate]

@@ -5,17 +5,18 @@ per electrical revolution) and reports it late, by about one commutation interva
 of the rotor's turn (body.RotorChannel.speed_lag_rad), so a time lag_rad / w that is 7 ms at the
 first reading (about 20 rad/s) and 0.1 ms at full speed. A constant time shift cannot stand in
 for it (2-14 ms shifts raised the EKF's NIS, docs/method.md). Read late, the spin-up's reaction
-h' = J_r w' comes before the speed that causes it: on the tumbling body's device-only throws the
-EKF's NIS rose from 1.0-1.3 to 2-12 wherever the noise was measured without the braking.
+h' = J_r w' comes before the speed that causes it: on the final set's five device throws the
+EKF's mean NIS is 1.81 without the lag and 1.03 with it (7.60 and 2.44 with the noise measured
+without the braking).
 
 The speed at t is the channel's reading lag_rad / w ahead, w the reading at t (solved at the
-reading ahead instead, tau = t + lag_rad / w(tau), the five calibration throws' mean NIS was 1.08
-against 1.03). Before a start's first reading the ESC reports 0 while the rotor already turns: there the lag is
-that first reading's own (the reading holds from lag_rad / w_1 before it was made). A reading
-below half the channel's nominal first reading (body.RotorChannel.first_reading_rad_s) is none,
-and each start's own first reading is read FIRST_READING_AFTER_S after the channel crosses that
-half: a resampled channel rings around its steps (values of 1e-19 rad/s, below zero, and on the
-step's edge), where the lowest reading would make the lag grow without bound.
+reading ahead instead, tau = t + lag_rad / w(tau), the same throws' mean NIS was 1.08). Before a
+start's first reading the ESC reports 0 while the rotor already turns: there the lag is that
+first reading's own (the reading holds from lag_rad / w_1 before it was made). A reading below
+half the channel's nominal first reading (body.RotorChannel.first_reading_rad_s) is none, and
+each start's own first reading is read FIRST_READING_AFTER_S after the channel crosses that half:
+a resampled channel rings around its steps (values of 1e-19 rad/s, below zero, and on the step's
+edge), where the lowest reading would make the lag grow without bound.
 """
 
 from __future__ import annotations
