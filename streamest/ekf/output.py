@@ -82,6 +82,11 @@ def write_estimates(run, path: str | Path, progress: Callable[[float], None] | N
     return Path(path)
 
 
+def offered_rms(stats: np.ndarray) -> np.ndarray:
+    """Per sensor, the rms of the innovations of every update offered, gated ones too (filter stats rows 0, 1, 5, 7)."""
+    return np.sqrt((stats[5] + stats[7]) / np.maximum(stats[0] + stats[1], 1))
+
+
 def summary(run, recording: Recording | None = None) -> dict:
     """Final estimates with 1-sigma, observability, NIS and counts; truth_check if truth is present."""
     L = run.model.layout
@@ -113,7 +118,7 @@ def summary(run, recording: Recording | None = None) -> dict:
            "innovation_rms": dict(zip(sensors, np.sqrt(st[5] / np.maximum(st[0], 1)).tolist())),
            # over every update offered, the gated ones too: a model that gets its worst innovations
            # gated out does not look better for it (the residual loop's comparison, ekf_only.worse)
-           "innovation_rms_offered": dict(zip(sensors, np.sqrt((st[5] + st[7]) / np.maximum(st[0] + st[1], 1)).tolist())),
+           "innovation_rms_offered": dict(zip(sensors, offered_rms(st).tolist())),
            "final": final, "not_yet_observed": not_observed, "model": run.model.source,
            "acquisition": run.acquisition.result}
     if run.window_s is not None:

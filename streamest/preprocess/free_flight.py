@@ -30,9 +30,10 @@ from ..model.kinematics import specific_force
 # times C in its first 50 ms, and LOG00126 is not followed (mean NIS 21). Chosen on the
 # calibration sets' throws alone (first pass, mean NIS over the 15 throws, margins 0-50 ms):
 # 2.83 at 0 ms (max 21), 1.24-1.34 at 10-20 ms, 1.21 at 30 ms (max 1.6, the lowest), 1.29 at
-# 50 ms. The objects are not the criterion: leave one grid object out (benchmarks/bench_holdout.py)
-# chose 30-50 ms with equal weights and cannot tell the margins apart with each element weighted by
-# its sigma; what the margin changes is each heavy throw followed in its own units (docs/method.md).
+# 50 ms; re-checked with the speed channel's lag (preprocess/rotor_speed.py): 2.30 at 0 ms (max
+# 10.1), 1.04 at 10 ms, 1.02 at 30 and 50 ms. The objects are not the criterion: leave one grid
+# object out (benchmarks/bench_holdout.py) now prefers 0-10 ms, where a calibration throw is
+# followed at a NIS of 10 (docs/method.md, the open question of issue 22).
 RELEASE_S = 0.03
 
 

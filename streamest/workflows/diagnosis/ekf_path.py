@@ -44,6 +44,7 @@ import numpy as np
 from scipy import stats
 
 from ...config.body import Body
+from ...ekf.output import offered_rms
 from ...ekf.replay import can_estimate, replay
 from ... import effects as fx
 from ...preprocess.free_flight import recording_window_s
@@ -248,8 +249,7 @@ def _log_rms(run) -> float:
     accepted updates' rms alone rewards a model that gets its worst innovations gated out (on a
     throw cut 0.45 s after release the rigid model gated out 32 % and so looked 17 % better than
     the rotor)."""
-    st = run.stats
-    return float(np.mean(np.log(np.sqrt((st[5] + st[7]) / np.maximum(st[0] + st[1], 1)) + 1e-300)))
+    return float(np.mean(np.log(offered_rms(run.stats) + 1e-300)))
 
 
 def _fit_quality(path, model, body: Body) -> tuple[float, float]:
