@@ -10,7 +10,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "streamest"
 
 # Layer of each top-level module or package of streamest (docs/architecture.md).
 LAYER = {
-    "effects": 0, "model": 0, "__version__": 0,
+    "effects": 0, "model": 0, "parts": 0, "__version__": 0,
     "config": 1, "telemetry": 1, "serialise": 1, "outputs": 1, "defaults": 1,
     "preprocess": 2, "sim": 2, "importer": 2, "report": 2,
     "spec": 3,

@@ -5,12 +5,18 @@ from __future__ import annotations
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+import os
+
+import pytest
+
 from streamest.ekf import filter as kf
 from streamest.ekf import models
 
 from test_ekf_models import setup
 
-ROTOR = np.zeros(models.INPUTS)  # the models' inputs: no internal rotor ([h (3), h' (3), w, w']), no known torque drift
+pytestmark = pytest.mark.boundscheck  # run again with NUMBA_BOUNDSCHECK=1 by .ci/run
+
+ROTOR = np.zeros(models.INPUTS)  # the models' inputs (models.INPUT): no internal rotor, no known torque drift
 
 
 def test_predict_and_updates_match_filterpy(body):
@@ -75,3 +81,24 @@ def test_gate_rejects_a_spike():
     h = np.array([1.0, 0.0])
     ok, nis = kf.update_scalar(x, P, h, 0.0, 10.0, 1.0, 25.0)  # 10 / sqrt(2) sigma: 50 > 25
     assert not ok and nis == 50.0 and np.all(x == 0) and np.all(P == np.eye(2))
+
+
+@pytest.mark.skipif(os.environ.get("NUMBA_BOUNDSCHECK") != "1", reason="only in the bounds-checked run of .ci/run")
+def test_the_bounds_checked_run_checks_bounds():
+    """The run that is meant to catch out-of-bounds writes can catch one (NUMBA_BOUNDSCHECK reached numba)."""
+    from numba import njit
+
+    @njit
+    def poke(a):
+        a[3] = 1.0
+
+    with pytest.raises(IndexError):
+        poke(np.zeros(3))
+
+
+def test_every_output_buffer_holds_the_counters_the_kernel_writes():
+    """Output.sized is the one allocator of output samples (replay's and the smoother's re-run): its
+    counter rows are the kernel's OUT table, whatever that table holds."""
+    out = kf.Output.sized(5, 7, 9)
+    assert out.stats.shape == (5, kf.OUT.width, 9) and kf.OUT.width == len(kf.OUT_STATS)
+    assert [kf.STATS.names[i] for i in kf.OUT_STATS] == list(kf.OUT.names)

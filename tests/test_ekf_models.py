@@ -14,6 +14,8 @@ from streamest.spec.model_file import load_layout
 from streamest.model import kinematics
 from streamest.model.inertia import principal_axes
 
+pytestmark = pytest.mark.boundscheck  # run again with NUMBA_BOUNDSCHECK=1 by .ci/run
+
 ROTOR = np.zeros(models.INPUTS)  # the models' inputs: no internal rotor ([h (3), h' (3), w, w']), no known torque drift
 
 

@@ -19,6 +19,7 @@ def case1(tmp_path_factory):
     return streamest.replay(path, out), path, out
 
 
+@pytest.mark.boundscheck
 def test_final_state_is_consistent_with_truth(case1):
     r, _, _ = case1
     # Every checked state within 3 sigma of the truth: the filter is not confidently wrong.
@@ -34,6 +35,7 @@ def test_final_state_is_consistent_with_truth(case1):
     assert "inertia_ratios.A_over_C" not in r["not_yet_observed"]
 
 
+@pytest.mark.boundscheck
 def test_estimate_recording(case1):
     r, _, out = case1
     rec = Recording(out)
@@ -47,6 +49,7 @@ def test_estimate_recording(case1):
     json.dumps(r, allow_nan=False)
 
 
+@pytest.mark.boundscheck
 def test_bad_input_is_counted_not_fatal(tmp_path):
     """Duplicated and out-of-order packets, a housekeeping stream that stops, a gap: no NaN."""
     path = tmp_path / "steady.mcap"

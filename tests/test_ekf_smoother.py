@@ -11,6 +11,8 @@ from streamest.ekf import filter as kf
 from streamest.ekf import smoother
 from streamest.ekf.replay import replay
 
+pytestmark = pytest.mark.boundscheck  # run again with NUMBA_BOUNDSCHECK=1 by .ci/run
+
 
 R_VAR = 0.1
 

@@ -15,6 +15,7 @@ import pytest
 
 import log_variants as V
 import streamest
+from streamest.ekf.output import mean_nis
 from streamest.ekf.replay import replay
 from streamest.workflows.diagnosis import ekf_only
 from streamest.workflows.diagnosis.model_file import write_model
@@ -232,7 +233,7 @@ def test_the_speed_channel_lag_is_there_on_throws_it_was_not_chosen_on(tmp_path)
         nis, rms = [], []
         for b in (body, none):
             run = replay(rec, model, b)
-            nis.append(float(np.mean(run.stats[2] / np.maximum(run.stats[0], 1))))
+            nis.append(float(np.mean(mean_nis(run.stats))))
             k = run.x[run.model.layout.slices["rotor_momentum_kg_m2"]]
             rms.append(fit_throw(rec, "flywheel_rad_s", k, body=b).residual_rms_rad_s2)
         assert nis[0] < nis[1] and rms[0] < rms[1], (log, nis, rms)

@@ -48,6 +48,7 @@ def _flat(final: dict) -> tuple[np.ndarray, np.ndarray]:
     return np.array(flat_final(final), float), np.array(flat_final(final, "sigma"), float)
 
 
+@pytest.mark.boundscheck
 def test_loss_free_link_equals_replay(steady_long, tmp_path):
     """Over a loss-free link the monitor's estimates equal replay's within 1e-9, and its recording replays to them."""
     ref = streamest.replay(steady_long, tmp_path / "ref.mcap")
@@ -116,6 +117,7 @@ def test_signed_link_rejects_unsigned_and_forged(steady_long, tmp_path):
     assert res2["frames"] == 0 and res2["link"]["bad_signature"] >= sent2["frames"]
 
 
+@pytest.mark.boundscheck
 def test_link_loss_and_gap_then_resume(pass_recording, tmp_path):
     """A firing, a 2150 s jump, the pass's 8 s telemetry gap and a silent link in between: the monitor
     carries on without a restart, flags them, and equals the EKF run over the same two windows."""

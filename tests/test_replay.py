@@ -9,6 +9,8 @@ import pytest
 
 from streamest import regression
 
+pytestmark = pytest.mark.boundscheck  # run again with NUMBA_BOUNDSCHECK=1 by .ci/run
+
 CASES = regression.find_cases()
 
 

@@ -156,7 +156,7 @@ def test_known_torque_drift_enters_the_torque_state_only(body):
     a, b = np.empty(L.n), np.empty(L.n)
     inputs = np.zeros(models.INPUTS)
     models.propagate(x0, 0.5, ix, geo, tm, inputs, a)
-    inputs[8:11] = [1e-6, -2e-6, 3e-6]
+    models.INPUT.of(inputs[None], "known_torque_drift")[0] = [1e-6, -2e-6, 3e-6]
     models.propagate(x0, 0.5, ix, geo, tm, inputs, b)
     d = b - a
     np.testing.assert_allclose(d[L.slices["torque_N_m"]], [0.5e-6, -1e-6, 1.5e-6], rtol=1e-12)

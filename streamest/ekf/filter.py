@@ -17,11 +17,50 @@ from numba import njit
 
 from typing import NamedTuple
 
+from ..parts import Parts
 from . import models
 from .models import Geometry, Index, Terms
 
 __all__ = ["Frames", "Tuning", "Output", "Store", "Geometry", "Index", "Terms", "run_span", "predict", "update_scalar",
-           "partial_steps"]
+           "partial_steps", "STATS", "OUT", "counters", "out_counters", "GYRO_SLOT", "ACCEL_SLOT"]
+
+# The filter's per-sensor counters, one row each (stats (len(STATS), M + 3): the body's sensor order,
+# the accelerometers then the gyros). The kernel indexes them by the constants below, everything
+# else by name (counters()).
+STATS = Parts((
+    ("accepted", 1, "updates accepted"),
+    ("rejected", 1, "updates rejected by the gate"),
+    ("nis_sum", 1, "sum of the accepted updates' normalised innovation squared"),
+    ("rejected_run", 1, "the current run of consecutive rejections"),
+    ("withheld", 1, "updates not offered to the filter (saturated, missing, switch-on, manoeuvre)"),
+    ("sq_sum", 1, "sum of the accepted updates' squared innovations"),
+    ("signed_sum", 1, "sum of the accepted updates' signed innovations"),
+    ("rejected_sq_sum", 1, "sum of the rejected updates' squared innovations"),
+), "Counters")
+ACCEPTED, REJECTED, NIS_SUM, REJECTED_RUN, WITHHELD, SQ_SUM, SIGNED_SUM, REJECTED_SQ_SUM = (
+    STATS.start(n) for n in ("accepted", "rejected", "nis_sum", "rejected_run", "withheld", "sq_sum", "signed_sum",
+                             "rejected_sq_sum"))
+# The cumulative counters an output sample keeps (Output.stats (K, len(OUT), M + 3)).
+OUT = Parts(((n, 1, STATS.parts[STATS.start(n)].doc) for n in ("accepted", "rejected", "nis_sum", "signed_sum")),
+            "OutCounters")
+OUT_STATS = np.array([STATS.start(n) for n in OUT.names], np.int64)
+# Store's scalar-measurement slots, in the order the kernel applies them: the gyros, then the accelerometers.
+GYRO_SLOT, ACCEL_SLOT = 0, 3
+
+
+def new_counters(sensors: int) -> np.ndarray:
+    """Zeroed counters (len(STATS), sensors) for M + 3 sensors."""
+    return np.zeros((STATS.width, sensors))
+
+
+def counters(stats: np.ndarray):
+    """The filter's counters (len(STATS), sensors) by name: counters(run.stats).rejected."""
+    return STATS.view(stats, axis=0, squeeze=True)
+
+
+def out_counters(stats: np.ndarray):
+    """An output trace's cumulative counters (K, len(OUT), sensors) by name: out_counters(st).accepted (K, sensors)."""
+    return OUT.view(stats, axis=1, squeeze=True)
 
 
 class Frames(NamedTuple):
@@ -58,18 +97,32 @@ class Tuning(NamedTuple):
 
 
 class Output(NamedTuple):
-    """Output samples written where Frames.emit: time, state, sigma, cumulative stats rows OUT_STATS."""
+    """Output samples written where Frames.emit: time, state, sigma, the cumulative counters OUT."""
 
     t: np.ndarray
     x: np.ndarray
     sig: np.ndarray
     stats: np.ndarray
 
+    @classmethod
+    def sized(cls, samples: int, n: int, sensors: int) -> "Output":
+        """Room for `samples` output samples of a state of n with `sensors` counter columns (M + 3)."""
+        return cls(np.zeros(samples), np.zeros((samples, n)), np.zeros((samples, n)), np.zeros((samples, OUT.width, sensors)))
+
+    @classmethod
+    def for_frames(cls, fr: "Frames", n: int) -> "Output":
+        """Room for every sample a span's frames emit, and one more."""
+        return cls.sized(int(np.count_nonzero(fr.emit)) + 1, n, fr.accel.shape[1] + 3)
+
+    def written(self, k: int) -> "Output":
+        """The first k samples (what run_span wrote)."""
+        return Output(self.t[:k], self.x[:k], self.sig[:k], self.stats[:k])
+
 
 class Store(NamedTuple):
     """For the smoother (0 rows: not stored), per update f of the span: D (N, 3, n), the rate rows
-    of Phi - I of its prediction; per scalar measurement s in the order applied (gyros 0-2, then
-    the accelerometers), its h (N, 3 + M, n), u = P h (N, 3 + M, n) and (innovation, S)
+    of Phi - I of its prediction; per scalar measurement s in the order applied (slots GYRO_SLOT +
+    a for the gyros, then ACCEL_SLOT + k for the accelerometers), its h (N, 3 + M, n), u = P h (N, 3 + M, n) and (innovation, S)
     (N, 3 + M, 2), S = 0 where it was not applied; and where keep[f] >= 0, in row keep[f], the
     predicted and filtered x and P (the output samples, the partial-gain steps, the first)."""
 
@@ -94,7 +147,8 @@ class Store(NamedTuple):
         N, nk = len(keep), int(np.count_nonzero(keep))
         rows = np.where(keep, np.cumsum(keep) - 1, -1).astype(np.int64)
         return cls(rows, np.empty((nk, n)), np.empty((nk, n, n)), np.empty((nk, n)), np.empty((nk, n, n)),
-                   np.empty((N, 3, n)), np.empty((N, 3 + m, n)), np.empty((N, 3 + m, n)), np.zeros((N, 3 + m, 2)))
+                   np.empty((N, 3, n)), np.empty((N, ACCEL_SLOT + m, n)), np.empty((N, ACCEL_SLOT + m, n)),
+                   np.zeros((N, ACCEL_SLOT + m, 2)))
 
 
 def partial_steps(fr: Frames) -> np.ndarray:
@@ -103,8 +157,6 @@ def partial_steps(fr: Frames) -> np.ndarray:
 
 
 RATIO_MIN = 0.05  # A/C and B/C are held in the physical domain (below, J is near singular)
-# The cumulative counters an output sample keeps: accepted, rejected, sum of NIS, sum of signed innovations.
-OUT_STATS = np.array([0, 1, 2, 6], np.int64)
 MAX_REJECTED = 30  # consecutive gated updates of one sensor (10 s of 1/3 s means) before the gate yields
 
 
@@ -187,15 +239,15 @@ def _count(stats, k, ok, nis, y):
     """Book one update of sensor k: accepted (with its NIS, squared and signed innovation) or rejected
     (with its squared innovation), and the rejection run."""
     if ok:
-        stats[0, k] += 1
-        stats[2, k] += nis
-        stats[5, k] += y * y
-        stats[6, k] += y
-        stats[3, k] = 0
+        stats[ACCEPTED, k] += 1
+        stats[NIS_SUM, k] += nis
+        stats[SQ_SUM, k] += y * y
+        stats[SIGNED_SUM, k] += y
+        stats[REJECTED_RUN, k] = 0
     else:
-        stats[1, k] += 1
-        stats[3, k] += 1
-        stats[7, k] += y * y
+        stats[REJECTED, k] += 1
+        stats[REJECTED_RUN, k] += 1
+        stats[REJECTED_SQ_SUM, k] += y * y
 
 
 @njit(cache=True)
@@ -233,12 +285,9 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
     nominal interval (gaps are predicted through), then the gyros and the accelerometers as
     scalar updates (models.gyro_measurement, models.accel_measurement). While fr.boost the
     process noise tu.q_boost is added (manoeuvres, slosh), and while boost or freeze (switch-on)
-    the gyro updates move only the states where tu.boost_gain is 1. stats (8, M + 3): accepted,
-    rejected by the gate, the sum of NIS of accepted updates, the current run of consecutive
-    rejections (after MAX_REJECTED in a row the gate lets the next one through, so that a filter
-    that has lost track re-acquires instead of coasting away), withheld (not offered to the
-    filter), the sums of squared and of signed innovations of accepted updates, and the sum of
-    squared innovations of rejected ones. An output sample (Output) is
+    the gyro updates move only the states where tu.boost_gain is 1. stats (len(STATS), M + 3):
+    the counters of the STATS table (after MAX_REJECTED rejections in a row the gate lets the next
+    one through, so that a filter that has lost track re-acquires instead of coasting away). An output sample (Output) is
     written after each update where fr.emit (the caller marks them by absolute block number, so
     the output does not depend on how the stream was cut into spans); st (Store) keeps what the
     smoother needs. Returns updates done = -1 - f when the state stops being finite at update f.
@@ -277,28 +326,28 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
             if not fr.gyro_ok[f, a]:
                 continue
             zp = models.gyro_measurement(x, a, ix, geo, tm, h)
-            k = M + a
+            k = M + a  # the counters' column: the accelerometers, then the gyros
             # Through a manoeuvre the gyros move only the states of boost_gain (rate, torque): the
             # liquid's transient must not teach the filter its inertia or the gyro bias.
             partial = fr.boost[f] > 0 or fr.freeze[f] > 0  # partial_steps
             ok, nis = update_scalar(x, P, h, zp, fr.gyro[f, a], tu.r_gyro[a],
-                                    tu.gate if stats[3, k] < MAX_REJECTED else 1e300,
+                                    tu.gate if stats[REJECTED_RUN, k] < MAX_REJECTED else 1e300,
                                     tu.boost_gain if partial else None, u)
             _count(stats, k, ok, nis, fr.gyro[f, a] - zp)
             if store and ok and not partial:
-                _record(st, f, a, h, u, fr.gyro[f, a] - zp, tu.r_gyro[a])
+                _record(st, f, GYRO_SLOT + a, h, u, fr.gyro[f, a] - zp, tu.r_gyro[a])
         models.rate_dot(x, ix, geo, tm, fr.inputs[f], wd)
         models.rate_dot_jacobian(x, ix, geo, tm, fr.inputs[f], A)
         for k in range(M):
             if not fr.accel_ok[f, k]:
-                stats[4, k] += 1  # withheld: saturated, missing, switch-on, manoeuvre
+                stats[WITHHELD, k] += 1  # saturated, missing, switch-on, manoeuvre
                 continue
             zp = models.accel_measurement(x, k, ix, geo, tm, fr.X_lin[f], wd, A, h)
             ok, nis = update_scalar(x, P, h, zp, fr.accel[f, k], tu.r_accel[k],
-                                    tu.gate if stats[3, k] < MAX_REJECTED else 1e300, None, u)
+                                    tu.gate if stats[REJECTED_RUN, k] < MAX_REJECTED else 1e300, None, u)
             _count(stats, k, ok, nis, fr.accel[f, k] - zp)
             if store and ok:
-                _record(st, f, 3 + k, h, u, fr.accel[f, k] - zp, tu.r_accel[k])
+                _record(st, f, ACCEL_SLOT + k, h, u, fr.accel[f, k] - zp, tu.r_accel[k])
         if ix.ratio >= 0:  # a model that lacks an effect can push the ratios out of the physical domain
             hold_physical(x, ix.ratio)
         finite = True

@@ -7,7 +7,7 @@ import numpy as np
 from .. import effects as fx
 from ..config.body import Body
 from ..effects import compiled
-from ..spec.model_file import StateLayout
+from ..spec.model_file import BLOCKS, StateLayout
 from . import models
 
 
@@ -34,9 +34,12 @@ def terms(layout: StateLayout, body: Body) -> models.Terms:
 
 
 def index(layout: StateLayout) -> models.Index:
-    """The block starts the filter kernel indexes the state by (models.Index)."""
+    """The block starts the filter kernel indexes the state by (models.Index, from the state table)."""
     lin = layout.accel_terms
-    return models.Index(*(layout.index(b) for b in (
-        "rate_rad_s", "torque_N_m", "nutation_damping_per_s", "cm_m", "accel_bias_m_s2", "accel_scale",
-        "inertia_ratios", "inertia_axes_rad", "gyro_bias_rad_s", "rotor_momentum_kg_m2")),
-        layout.index(f"accel_term.{lin[0]}") if lin else -1)
+    return models.Index(**{b.kernel: layout.index(b.name) for b in BLOCKS},
+                        lin=layout.index(f"accel_term.{lin[0]}") if lin else -1)
+
+
+def pack_inputs(rows: int, **parts: np.ndarray) -> np.ndarray:
+    """(rows, models.INPUTS) per-update model inputs by name (models.INPUT; a part not given is zero)."""
+    return models.INPUT.pack(parts, rows, fill=0.0)

@@ -30,24 +30,17 @@ from numba import njit
 from typing import NamedTuple
 
 from ..model.rigid_body import euler_rate_dot
+from ..parts import Parts
+from ..spec.model_file import BLOCKS
 from ..effects import compiled as gen
 from .jacobians import euler_partials, inertia_partials, reading_gradient
 
 
-class Index(NamedTuple):
-    """Block starts in the state vector (spec/model_file.py), -1 for a block not in the state."""
-
-    rate: int
-    tau: int
-    damp: int
-    cm: int
-    bias: int
-    scale: int
-    ratio: int
-    axes: int
-    gbias: int
-    rot: int
-    lin: int  # the first linear telemetry term's coefficients (term-major, M each)
+# Block starts in the state vector, -1 for a block not in the state: one field per block of the
+# state table (spec/model_file.BLOCKS, its `kernel` name), and `lin`, the first linear telemetry
+# term's coefficients (term-major, M each). Generated, so that a new block is one table entry.
+Index = NamedTuple("Index", [(b.kernel, int) for b in BLOCKS] + [("lin", int)])
+Index.__doc__ = "Block starts in the state vector (spec/model_file.BLOCKS), -1 for a block not in the state."
 
 
 class Geometry(NamedTuple):
@@ -66,7 +59,7 @@ class Geometry(NamedTuple):
 class Terms(NamedTuple):
     """The effects the state carries (model file), by target: kind (index into effects/compiled.py
     ACCEL_KINDS, GYRO_KINDS, TORQUE_KINDS; -1 for a torque term whose g comes from telemetry, in
-    inputs[11 + 3 t:14 + 3 t]), index (its coefficients' start: M per accelerometer term, 3 per
+    the inputs from INPUTS + 3 t), index (its coefficients' start: M per accelerometer term, 3 per
     gyro term, 1 per torque term), and, for accelerometer terms, the direction per sensor
     (T, M, 3) of force_along_m_s2 with uses_dir 1 where the term takes it."""
 
@@ -80,7 +73,18 @@ class Terms(NamedTuple):
     torque_index: np.ndarray
 
 
-INPUTS = 11  # inputs per frame before the telemetry torque terms: [h (3), h' (3), w, w', known torque drift (3)]
+# One update's model inputs (Frames.inputs row): these parts, then 3 per telemetry torque term
+# (its g, N m per unit coefficient). The kernels index them by the constants below; the caller
+# packs them by name (kernel_inputs.pack_inputs).
+INPUT = Parts((
+    ("rotor_h", 3, "an internal rotor's momentum h given by the model file, kg m^2/s, tank axes"),
+    ("rotor_h_dot", 3, "its rate h', kg m^2/s^2"),
+    ("rotor_speed", 1, "the rotor's speed w_r, rad/s, for a momentum k w_r with k in the state"),
+    ("rotor_speed_dot", 1, "its rate w_r', rad/s^2"),
+    ("known_torque_drift", 3, "the model file's known torques' drift, N m/s, tank axes"),
+), "ModelInputs")
+IN_H, IN_HD, IN_W, IN_WD, IN_DRIFT = (INPUT.start(n) for n in INPUT.names)
+INPUTS = INPUT.width  # the telemetry torque terms' g start here
 
 
 
@@ -169,14 +173,14 @@ def state_inertia(x, ix, geo):
 
 @njit(cache=True, inline="always")
 def rotor_momentum(x, i_rot, inputs):
-    """An internal rotor's h and h' (tank axes): inputs = [h (3), h' (3), w, w', ...] gives h directly,
+    """An internal rotor's h and h' (tank axes): the inputs' rotor_h, rotor_h_dot give h directly,
     or, with the state's k (kg m^2, J_r times the axis) at i_rot, h = k w and h' = k w'."""
-    h = inputs[:3].copy()
-    hd = inputs[3:6].copy()
+    h = inputs[IN_H:IN_H + 3].copy()
+    hd = inputs[IN_HD:IN_HD + 3].copy()
     if i_rot >= 0:
         for i in range(3):
-            h[i] += x[i_rot + i] * inputs[6]
-            hd[i] += x[i_rot + i] * inputs[7]
+            h[i] += x[i_rot + i] * inputs[IN_W]
+            hd[i] += x[i_rot + i] * inputs[IN_WD]
     return h, hd
 
 
@@ -277,7 +281,7 @@ def rate_dot_jacobian(x, ix, geo, tm, inputs, A):
     if ix.rot >= 0:  # h = h0 + k w_r, h' = h0' + k w_r' (rotor_momentum)
         for i in range(3):
             for j in range(3):
-                A[i, ix.rot + j] = D_h[i, j] * inputs[6] + D_hd[i, j] * inputs[7]
+                A[i, ix.rot + j] = D_h[i, j] * inputs[IN_W] + D_hd[i, j] * inputs[IN_WD]
     if ix.ratio < 0 and ix.axes < 0:
         return
     if ix.tau >= 0:
@@ -316,8 +320,8 @@ def right_jacobian(theta, out):
 @njit(cache=True)
 def propagate(x, dt, ix, geo, tm, inputs, x_out):
     """One step of the process model: classical Runge-Kutta for Omega, the other blocks (and the
-    rotor's h, h' over the step) held, except the torque, which drifts by a known rate
-    inputs[8:11] (N m/s, a torque effect the model file declares: ekf/replay.known_torque_rate).
+    rotor's h, h' over the step) held, except the torque, which drifts by a known rate (the
+    inputs' known_torque_drift, N m/s: a torque effect the model file declares).
 
     RK4, not the midpoint rule: the midpoint rule's frequency error (w dt)^2 / 12 is 4.5e-4 of
     the nutation frequency at 0.6 rad/s with 1/3 s steps, and the inertia ratios come from that
@@ -345,7 +349,7 @@ def propagate(x, dt, ix, geo, tm, inputs, x_out):
         x_out[r + i] = x[r + i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     if ix.tau >= 0:  # a known drift is additive: the Jacobian (rate_dot_jacobian) is unchanged
         for i in range(3):
-            x_out[ix.tau + i] += dt * inputs[8 + i]
+            x_out[ix.tau + i] += dt * inputs[IN_DRIFT + i]
 
 
 @njit(cache=True)

@@ -16,6 +16,7 @@ from ..effects import compiled
 
 from ..model.inertia import principal_axes
 from .acquisition import axes_rotation
+from .filter import OUT, counters, out_counters
 from ..telemetry.frames import Series
 from ..telemetry.mcap_io import Recording, RecordingWriter
 
@@ -37,7 +38,7 @@ def estimate_topics(model, prefix: str = "/estimate") -> dict[str, str]:
 def trace_series(run, t_s: np.ndarray, X: np.ndarray, SG: np.ndarray, stats: np.ndarray,
                  stats_before: np.ndarray | None = None, prefix: str = "/estimate") -> dict[str, Series]:
     """Topic -> Series of estimate samples: one per state block, and the innovation statistics
-    per sensor between consecutive samples (from the cumulative counters `stats`, (N, len(filter.OUT_STATS), sensors);
+    per sensor between consecutive samples (from the cumulative counters `stats`, (N, len(filter.OUT), sensors);
     stats_before: the counters at the sample before the first, zeros if None)."""
     t_ns = np.round(np.asarray(t_s) * 1e9).astype(np.int64)
     out = {f"{prefix}/{name}": Series("Estimate", {"t_ns": t_ns, "value": X[:, sl], "sigma": SG[:, sl]}, names)
@@ -45,11 +46,12 @@ def trace_series(run, t_s: np.ndarray, X: np.ndarray, SG: np.ndarray, stats: np.
     if len(stats):
         sensors = tuple(run.body.accel_names) + tuple(run.body.gyro.names)
         first = np.zeros((1,) + stats.shape[1:]) if stats_before is None else stats_before[None]
-        d = np.diff(np.concatenate([first, stats]), axis=0)
-        nis = d[:, 2] / np.maximum(d[:, 0], 1)
-        out[f"{prefix}/innovations"] = Series("Innovations", {"t_ns": t_ns, "nis": nis, "accepted": d[:, 0],
-                                                               "rejected": d[:, 1],
-                                                               "mean": d[:, 3] / np.maximum(d[:, 0], 1)}, sensors)
+        d = out_counters(np.diff(np.concatenate([first, stats]), axis=0))
+        nis = d.nis_sum / np.maximum(d.accepted, 1)
+        out[f"{prefix}/innovations"] = Series("Innovations", {"t_ns": t_ns, "nis": nis, "accepted": d.accepted,
+                                                               "rejected": d.rejected,
+                                                               "mean": d.signed_sum / np.maximum(d.accepted, 1)},
+                                              sensors)
     return out
 
 
@@ -65,11 +67,11 @@ def write_estimates(run, path: str | Path, progress: Callable[[float], None] | N
     t = np.concatenate(run.trace_t) if run.trace_t else np.zeros(0)
     X = np.concatenate(run.trace_x) if run.trace_x else np.zeros((0, n))
     SG = np.concatenate(run.trace_sig) if run.trace_sig else np.zeros((0, n))
-    st = np.concatenate(run.trace_stats) if run.trace_stats else np.zeros((0, 3, 0))
+    st = np.concatenate(run.trace_stats) if run.trace_stats else np.zeros((0, len(OUT.names), 0))
     sm = getattr(run, "smoothed", None)
     parts = [trace_series(run, t, X, SG, st)]
     if sm is not None and len(sm.t):
-        parts.append(trace_series(run, sm.t, sm.x, sm.sigma, np.zeros((0, 3, 0)), prefix="/smoothed"))
+        parts.append(trace_series(run, sm.t, sm.x, sm.sigma, np.zeros((0, len(OUT.names), 0)), prefix="/smoothed"))
     n, done = sum(len(p) for p in parts), 0
     with RecordingWriter(path, atomic=True) as w:
         write_metadata(run.body, run.model, w)
@@ -82,9 +84,16 @@ def write_estimates(run, path: str | Path, progress: Callable[[float], None] | N
     return Path(path)
 
 
+def mean_nis(stats: np.ndarray) -> np.ndarray:
+    """Per sensor, the mean NIS of the accepted updates (the filter's counters)."""
+    c = counters(stats)
+    return c.nis_sum / np.maximum(c.accepted, 1)
+
+
 def offered_rms(stats: np.ndarray) -> np.ndarray:
-    """Per sensor, the rms of the innovations of every update offered, gated ones too (filter stats rows 0, 1, 5, 7)."""
-    return np.sqrt((stats[5] + stats[7]) / np.maximum(stats[0] + stats[1], 1))
+    """Per sensor, the rms of the innovations of every update offered, gated ones too (the filter's counters)."""
+    c = counters(stats)
+    return np.sqrt((c.sq_sum + c.rejected_sq_sum) / np.maximum(c.accepted + c.rejected, 1))
 
 
 def summary(run, recording: Recording | None = None) -> dict:
@@ -110,12 +119,13 @@ def summary(run, recording: Recording | None = None) -> dict:
     final.update(derived(run.model.layout, run.body, x, run.P))
     sensors = tuple(run.body.accel_names) + tuple(run.body.gyro.names)
     st = run.stats
+    c = counters(st)
     out = {"frames": run.frames, "duplicates_dropped": run.duplicates, "passes": run.restarts + 1,
-           "rejected": dict(zip(sensors, st[1].astype(int).tolist())),
-           "withheld": dict(zip(sensors, st[4].astype(int).tolist())),
-           "accepted": dict(zip(sensors, st[0].astype(int).tolist())),
-           "nis": dict(zip(sensors, (st[2] / np.maximum(st[0], 1)).tolist())),
-           "innovation_rms": dict(zip(sensors, np.sqrt(st[5] / np.maximum(st[0], 1)).tolist())),
+           "rejected": dict(zip(sensors, c.rejected.astype(int).tolist())),
+           "withheld": dict(zip(sensors, c.withheld.astype(int).tolist())),
+           "accepted": dict(zip(sensors, c.accepted.astype(int).tolist())),
+           "nis": dict(zip(sensors, mean_nis(st).tolist())),
+           "innovation_rms": dict(zip(sensors, np.sqrt(c.sq_sum / np.maximum(c.accepted, 1)).tolist())),
            # over every update offered, the gated ones too: a model that gets its worst innovations
            # gated out does not look better for it (the residual loop's comparison, ekf_only.worse)
            "innovation_rms_offered": dict(zip(sensors, offered_rms(st).tolist())),

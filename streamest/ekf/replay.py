@@ -322,9 +322,9 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
     boost_gain[L.slices["rate_rad_s"]] = 1.0
     if L.has("torque_N_m"):
         boost_gain[L.slices["torque_N_m"]] = 1.0
-    inputs = np.hstack([_rotor_input(run, tel, f, starts, t, restarted, aux_ahead),
+    inputs = np.hstack([kernel_inputs.pack_inputs(len(t), **_rotor_input(run, tel, f, starts, t, restarted, aux_ahead),
+                                                  known_torque_drift=known_torque_rate(run, tel, t)),
                         torque_regressors(run, tel, t, rows, g)])
-    inputs[:, 8:11] = known_torque_rate(run, tel, t)
     a0 = body.accelerometers[0]
     white = body.stack("noise_m_s2") / lowpass_noise_gain(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order)
     r_accel = white ** 2 / nb
@@ -336,7 +336,7 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
     decim = max(1, int(round(body.sample_rate_hz / nb)))  # about one output per second
     emit = (blk % decim == 0).astype(np.uint8)  # by absolute block number: the same outputs however cut
     if run.stats.shape[1] == 0:
-        run.stats = np.zeros((8, m + 3))
+        run.stats = kf.new_counters(m + 3)
     ix, tm = kernel_inputs.index(L), kernel_inputs.terms(L, body)
     geo = kf.Geometry(body.stack("direction"), body.stack("position_m"), np.ascontiguousarray(body.gyro.axes),
                       body.cm_predicted_m, p.axes, body.preflight_major_moment_kg_m2, prior_ratios)
@@ -357,22 +357,21 @@ def _run_piece(run: EkfRun, tel: Telemetry, lookahead: np.ndarray | None = None,
         if i1 <= i0:
             continue
         sl = slice(i0, i1)
-        n_out = int(emit[sl].sum()) + 1
-        out_t, out_x, out_sig = np.zeros(n_out), np.zeros((n_out, L.n)), np.zeros((n_out, L.n))
-        out_stats = np.zeros((n_out, len(kf.OUT_STATS), m + 3))
         frames = kf.Frames(t[sl], a[sl], a_ok[sl], g[sl], g_ok[sl], X[sl], boost[sl], freeze[sl], emit[sl],
                            inputs[sl])
+        out = kf.Output.for_frames(frames, L.n)
         if run.calls is not None:
             run.calls.add(frames, ix, geo, tm, tu, run.x, run.P, run.t_last, run.stats, reset)
         done, written, run.t_last = kf.run_span(run.x, run.P, frames, ix, geo, tm, tu, run.t_last, run.stats,
-                                                kf.Output(out_t, out_x, out_sig, out_stats), kf.Store.none(L.n, m))
+                                                out, kf.Store.none(L.n, m))
         if done < 0:
             raise FloatingPointError(f"the EKF state diverged at t = {t[i0 - 1 - done]:.2f} s (frame block {-1 - done} "
                                      f"of the span starting at {t[0]:.1f} s); the model file's tuning does not fit this pass")
-        run.trace_t.append(out_t[:written])
-        run.trace_x.append(out_x[:written])
-        run.trace_sig.append(out_sig[:written])
-        run.trace_stats.append(out_stats[:written])
+        out = out.written(written)
+        run.trace_t.append(out.t)
+        run.trace_x.append(out.x)
+        run.trace_sig.append(out.sig)
+        run.trace_stats.append(out.stats)
         reset = None
     run.frames += len(f)
 
@@ -427,9 +426,10 @@ def torque_regressors(run: EkfRun, tel: Telemetry, t_blk: np.ndarray, rows: np.n
 
 
 def _rotor_input(run: EkfRun, tel: Telemetry, f, starts: np.ndarray, t_blk: np.ndarray, restarted: bool,
-                 aux_ahead=None) -> np.ndarray:
-    """(blocks, 11): an internal rotor over the interval ending at each block, [h, h', w, w'] (models.rotor_momentum),
-    and zeros for the known torque drift (known_torque_rate fills columns 8-10).
+                 aux_ahead=None) -> dict[str, np.ndarray]:
+    """An internal rotor over the interval ending at each block, as the kernel's inputs by name
+    (models.INPUT: rotor_h, rotor_h_dot for a rotor the model file gives, rotor_speed,
+    rotor_speed_dot for one in the state; models.rotor_momentum); {} without a rotor.
 
     w is the block mean of the rotor's speed (its channel interpolated to the frame times, its lag
     taken out: preprocess/rotor_speed.py, body.rotors; aux_ahead, the held-back tail's channel,
@@ -438,10 +438,9 @@ def _rotor_input(run: EkfRun, tel: Telemetry, f, starts: np.ndarray, t_blk: np.n
     prediction between two blocks exchanges exactly the momentum the rotor took. A rotor given in
     the model file (J_r, axis) fills h and h'; one in the state (rotor_momentum_kg_m2 = k) w, w'.
     """
-    out = np.zeros((len(t_blk), 11))
     rotor = run.model.rotor
     if rotor is None:
-        return out
+        return {}
     aux = tel.aux
     if aux is None or rotor.channel not in aux.accel_names:
         have = ", ".join(aux.accel_names) if aux is not None else "none"
@@ -458,13 +457,11 @@ def _rotor_input(run: EkfRun, tel: Telemetry, f, starts: np.ndarray, t_blk: np.n
     dt = t_blk - t_prev
     w_mid = 0.5 * (w + w_prev)
     w_dot = np.where(dt > 0, (w - w_prev) / np.where(dt > 0, dt, 1.0), 0.0)
-    if rotor.axis is None:
-        out[:, 6], out[:, 7] = w_mid, w_dot
-    else:
-        k = rotor.inertia_kg_m2 * rotor.axis
-        out[:, :3], out[:, 3:6] = np.outer(w_mid, k), np.outer(w_dot, k)
     run.rotor_last = (t_blk[-1], w[-1])
-    return out
+    if rotor.axis is None:
+        return {"rotor_speed": w_mid, "rotor_speed_dot": w_dot}
+    k = rotor.inertia_kg_m2 * rotor.axis
+    return {"rotor_h": np.outer(w_mid, k), "rotor_h_dot": np.outer(w_dot, k)}
 
 
 def measure_noise(rec: Recording, run: EkfRun, window_s: tuple | None) -> tuple[np.ndarray, np.ndarray]:

@@ -111,9 +111,8 @@ def rerun(segment: list[Call], n: int) -> list[tuple[Call, kf.Store, np.ndarray]
         keep = (c.frames.emit > 0) | consider
         keep[0] = True
         st = kf.Store.sized(n, m, keep)
-        n_out = int(np.count_nonzero(c.frames.emit)) + 1
-        scratch = kf.Output(np.zeros(n_out), np.zeros((n_out, n)), np.zeros((n_out, n)), np.zeros((n_out, 3, m + 3)))
-        _done, _written, t_last = kf.run_span(x, P, c.frames, c.ix, c.geo, c.tm, c.tu, t_last, stats, scratch, st)
+        _done, _written, t_last = kf.run_span(x, P, c.frames, c.ix, c.geo, c.tm, c.tu, t_last, stats,
+                                              kf.Output.for_frames(c.frames, n), st)
         out.append((c, st, consider))
     return out
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import chi2
 
+from ..ekf.filter import counters
 from .settings import MonitorSettings
 
 LOG_LENGTH = 1000
@@ -78,8 +79,8 @@ class Alarms:
         self._stats.append((t_s, run.stats.copy()))
         while len(self._stats) > 2 and self._stats[1][0] <= t_s - s.window_s:
             self._stats.popleft()
-        d = self._stats[-1][1] - self._stats[0][1]
-        acc, rej, nis_sum, withheld = d[0], d[1], d[2], d[4]
+        d = counters(self._stats[-1][1] - self._stats[0][1])
+        acc, rej, nis_sum, withheld = d.accepted, d.rejected, d.nis_sum, d.withheld
         nis = nis_sum / np.maximum(acc, 1)
         out = {n: {"nis": float(nis[j]), "accepted": int(acc[j]), "rejected": int(rej[j]), "withheld": int(withheld[j])}
                for j, n in enumerate(sensors)}

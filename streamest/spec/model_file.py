@@ -25,28 +25,52 @@ from ..preprocess.pipeline import SWITCH_ON_S
 
 @dataclass(frozen=True)
 class Block:
-    """One block of the state vector."""
+    """One block of the state vector: its name, size (an int, or "M": one per accelerometer), unit,
+    frame, meaning, the field of the kernel's Index that holds its start (ekf/models.Index, generated
+    from this table), and how its elements are named: "xyz" (tank or gyro axes), "sensors" (one per
+    accelerometer), a tuple of names, or "index" ([0], [1], ...)."""
 
     name: str
     size: int | str
     unit: str
     frame: str
     doc: str
+    kernel: str = ""
+    elements: str | tuple[str, ...] = "index"
+
+    def element_names(self, accel_names: tuple[str, ...], k: int) -> list[str]:
+        """The state's names of this block's k elements."""
+        if self.elements == "xyz":
+            return [f"{self.name}[{c}]" for c in "xyz"[:k]]
+        if self.elements == "sensors":
+            return [f"{self.name}.{n}" for n in accel_names]
+        if isinstance(self.elements, tuple):
+            return [f"{self.name}.{n}" for n in self.elements]
+        return [f"{self.name}[{j}]" for j in range(k)]
+
+    @property
+    def keyed(self) -> bool:
+        """Whether its elements are named (a summary lists them by name) rather than indexed."""
+        return self.elements == "sensors" or isinstance(self.elements, tuple)
 
 
 BLOCKS: tuple[Block, ...] = (
-    Block("rate_rad_s", 3, "rad/s", "tank axes", "body rate Omega"),
-    Block("torque_N_m", 3, "N m", "tank axes", "external torque (leak, damping, unmodelled), random walk"),
+    Block("rate_rad_s", 3, "rad/s", "tank axes", "body rate Omega", "rate", "xyz"),
+    Block("torque_N_m", 3, "N m", "tank axes", "external torque (leak, damping, unmodelled), random walk", "tau", "xyz"),
     Block("nutation_damping_per_s", 1, "1/s", "principal axes",
-          "the liquid's damping of the transverse rates, torque -k Q diag(A, B, 0) Q^T Omega"),
-    Block("cm_m", 3, "m", "tank axes", "system c.m. d_C, random walk"),
-    Block("accel_bias_m_s2", "M", "m/s^2", "sensor axis", "accelerometer bias (Eq. 20's D_b and slow terms)"),
-    Block("accel_scale", "M", "1", "sensor axis", "accelerometer scale-factor error (Eq. 20's D_sigma)"),
-    Block("inertia_ratios", 2, "1", "principal axes", "A/C and B/C (C fixed from the preflight value)"),
-    Block("inertia_axes_rad", 3, "rad", "prior principal axes", "small rotation of the principal axes from the prior"),
-    Block("gyro_bias_rad_s", 3, "rad/s", "gyro axes", "gyro bias"),
+          "the liquid's damping of the transverse rates, torque -k Q diag(A, B, 0) Q^T Omega", "damp"),
+    Block("cm_m", 3, "m", "tank axes", "system c.m. d_C, random walk", "cm", "xyz"),
+    Block("accel_bias_m_s2", "M", "m/s^2", "sensor axis", "accelerometer bias (Eq. 20's D_b and slow terms)", "bias",
+          "sensors"),
+    Block("accel_scale", "M", "1", "sensor axis", "accelerometer scale-factor error (Eq. 20's D_sigma)", "scale",
+          "sensors"),
+    Block("inertia_ratios", 2, "1", "principal axes", "A/C and B/C (C fixed from the preflight value)", "ratio",
+          ("A_over_C", "B_over_C")),
+    Block("inertia_axes_rad", 3, "rad", "prior principal axes", "small rotation of the principal axes from the prior",
+          "axes", "xyz"),
+    Block("gyro_bias_rad_s", 3, "rad/s", "gyro axes", "gyro bias", "gbias", "xyz"),
     Block("rotor_momentum_kg_m2", 3, "kg m^2", "tank axes",
-          "an internal rotor's J_r times its spin axis: h = k w, w the speed channel of [rotor]"),
+          "an internal rotor's J_r times its spin axis: h = k w, w the speed channel of [rotor]", "rot", "xyz"),
 )
 BLOCK_NAMES = tuple(b.name for b in BLOCKS)
 
@@ -224,14 +248,7 @@ def _layout(t: Table, body: Body) -> StateLayout:
         k = _size(b, body)
         blocks.append(b)
         slices[b.name] = slice(i, i + k)
-        if k == 3 and b.frame.endswith("axes"):
-            names += [f"{b.name}[{c}]" for c in "xyz"]
-        elif b.size == "M":
-            names += [f"{b.name}.{n}" for n in body.accel_names]
-        elif b.name == "inertia_ratios":
-            names += ["inertia_ratios.A_over_C", "inertia_ratios.B_over_C"]
-        else:
-            names += [f"{b.name}[{j}]" for j in range(k)]
+        names += b.element_names(tuple(body.accel_names), k)
         s0 += _per_element(sig, b.name, k)
         qd += _noise_per_element(q, b.name, k)
         i += k

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..config.builtin import builtin_path
 from ..config.tables import Table
-from ..ekf.output import OBSERVED_FRACTION, truth_check
+from ..ekf.output import OBSERVED_FRACTION, mean_nis, truth_check
 from ..ekf.replay import replay
 from ..telemetry.mcap_io import Recording
 
@@ -55,7 +55,7 @@ def nees(path: Path, model: str | None = None, checked: tuple[str, ...] = CHECKE
     and the NEES of the EXTRA states (3 dof)."""
     run = replay(path, model)
     r = nees_of(run, Recording(path), checked)
-    return (r["nees"], r["dof"], run.stats[2] / np.maximum(run.stats[0], 1), r["observed_nees"], r["observed_dof"],
+    return (r["nees"], r["dof"], mean_nis(run.stats), r["observed_nees"], r["observed_dof"],
             r["extra_nees"])
 
 

@@ -44,7 +44,8 @@ import numpy as np
 from scipy import stats
 
 from ...config.body import Body
-from ...ekf.output import offered_rms
+from ...ekf.filter import counters
+from ...ekf.output import mean_nis, offered_rms
 from ...ekf.replay import can_estimate, replay
 from ... import effects as fx
 from ...preprocess.free_flight import recording_window_s
@@ -178,8 +179,7 @@ def test_effect(path: str | Path, model: str | Path | None, effect: str, body: B
         run = replay(path, m, body, window_s=window_s, afresh_at=afresh, noise_window_s=noise_window_s)
     except FloatingPointError:
         return None
-    st = run.stats
-    nis = dict(zip(list(body.accel_names) + list(body.gyro.names), (st[2] / np.maximum(st[0], 1)).tolist()))
+    nis = dict(zip(list(body.accel_names) + list(body.gyro.names), mean_nis(run.stats).tolist()))
     L = run.model.layout
     final = _test(effect, body, L, run.x, run.P, nis)
     final.consistency, final.log_rms = _consistency(run), _log_rms(run)
@@ -239,8 +239,8 @@ def _consistency(run) -> float:
     """The mean over the sensors of the NIS of every update offered, a gated one counted at the
     gate (its own NIS is not kept: a lower bound). The accepted updates' NIS alone would reward a
     model that gets more of its updates gated out."""
-    st, gate = run.stats, run.model.gate_chi2
-    return float(np.mean((st[2] + gate * st[1]) / np.maximum(st[0] + st[1], 1)))
+    c, gate = counters(run.stats), run.model.gate_chi2
+    return float(np.mean((c.nis_sum + gate * c.rejected) / np.maximum(c.accepted + c.rejected, 1)))
 
 
 def _log_rms(run) -> float:

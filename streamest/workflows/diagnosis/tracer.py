@@ -42,6 +42,7 @@ from scipy import stats
 
 from ... import effects as fx
 from ...config.body import Body
+from ...ekf.filter import out_counters
 from ...ekf.replay import EkfRun, _regressors, telemetry_context
 from ...model.kinematics import readings
 from ...preprocess import blocks, dips, hk_dynamics, rates, revolution_phase
@@ -85,10 +86,10 @@ def residuals(run: EkfRun) -> Residuals:
     t = np.concatenate(run.trace_t)
     X = np.concatenate(run.trace_x)
     st = np.concatenate(run.trace_stats)
-    d = np.diff(np.concatenate([np.zeros((1,) + st.shape[1:]), st]), axis=0)
-    acc = d[:, 0]
+    d = out_counters(np.diff(np.concatenate([np.zeros((1,) + st.shape[1:]), st]), axis=0))
+    acc = d.accepted
     full = np.median(acc[acc > 0]) if np.any(acc > 0) else 1.0
-    y = np.where(acc >= full, d[:, 3] / np.maximum(acc, 1), np.nan)
+    y = np.where(acc >= full, d.signed_sum / np.maximum(acc, 1), np.nan)
     # Where the accelerometers were withheld (a firing and its settling, a switch-on) the gyros'
     # updates move only the rate and the torque: their innovations there carry the manoeuvre.
     y[~np.all(acc[:, :body.n_accel] >= full, axis=1)] = np.nan
