@@ -21,7 +21,7 @@ import numpy as np
 
 import streamest
 from streamest.ekf import kernel_inputs, models
-from streamest.ekf.replay import initial_state
+from streamest.ekf.state import initial_state
 from streamest.model.inertia import principal_axes
 from streamest.telemetry.mcap_io import Recording
 

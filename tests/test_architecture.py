@@ -12,8 +12,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "streamest"
 LAYER = {
     "effects": 0, "model": 0, "parts": 0, "__version__": 0,
     "config": 1, "telemetry": 1, "serialise": 1, "outputs": 1, "defaults": 1,
-    "preprocess": 2, "sim": 2, "importer": 2, "report": 2,
-    "spec": 3,
+    "spec": 2, "report": 2,
+    "preprocess": 3, "sim": 3, "importer": 3,
     "ekf": 4, "interval_method": 4,
     "workflows": 5, "regression": 5, "live": 5,
     "api": 6, "cli": 6, "__init__": 6, "__main__": 6,

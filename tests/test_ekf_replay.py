@@ -110,7 +110,9 @@ def test_result_does_not_depend_on_how_the_telemetry_is_cut(pass_recording):
     # regressors carry over between spans. The pass has a firing and an 8 s gap. (A new pass after
     # a long gap is in tests/test_monitor.py::test_link_loss_and_gap_then_resume.)
     from streamest.spec.model_file import load_model
-    from streamest.ekf.replay import EkfRun, finish, initial_state, replay, run_span
+    from streamest.ekf.replay import replay
+    from streamest.ekf.state import EkfRun, initial_state
+    from streamest.ekf.step import finish, run_span
     from streamest.telemetry.frames import Telemetry
 
     ref = replay(pass_recording)

@@ -17,7 +17,8 @@ import pytest
 
 import streamest
 from streamest.config.builtin import builtin_path
-from streamest.ekf import replay as ekf
+from streamest.ekf import state as ekf
+from streamest.ekf.step import finish, run_span
 from streamest.spec.model_file import load_model
 from streamest.ekf.output import flat_final, summary
 from streamest.live.loopback import free_udp_port, loopback
@@ -139,8 +140,8 @@ def test_link_loss_and_gap_then_resume(pass_recording, tmp_path):
     model = load_model(body)
     g = tel.frames.gyro_rad_s[:30].astype(float).mean(axis=0) @ np.linalg.pinv(body.gyro.axes).T
     run = ekf.EkfRun(model, body, *ekf.initial_state(model, body, g))
-    ekf.run_span(run, tel)
-    ekf.finish(run)
+    run_span(run, tel)
+    finish(run)
     ref = summary(run)
     assert res["passes"] == ref["passes"] == 2
     assert res["frames"] == ref["frames"] == sum(p["frames"] for p in sent)

@@ -16,7 +16,8 @@ from streamest.workflows.diagnosis import torque_path
 from streamest.workflows.diagnosis.model_file import write_model
 from streamest.ekf import models
 from streamest.spec.model_file import load_model
-from streamest.ekf.replay import EkfRun, initial_state, known_torque_rate
+from streamest.ekf.state import initial_state
+from streamest.preprocess.model_inputs import ModelInputs
 from streamest.interval_method.run import database
 from streamest.interval_method.spin_torque import fit_law, spin_torques, base_columns
 from streamest import effects as fx
@@ -138,12 +139,11 @@ def test_known_torque_drift_enters_the_torque_state_only(body):
     fm = load_model(body)
     fm = type(fm)(**{**fm.__dict__, "known_torque": ((EFFECT, 3.6e-3),)})
     x0, P0 = initial_state(fm, body, np.array([0.0, 0.2, 0.0]))
-    run = EkfRun(fm, body, x0, P0)
     names = body.accel_names
     tel = Telemetry(Series.empty("MssFrames", names), Series.empty("Housekeeping", names),
                     [Event(int(100e9), "tank_open", "B", value=440.0)])
     t = np.arange(0.0, 200.0, 1.0 / 3.0)
-    rate = known_torque_rate(run, tel, t)
+    rate = ModelInputs(fm, body).known_torque_drift(tel, t)
     np.testing.assert_allclose(rate[t < 100.0 - 1e-9], 0.0)
     np.testing.assert_allclose(rate[t > 100.0 + 0.34], [[0.0, 1e-6, 0.0]] * int(np.sum(t > 100.34)), rtol=1e-9)
     # In the process model the drift moves the torque and nothing else directly.

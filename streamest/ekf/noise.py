@@ -16,6 +16,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
+from ..preprocess import convert
+from ..telemetry.mcap_io import Recording
+
 CUTOFF_HZ = 40.0  # the free-flight detector's band: the thrown body's motion is below it
 
 
@@ -32,3 +35,15 @@ def block_mean_noise(t_s: np.ndarray, values: np.ndarray, average_frames: int, c
     hp = sosfiltfilt(sos, v, axis=0)[:n]
     means = hp.reshape(-1, average_frames, v.shape[1]).mean(axis=1)
     return np.sqrt(np.mean(means ** 2, axis=0))
+
+
+def measure_noise(rec: Recording, body, nb: int, window_s: tuple | None) -> tuple[np.ndarray, np.ndarray]:
+    """The variances of one update (a mean of nb frames) measured on the recording's window (all of it
+    if None): accelerometers (M,), gyros (3,)."""
+    tel = rec.read(*(window_s if window_s is not None else (None, None)))
+    f = tel.frames
+    temps = np.broadcast_to(body.stack("t_ref_degC"), f.accel_counts.shape)
+    a = convert.to_m_s2(f.accel_counts, temps, body)
+    sa = block_mean_noise(f.t_s, a, nb)
+    sg = block_mean_noise(f.t_s, f.gyro_rad_s.astype(float), nb)
+    return sa ** 2, sg ** 2

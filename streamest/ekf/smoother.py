@@ -30,15 +30,13 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 import numpy as np
 from numba import njit
 
+from ..spec.model_file import StateLayout
 from . import filter as kf
-
-if TYPE_CHECKING:
-    from .replay import EkfRun
 
 SEGMENT_S = 600.0  # telemetry per checkpoint: the backward pass holds one segment's steps
 
@@ -225,15 +223,15 @@ def _from_filter(xp, Pp, xf, Pf, lam, Lam):
     Lam[:] = 0.5 * (L + L.T)
 
 
-def smooth(run: "EkfRun", progress: Callable[[float], None] | None = None) -> Smoothed:
-    """Smooth a finished forward run from its recorded kernel calls (run.calls)."""
-    L = run.model.layout
-    n = L.n
-    i_rate = L.index("rate_rad_s")
+def smooth(calls: Calls | None, layout: StateLayout, x_last: np.ndarray, P_last: np.ndarray,
+           progress: Callable[[float], None] | None = None) -> Smoothed:
+    """Smooth a finished forward pass from its recorded kernel calls, given its final state (x, P)."""
+    n = layout.n
+    i_rate = layout.index("rate_rad_s")
     lam, Lam = np.zeros(n), np.zeros((n, n))  # after the last update of the pass: the smoother is the filter
     parts = []
-    x_first, P_first = run.x.copy(), run.P.copy()
-    segs = run.calls.segments() if run.calls is not None else []
+    x_first, P_first = x_last.copy(), P_last.copy()
+    segs = calls.segments() if calls is not None else []
     with ThreadPoolExecutor(max_workers=1) as pool:  # the next segment's re-run beside this one's smoothing
         ahead = pool.submit(rerun, segs[-1], n) if segs else None
         for j in range(len(segs) - 1, -1, -1):

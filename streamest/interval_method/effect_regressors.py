@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from .. import effects as fx
-from ..model.inertia import principal_axes
 from ..config.body import Body
+from ..preprocess import context
 from . import cm_rate, global_fit
 from .database import IntervalData
 
@@ -37,10 +37,11 @@ def _dynamics_means(db: list[IntervalData]) -> dict[str, np.ndarray]:
 
 
 def interval_context(db: list[IntervalData], sols: list, body: Body, fit) -> fx.EffectContext:
-    """The effects' signals as interval means (J rows): Eq. 16's readings at the fitted c.m. and rate,
-    the rate, and the housekeeping (force_along_m_s2 is per effect: see regressor)."""
+    """The telemetry context (preprocess/context.py) as interval means (J rows): Eq. 16's readings at
+    the fitted c.m. and rate, the rate, and the housekeeping (force_along_m_s2 is per effect: see regressor)."""
     col = lambda f: np.array([[f(iv)] for iv in db], float)  # noqa: E731
-    ctx = fx.EffectContext(
+    return context.build(
+        body,
         reading_m_s2=lambda: np.array([s.predicted_m_s2 for s in sols]),
         rate_rad_s=lambda: np.array([iv.fit.mean_rate() for iv in db]),
         accel_temperature_degC=lambda: np.array([iv.temperature_degC for iv in db]),
@@ -48,7 +49,6 @@ def interval_context(db: list[IntervalData], sols: list, body: Body, fit) -> fx.
         box_temperature_degC=lambda: col(lambda iv: iv.box_temperature_degC),
         hpt_bar=lambda: col(lambda iv: iv.hpt_bar),
         bus_voltage_V=lambda: col(lambda iv: iv.bus_voltage_V),
-        bus_voltage_nominal_V=body.bus_nominal_V,
         # the traced terms' signals (effects/traced.py), as interval means
         housekeeping_dynamics=lambda: _dynamics_means(db),
         time_s=lambda: col(lambda iv: 0.5 * (iv.t0_s + iv.t1_s)),
@@ -56,10 +56,7 @@ def interval_context(db: list[IntervalData], sols: list, body: Body, fit) -> fx.
         # scale factor; without a fit, at each interval's own Eq. 18 solution): its measured mean is the data
         measured_reading_m_s2=lambda: (force_along(db, body, fit, body.stack("direction")) if fit is not None
                                        else np.array([s.predicted_m_s2 for s in sols])),
-        measured_rate_rad_s=lambda: np.array([iv.fit.mean_rate() for iv in db]),
-        accel_reference_temperature_degC=body.stack("t_ref_degC"),
-        spin_axis=principal_axes(body.preflight_inertia_kg_m2).axes[:, 2])
-    return ctx
+        measured_rate_rad_s=lambda: np.array([iv.fit.mean_rate() for iv in db]))
 
 
 def regressor(name: str, db: list[IntervalData], sols: list, body: Body, fit) -> np.ndarray | None:
@@ -82,11 +79,7 @@ def regressor(name: str, db: list[IntervalData], sols: list, body: Body, fit) ->
 def has_interval_regressor(name: str) -> bool:
     """Whether the batch fit can carry the effect: its target is a sensor and its signals are interval quantities."""
     e = fx.get(name)
-    known = {"reading_m_s2", "force_along_m_s2", "rate_rad_s", "accel_temperature_degC",
-             "accel_temperature_rate_degC_s", "box_temperature_degC", "hpt_bar", "bus_voltage_V",
-             "bus_voltage_nominal_V", "housekeeping_dynamics", "time_s", "measured_reading_m_s2",
-             "measured_rate_rad_s", "accel_reference_temperature_degC", "spin_axis"}
-    return e.target != "torque" and set(e.signals) <= known
+    return e.target != "torque" and set(e.signals) <= set(context.STAGES["intervals"])
 
 
 def regressors(effects: list[str], db: list[IntervalData], sols: list, body: Body,

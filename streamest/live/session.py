@@ -1,7 +1,7 @@
 """The live monitor: link -> parser -> reorder buffer -> causal EKF -> sinks (recording, views).
 
 One loop on one thread: wait for bytes, parse them, put records in order, pass what is due to the
-EKF (ekf.replay.run_span: its result does not depend on how the stream is cut, so a loss-free
+EKF (ekf.step.run_span: its result does not depend on how the stream is cut, so a loss-free
 link gives `streamest replay`'s numbers), then publish the new estimates to the sinks: the live
 recording, the terminal view, the web page and the Foxglove server.
 """
@@ -19,7 +19,8 @@ from typing import Callable
 import numpy as np
 
 from ..config.body import Body
-from ..ekf import replay as ekf
+from ..ekf import state as ekf
+from ..ekf.step import finish as ekf_finish, run_span as ekf_run_span
 from ..ekf.output import OBSERVED_FRACTION, summary, trace_series
 from ..spec.model_file import FilterModel
 from ..telemetry.frames import Telemetry
@@ -154,7 +155,7 @@ class Monitor:
             self.run = ekf.EkfRun(self.model, self.body, x0, P0)
             for s in self.sinks:
                 s.started(self)
-        ekf.run_span(self.run, tel)
+        ekf_run_span(self.run, tel)
         self._publish(t_rx)
 
     def _publish(self, t_rx: float | None) -> None:
@@ -191,9 +192,9 @@ class Monitor:
                 if len(tel.frames):
                     g = tel.frames.gyro_rad_s[:INIT_FRAMES].astype(float).mean(axis=0) @ np.linalg.pinv(self.body.gyro.axes).T
                     self.run = ekf.EkfRun(self.model, self.body, *ekf.initial_state(self.model, self.body, g))
-                    ekf.run_span(self.run, tel)
+                    ekf_run_span(self.run, tel)
             if self.run is not None:
-                ekf.finish(self.run)
+                ekf_finish(self.run)
                 self._publish(None)
             self.finished = True
         out = summary(self.run) if self.run is not None else {"frames": 0}

@@ -33,6 +33,10 @@ TERMS: tuple[Term, ...] = (
     Term("scale", "D_sigma", "1", "a_p_m_s2"),
 )
 TERM_KEYS: tuple[str, ...] = tuple(t.key for t in TERMS)
+# Beyond Eq. 20, the shift of a reading during a bus-voltage dip (the paper corrects it in
+# preprocessing; the EKF can carry it as a linear term): k, m/s^2 per V of dip, times the dip's
+# deficit (preprocess/dips.py), the reading dropping by k per volt.
+DIP_TERM = "bus_voltage_dip"
 
 
 def regressors(temperature_degC: np.ndarray, box_temperature_degC: np.ndarray, hpt_bar: np.ndarray,

@@ -15,6 +15,8 @@ from functools import lru_cache
 import numpy as np
 from scipy import signal
 
+SWITCH_ON_S = 500.0  # the paper: the initial heating of the accelerometers at switch-on lasts about 500 s
+
 
 def poly4(coeffs: np.ndarray, dT_degC: np.ndarray) -> np.ndarray:
     """Evaluate sum_k c_k dT^k (k = 0..4) elementwise; coeffs (5,) or (M, 5) with dT (..., M)."""

@@ -9,9 +9,9 @@ the heating: withheld while that is being seen); block means of `average_frames`
 housekeeping at each block's middle; and the firings' settling, during which the accelerometers
 are withheld and the process noise boosted. The builder carries what a span leaves to the next.
 
-Housekeeping rows are [T (M), T_b, HPT, V, dip, dT/dt (M)] and, where a model's traced terms need
-them, the dynamics: the channels' causal rates and lags (preprocess/hk_dynamics.py); row_width(M)
-columns either way.
+Housekeeping rows are the columns of housekeeping.py's table (the channels, the dip deficit, the
+temperatures' rates and, where a model's traced terms need them, the dynamics: the channels'
+causal rates and lags), read by name.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 from ..config.body import Body
 from ..model.sensor_output import lowpass_group_delay_s
 from ..telemetry.frames import Series, Telemetry
-from . import convert, dips, hk_dynamics, rates, revolution_phase, switch_on
+from . import convert, dips, hk_dynamics, housekeeping, rates, revolution_phase, switch_on
 from .pipeline import RESTART_GAP_S
 
 
@@ -32,22 +32,6 @@ def lag_frames(body: Body) -> int:
     """The 3 Hz low-pass's group delay in frames: each gyro frame pairs with the accelerometers this many later."""
     a0 = body.accelerometers[0]
     return int(round(lowpass_group_delay_s(a0.lowpass_hz, body.sample_rate_hz, a0.lowpass_order) * body.sample_rate_hz))
-
-
-def row_width(m: int, dynamics: bool = True) -> int:
-    """Columns of a housekeeping row for M accelerometers, with or without the dynamics."""
-    return 2 * m + 4 + (hk_dynamics.width(m) if dynamics else 0)
-
-
-def hk_rows(hk, deficit: np.ndarray, slope: np.ndarray, dynamics: hk_dynamics.HkDynamics | None,
-            commit: bool = True) -> np.ndarray:
-    """Housekeeping rows [T (M), T_b, HPT, V, dip, dT/dt (M)] and, with `dynamics` (which carries the
-    lags and rates on; commit=False: a look-ahead sample, leaving it as it was), their columns too."""
-    cols = [hk.accel_temperature_degC, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V, deficit, slope]
-    if dynamics is not None:
-        cols.append(dynamics.step(hk.t_s, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V,
-                                  hk.accel_temperature_degC, deficit, commit))
-    return np.column_stack(cols).astype(float)
 
 
 @dataclass
@@ -62,7 +46,7 @@ class Blocks:
     accel_ok: np.ndarray  # (B, M) usable: not saturated, not withheld (switch-on, settling)
     gyro_rad_s: np.ndarray  # (B, 3) gyro axes
     gyro_ok: np.ndarray  # (B, 3)
-    hk_rows: np.ndarray  # (B, 2M + 4) housekeeping at the block middles
+    hk_rows: np.ndarray  # (B, housekeeping.width) housekeeping at the block middles, by housekeeping.columns
     boost: np.ndarray  # (B,) 1 through a firing and its settling
     freeze: np.ndarray  # (B,) 1 during the switch-on transient
     restarted: bool  # a new pass after a gap longer than RESTART_GAP_S
@@ -123,16 +107,14 @@ class BlockBuilder:
             # fitted alongside), for the thermal-lag effect
             slope, self.temperature_history = rates.causal_slope(hk.t_s, hk.accel_temperature_degC, deficit,
                                                                  self.temperature_history)
-            rows_hk = hk_rows(hk, deficit, slope, self.dynamics)
+            rows_hk = housekeeping.rows(hk, deficit, slope, self.dynamics)
             hk_t, hk_all = self._samples(hk, rows_hk, hk_ahead)
         else:
-            rows_hk = np.zeros((0, row_width(m, self.dynamics is not None)))
+            rows_hk = np.zeros((0, housekeeping.width(m, self.dynamics is not None)))
         idx = np.searchsorted(hk.t_ns, f.t_ns, side="right") - 1 if len(hk) else np.full(len(t), -1)
         if self.hk_last is None and len(rows_hk):
             self.hk_last = rows_hk[0]
-        default = self.hk_last if self.hk_last is not None else np.concatenate(
-            [body.stack("t_ref_degC"), [20.0, 0.0, body.bus_nominal_V, 0.0],
-             np.zeros(row_width(m, self.dynamics is not None) - (m + 4))])
+        default = self.hk_last if self.hk_last is not None else housekeeping.default_row(body, self.dynamics is not None)
         rows = np.where((idx >= 0)[:, None], rows_hk[np.maximum(idx, 0)] if len(rows_hk) else default, default)
         if len(rows_hk):  # the latest sample, used or not: the next span's first frames come after it
             self.hk_last = rows_hk[-1]
@@ -147,7 +129,7 @@ class BlockBuilder:
             ahead = np.zeros((0, m), counts.dtype) if lookahead is None else np.asarray(lookahead)[:lag]
             counts = np.vstack([counts[lag:], ahead, np.zeros((lag, m), counts.dtype)])[:len(t)]
             have[min(len(t), max(len(t) - lag, 0) + len(ahead)):] = False
-        a = convert.to_m_s2(counts, rows[:, :m], body)
+        a = convert.to_m_s2(counts, housekeeping.table_of(rows, m).of(rows, "accel_temperature_degC"), body)
         a_ok = (np.abs(counts) < limit[None, :]) & have[:, None]
         # The switch-on heating transient is not in the model: no accelerometer updates during it.
         ons = [e.t_s for e in tel.events if e.kind == "mss_on"]
@@ -249,5 +231,5 @@ class BlockBuilder:
             a = hk_ahead.take(np.arange(len(hk_ahead)) < 1)
             d, _ = dips.causal_deficit(a.t_s, a.bus_voltage_V, self.dip_history)
             slope, _ = rates.causal_slope(a.t_s, a.accel_temperature_degC, d, self.temperature_history)
-            t, rows = np.r_[t, a.t_s], np.vstack([rows, hk_rows(a, d, slope, self.dynamics, commit=False)])
+            t, rows = np.r_[t, a.t_s], np.vstack([rows, housekeeping.rows(a, d, slope, self.dynamics, commit=False)])
         return t, rows

@@ -106,7 +106,6 @@ def correct(a_m_s2: np.ndarray, t_s: np.ndarray, housekeeping: Series) -> tuple[
     return corrected, DipSummary(len(spans), int((d_frames > 0).sum()), k, stderr)
 
 
-DIP_TERM = "bus_voltage_dip"  # the EKF's name for the dip shift as a linear error term, m/s^2 per V of dip
 CAUSAL_BASELINE_S = 200.0  # longer than a revolution at the slowest plateau (0.05 rad/s: 126 s), a dip's third of it
 CAUSAL_MEAN_S = 3.0  # the baseline is the highest 3 s mean, so the voltage noise hardly lifts it
 

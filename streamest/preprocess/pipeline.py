@@ -11,10 +11,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config.body import Body
+from ..model.sensor_output import SWITCH_ON_S
 from ..telemetry.frames import Telemetry
 from . import convert, dips, smooth, spikes, switch_on
 
-SWITCH_ON_S = 500.0  # the paper: the initial heating of the accelerometers lasts about 500 s
 RESTART_GAP_S = 60.0  # a telemetry gap this long without an mss_on event may be a switch-on (switch_on.py)
 
 

@@ -18,9 +18,8 @@ from .. import effects as fx
 from ..config.body import Body
 from ..config.builtin import builtin_path
 from ..config.tables import Table
-from ..model.error_model import TERMS
-from ..preprocess.dips import DIP_TERM
-from ..preprocess.pipeline import SWITCH_ON_S
+from ..model.error_model import DIP_TERM, TERMS
+from ..model.sensor_output import SWITCH_ON_S
 
 
 @dataclass(frozen=True)

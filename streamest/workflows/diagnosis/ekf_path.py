@@ -46,7 +46,8 @@ from scipy import stats
 from ...config.body import Body
 from ...ekf.filter import counters
 from ...ekf.output import mean_nis, offered_rms
-from ...ekf.replay import can_estimate, replay
+from ...ekf.kernel_inputs import can_estimate
+from ...ekf.replay import replay
 from ... import effects as fx
 from ...preprocess.free_flight import recording_window_s
 from ...preprocess.lowpass import lowpass_with_rate

@@ -13,7 +13,8 @@ import numpy as np
 from ... import effects as fx
 from ...config.body import Body
 from ...ekf.output import summary
-from ...ekf.replay import can_estimate, replay
+from ...ekf.kernel_inputs import can_estimate
+from ...ekf.replay import replay
 from ...interval_method.run import NoIntervalsError, database
 from ...interval_method.spin_torque import law_summary
 from ...outputs import write_report

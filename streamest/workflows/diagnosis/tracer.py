@@ -2,8 +2,8 @@
 
 Input: the EKF's mean innovation per output sample (~1 s) and sensor (the filter's counters,
 ekf/filter.py OUT_STATS), and the dictionary's signals at the same times (effects/traced.py),
-built from the recording's housekeeping by the EKF's own causal code (preprocess/blocks.py
-hk_rows) and from the filter's state (rate, c.m.: the reading by Eq. 16). Per channel:
+built from the recording's housekeeping by the EKF's own causal code (preprocess/housekeeping.py
+and the telemetry context, preprocess/context.py) and from the filter's state (rate, c.m.: the reading by Eq. 16). Per channel:
 
 1. Nuisance. What the model already carries is projected out first: a constant (the bias), the
    reading (the scale factor, accelerometers) or the rate (the gyro scale and tilts), and the
@@ -43,9 +43,9 @@ from scipy import stats
 from ... import effects as fx
 from ...config.body import Body
 from ...ekf.filter import out_counters
-from ...ekf.replay import EkfRun, _regressors, telemetry_context
+from ...ekf.state import EkfRun
 from ...model.kinematics import readings
-from ...preprocess import blocks, dips, hk_dynamics, rates, revolution_phase
+from ...preprocess import context, dips, hk_dynamics, housekeeping, rates, revolution_phase
 from ...telemetry.mcap_io import Recording
 from .loop import ALPHA
 
@@ -100,12 +100,12 @@ def residuals(run: EkfRun) -> Residuals:
 
 
 def context_rows(rec: Recording, body: Body, t_s: np.ndarray) -> tuple[np.ndarray, object]:
-    """Housekeeping rows (blocks.hk_rows, the EKF's causal dynamics) at t_s, and the housekeeping."""
+    """Housekeeping rows (preprocess/housekeeping.py, with the EKF's causal dynamics) at t_s, and the housekeeping."""
     ser, _ev = rec.read_series(["/mss/housekeeping"])
     hk = ser["/mss/housekeeping"]
     deficit, _ = dips.causal_deficit(hk.t_s, hk.bus_voltage_V, None)
     slope, _ = rates.causal_slope(hk.t_s, hk.accel_temperature_degC, deficit, None)
-    rows = blocks.hk_rows(hk, deficit, slope, hk_dynamics.HkDynamics())
+    rows = housekeeping.rows(hk, deficit, slope, hk_dynamics.HkDynamics())
     return np.column_stack([np.interp(t_s, hk.t_s, rows[:, k]) for k in range(rows.shape[1])]), (hk, deficit)
 
 
@@ -128,9 +128,10 @@ def dictionary_values(target: str, rows: np.ndarray, sig: dict, body: Body,
     sigs = [s.name for s in fx.traced.dictionary(target, tuple(body.accel_names))] if names is None else names
     terms = [fx.traced.name(target, s) for s in sigs]
     if target == "accel":
-        V = _regressors(tuple(terms), rows, m, body, lambda: sig["sun"], t_s=sig["t_s"], gyro_rad_s=sig["gyro_rad_s"])
+        V = context.linear_regressors(tuple(terms), rows, body, lambda: sig["sun"], t_s=sig["t_s"],
+                                      gyro_rad_s=sig["gyro_rad_s"])
         return sigs, V
-    ctx = telemetry_context(rows, m, body, lambda: sig["sun"], t_s=sig["t_s"], gyro_rad_s=sig["gyro_rad_s"])
+    ctx = context.from_rows(rows, body, lambda: sig["sun"], t_s=sig["t_s"], gyro_rad_s=sig["gyro_rad_s"])
     width = 3
     V = np.stack([np.broadcast_to(fx.get(t).regressor(ctx), (len(rows), width)) for t in terms], axis=2)
     return sigs, V
@@ -143,8 +144,8 @@ def nuisance(target: str, j: int, rows: np.ndarray, sig: dict, body: Body, model
     if target == "accel":
         cols.append(sig["reading_m_s2"][:, j])
         if model_terms:
-            X = _regressors(model_terms, rows, body.n_accel, body, lambda: sig["sun"], t_s=sig["t_s"],
-                            gyro_rad_s=sig["gyro_rad_s"])
+            X = context.linear_regressors(model_terms, rows, body, lambda: sig["sun"], t_s=sig["t_s"],
+                                          gyro_rad_s=sig["gyro_rad_s"])
             cols += [X[:, j, k] for k in range(X.shape[2])]
     else:
         rate = sig["gyro_rad_s"] @ np.linalg.pinv(body.gyro.axes).T
