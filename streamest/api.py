@@ -176,27 +176,35 @@ def _replay_run(recording, output, model, body, smooth, progress) -> tuple:
 
 def compare(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
             body: str | Path | None = None, model: str | Path | None = None,
-            progress: Callable[[str], None] | None = None, force: bool = False) -> dict:
-    """EKF, RTS smoother and batch on the same recordings, interval by interval; the report when output_dir is given.
+            estimators: Iterable[str] = ("ekf",), progress: Callable[[str], None] | None = None,
+            force: bool = False) -> dict:
+    """The estimators that follow the pass (default: the EKF and its RTS smoother; any of
+    `streamest.estimators.names()`) against the batch on the same recordings, interval by interval;
+    the report when output_dir is given.
 
-    Returns intervals[] (per parameter: batch, ekf, smoother {value, sigma}, z_ekf_batch,
-    z_smoother_batch, and truth/error on simulated data), consistency (pairs, within_3sigma,
-    fraction_within_3sigma, by_parameter, larger[] with notes), nees and rms_error_against_truth.
+    Returns estimates (the traces compared), intervals[] (per parameter: batch and each trace
+    {value, sigma}, z_<trace>_batch, and truth/error on simulated data), consistency (pairs,
+    within_3sigma, fraction_within_3sigma for the first trace and <trace>_fraction_within_3sigma
+    for the others, by_parameter, larger[] with notes), nees and rms_error_against_truth.
     """
+    from .report.compare_report import write
+    from .serialise import json_safe
     from .workflows.compare import compare as _compare
-    from .workflows.compare import write
+
+    from . import estimators as registry
 
     paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
     if not paths:
         raise ValueError("compare needs at least one recording")
+    for name in estimators:  # a name that is not one is refused before any output is touched
+        registry.get(name)
     if output_dir is not None:
         check_dir(output_dir, owned=("compare.json", "report.md"), inputs=inputs_of(paths, body, model), force=force)
-    r = _compare(paths, load_body(body) if body is not None else None, model, progress=progress)
+    r = _compare(paths, load_body(body) if body is not None else None, model, progress=progress,
+                 estimators=tuple(estimators))
     if output_dir is not None:
         return write(r, output_dir)
-    from .serialise import json_safe
-
-    return json_safe({k: v for k, v in r.items() if k != "_traces"})
+    return json_safe({k: v for k, v in r.items() if not k.startswith("_")})
 
 
 def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
@@ -336,7 +344,8 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
         return eres
 
     def compare_step() -> dict:
-        from .workflows.compare import compare as _compare, write
+        from .report.compare_report import write
+        from .workflows.compare import compare as _compare
 
         prior = bres if "error" not in bres else None  # the batch step's results, when it had any
         cres = write(_compare([path], None, None, progress=stages, batch_result=prior, runs=kept), out / "compare")

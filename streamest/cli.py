@@ -254,15 +254,17 @@ def _say(args: argparse.Namespace):
 def cmd_compare(args: argparse.Namespace) -> int:
     """streamest compare."""
     res = api.compare(args.files, args.output, body=args.body, model=args.model, progress=_say(args),
-                      force=args.force)
+                      estimators=args.estimator or ("ekf",), force=args.force)
     if args.json:
         _print_json(res)
         return 0
     res = undetermined_as_dash(res)  # a value the data did not determine (null) prints as a dash
     c = res["consistency"]
-    print(f"{len(res['intervals'])} intervals, {c['pairs']} interval/parameter pairs: EKF within 3 combined sigma of "
-          f"the batch for {c['within_3sigma']} ({c['fraction_within_3sigma'] * 100:.1f} %), smoother "
-          f"{c['smoother_fraction_within_3sigma'] * 100:.1f} %")
+    first, *others = res["estimates"]
+    print(f"{len(res['intervals'])} intervals, {c['pairs']} interval/parameter pairs: {'EKF' if first == 'ekf' else first} "
+          f"within 3 combined sigma of the batch for {c['within_3sigma']} ({c['fraction_within_3sigma'] * 100:.1f} %)"
+          + "".join(f", {k} {c[f'{k}_fraction_within_3sigma'] * 100:.1f} %" for k in others
+                    if c.get(f"{k}_fraction_within_3sigma") is not None))
     for g, v in c["by_parameter"].items():
         print(f"  {g:<8} {v['within_3sigma']:4d}/{v['pairs']:<4d} max |z| {v['max_abs_z']:.2f}")
     for x in c["larger"][:10]:
@@ -560,6 +562,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     cp = command("compare", "EKF, smoother and batch on the same recordings: one comparison report")
     cp.add_argument("files", nargs="+", metavar="FILE.mcap", help="recordings")
+    cp.add_argument("--estimator", action="append", metavar="NAME",
+                    help="an estimator that follows the pass (a module of streamest/estimators/), set against the batch; "
+                         "repeat for several, the first gives the consistency tables (default: ekf, with its smoother)")
     cp.add_argument("-o", "--output", metavar="DIR", required=True, help="report folder (report.md, compare.json, "
                                                                           "figures)")
     _estimator_options(cp)

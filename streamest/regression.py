@@ -12,10 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import estimators
 from .config.tables import ConfigError
-from .ekf.output import summary
-from .ekf.replay import replay
-from .interval_method.run import batch
 from .serialise import json_safe
 
 EXPECTED = "expected.json"
@@ -50,33 +48,33 @@ def _load_case(case: Path) -> dict:
         spec = tomllib.loads((case / "case.toml").read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{case / 'case.toml'}: {exc}") from None
-    if spec.get("kind") not in ("batch", "ekf"):
-        raise ConfigError(f"{case / 'case.toml'}: kind: \"batch\" or \"ekf\", got {spec.get('kind')!r}")
+    if spec.get("kind") not in estimators.names():
+        raise ConfigError(f"{case / 'case.toml'}: kind: the estimator, one of {', '.join(estimators.names())}; "
+                          f"got {spec.get('kind')!r}")
     return spec
 
 
-def _run_ekf(case: Path, spec: dict) -> dict:
-    """The EKF's summary and its estimate trace every `trace_every_s` seconds."""
+def _run_causal(case: Path, spec: dict) -> dict:
+    """A causal estimator's summary and its first estimate trace every `trace_every_s` seconds."""
     (rec_name,) = spec["recordings"]
-    run = replay(case / rec_name)
-    res = summary(run)
+    r = estimators.run(spec["kind"], [case / rec_name])
+    res = dict(r.summary)
     res.pop("model", None)
-    t = np.concatenate(run.trace_t)
-    X = np.concatenate(run.trace_x)
-    S = np.concatenate(run.trace_sig)
+    tr = next(iter(r.traces.values()))
+    t = tr.t_s
     every = float(spec.get("trace_every_s", 10.0))
     pick = np.flatnonzero(np.diff(np.floor(t / every), prepend=-1) > 0)
-    res["trace"] = {"t_s": t[pick].tolist(), "names": list(run.model.layout.names),
-                    "value": X[pick].tolist(), "sigma": S[pick].tolist()}
+    res["trace"] = {"t_s": t[pick].tolist(), "names": list(tr.names),
+                    "value": tr.value[pick].tolist(), "sigma": tr.sigma[pick].tolist()}
     return json.loads(json.dumps(json_safe(res)))
 
 
 def run_case(case: Path) -> dict:
     """The current results of a case (what expected.json would hold)."""
     spec = _load_case(case)
-    if spec["kind"] == "ekf":
-        return _run_ekf(case, spec)
-    res = json.loads(json.dumps(json_safe(batch([case / r for r in spec["recordings"]]))))
+    if estimators.get(spec["kind"]).causal:
+        return _run_causal(case, spec)
+    res = json.loads(json.dumps(json_safe(estimators.run(spec["kind"], [case / r for r in spec["recordings"]]).summary)))
     res.pop("sources", None)  # paths differ between checkouts
     for p in res.get("preprocessing", []):
         p.pop("source", None)

@@ -15,8 +15,9 @@ LAYER = {
     "spec": 2, "report": 2,
     "preprocess": 3, "sim": 3, "importer": 3,
     "ekf": 4, "interval_method": 4,
-    "workflows": 5, "regression": 5, "live": 5,
-    "api": 6, "cli": 6, "__init__": 6, "__main__": 6,
+    "estimators": 5,
+    "workflows": 6, "regression": 6, "live": 6,
+    "api": 7, "cli": 7, "__init__": 7, "__main__": 7,
 }
 ESTIMATORS = {"ekf", "interval_method"}
 

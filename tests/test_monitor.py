@@ -18,6 +18,7 @@ import pytest
 import streamest
 from streamest.config.builtin import builtin_path
 from streamest.ekf import state as ekf
+from streamest.ekf.replay import replay
 from streamest.ekf.step import finish, run_span
 from streamest.spec.model_file import load_model
 from streamest.ekf.output import flat_final, summary
@@ -153,7 +154,7 @@ def test_tcp_link_accepts_the_next_connection(steady_long):
     halves together equal replay over the whole window."""
     res, sent = loopback(steady_long, [{"end_s": 30.0}, {"start_s": 30.0, "end_s": 60.0}], transport="tcp")
     assert res["link"]["reconnects"] == 2 and res["link"]["lost"] == 0 and res["passes"] == 1
-    ref = summary(ekf.replay(steady_long, window_s=(0.0, 60.0)))
+    ref = summary(replay(steady_long, window_s=(0.0, 60.0)))
     assert res["frames"] == ref["frames"] == sum(p["frames"] for p in sent) == 1800
     assert np.max(np.abs(_flat(res["final"])[0] - _flat(ref["final"])[0])) <= 1e-9
 

@@ -14,6 +14,7 @@ from ..model import identification
 from ..model.error_model import TERM_KEYS
 from ..model.inertia import principal_axes
 from ..model.sensor_output import lowpass_noise_gain
+from ..telemetry.frames import Telemetry
 from ..telemetry.mcap_io import Recording
 from . import effect_regressors as er, global_fit, gyro_check, leak, spin_torque
 from .calibrate import calibrate
@@ -67,17 +68,26 @@ def _gyro_checks(passes: list[PassData], sols_by_index: dict) -> list[dict]:
 def database(paths: list[str | Path], body: Body | None, say: Callable[[str], None]
              ) -> tuple[list[PassData], list[IntervalData], Body]:
     """Read and preprocess the recordings, select their near-steady intervals: passes, intervals, body."""
-    passes: list[PassData] = []
-    db: list[IntervalData] = []
+    sources = []
     for path in paths:
         rec = Recording(path)
-        b = body or rec.body()
-        body = b
-        say(f"reading and preprocessing {path}")
-        tel = rec.read()
+        body = body or rec.body()
+        say(f"reading {path}")
+        sources.append((str(path), rec.read()))
+    return database_of(sources, body, say)
+
+
+def database_of(sources: list[tuple[str, Telemetry]], body: Body, say: Callable[[str], None] = lambda _s: None
+                ) -> tuple[list[PassData], list[IntervalData], Body]:
+    """Preprocess each source's telemetry, select its near-steady intervals: passes, intervals, body."""
+    passes: list[PassData] = []
+    db: list[IntervalData] = []
+    paths = [s for s, _t in sources]
+    for path, tel in sources:
         if not len(tel.frames):
             raise ValueError(f"{path}: no MSS frames")
-        for pd in build(tel, b, str(path), first_index=len(db)):
+        say(f"preprocessing {path}")
+        for pd in build(tel, body, str(path), first_index=len(db)):
             passes.append(pd)
             db.extend(pd.intervals)
     if not db:
@@ -143,6 +153,12 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
     """
     say = progress or (lambda _s: None)
     passes, db, body = database(paths, body, say)
+    return calibrated(passes, db, body, [str(p) for p in paths], say, model)
+
+
+def calibrated(passes: list[PassData], db: list[IntervalData], body: Body, sources: list[str],
+               say: Callable[[str], None] = lambda _s: None, model: str | Path | None = None) -> dict:
+    """The batch calibration of these passes' intervals (from database or database_of); the results dictionary."""
     say(f"{len(db)} intervals; calibrating (Eq. 18, Eq. 20)")
     from ..effects import REGISTRY
     from ..spec.model_file import load_model
@@ -268,7 +284,7 @@ def batch(paths: list[str | Path], body: Body | None = None, progress: Callable[
     extra_out = {"model_effects": model_effects(cal, db, body, declared_effects)} if model is not None else {}
     return {
         **extra_out,
-        "sources": [str(p) for p in paths],
+        "sources": list(sources),
         "body": body.name, "geometry_assumed": body.geometry_assumed,
         "preprocessing": [{"source": pd.source, "start_s": pd.start_s, "end_s": pd.end_s, **pd.preprocess.to_dict(),
                            "excluded_s": pd.excluded_s, "intervals": len(pd.intervals)} for pd in passes],

@@ -19,8 +19,8 @@ from typing import Callable
 import numpy as np
 
 from ..config.body import Body
-from ..ekf import state as ekf
-from ..ekf.step import finish as ekf_finish, run_span as ekf_run_span
+from ..ekf.estimator import PRIOR_RATE_FRAMES, Ekf
+from ..ekf.state import EkfRun
 from ..ekf.output import OBSERVED_FRACTION, summary, trace_series
 from ..spec.model_file import FilterModel
 from ..telemetry.frames import Telemetry
@@ -32,7 +32,7 @@ from .recorder import LiveRecorder
 from .reorder import ReorderBuffer
 from .settings import MonitorSettings
 
-INIT_FRAMES = 30  # the EKF's prior rate is the mean of the first second's gyro frames, as in replay
+INIT_FRAMES = PRIOR_RATE_FRAMES  # the EKF's prior rate is the mean of the first second's gyro frames, as in replay
 
 
 @dataclass
@@ -66,7 +66,7 @@ class Monitor:
         self.counts = self.reorder.counts
         self.alarms = Alarms(settings)
         self.sinks = list(sinks or [])
-        self.run: ekf.EkfRun | None = None
+        self.est = Ekf(body, model)  # the estimator (spec/estimator.py), fed as the link delivers
         self._waiting: list[Telemetry] = []  # telemetry before the EKF has its first second
         self._stats_before: np.ndarray | None = None
         self.history: deque = deque(maxlen=settings.history_samples)  # (t_s, x, sigma) published
@@ -79,6 +79,11 @@ class Monitor:
         self.link_down = False
         self.t_sample_s = float("nan")
         self.finished = False
+
+    @property
+    def run(self) -> EkfRun | None:
+        """The EKF's state (None until the first second of frames has arrived)."""
+        return self.est.run
 
     # -- the loop ------------------------------------------------------------------------------
     def step(self, timeout_s: float = 0.05) -> int:
@@ -150,12 +155,11 @@ class Monitor:
                 return
             tel = Telemetry.concat(self._waiting, tuple(self.body.accel_names))
             self._waiting = []
-            g = tel.frames.gyro_rad_s[:INIT_FRAMES].astype(float).mean(axis=0) @ np.linalg.pinv(self.body.gyro.axes).T
-            x0, P0 = ekf.initial_state(self.model, self.body, g)
-            self.run = ekf.EkfRun(self.model, self.body, x0, P0)
+            self.est.feed(tel)  # the first second sets the prior
             for s in self.sinks:
                 s.started(self)
-        ekf_run_span(self.run, tel)
+        else:
+            self.est.feed(tel)
         self._publish(t_rx)
 
     def _publish(self, t_rx: float | None) -> None:
@@ -189,12 +193,9 @@ class Monitor:
             if self.run is None and self._waiting:  # less than a second in all
                 tel = Telemetry.concat(self._waiting, tuple(self.body.accel_names))
                 self._waiting = []
-                if len(tel.frames):
-                    g = tel.frames.gyro_rad_s[:INIT_FRAMES].astype(float).mean(axis=0) @ np.linalg.pinv(self.body.gyro.axes).T
-                    self.run = ekf.EkfRun(self.model, self.body, *ekf.initial_state(self.model, self.body, g))
-                    ekf_run_span(self.run, tel)
+                self.est.feed(tel)
             if self.run is not None:
-                ekf_finish(self.run)
+                self.est.finish()
                 self._publish(None)
             self.finished = True
         out = summary(self.run) if self.run is not None else {"frames": 0}
