@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT / "tests"))  # the variant makers (tests/log_variant
 import log_variants as V  # noqa: E402
 
 import streamest  # noqa: E402
-from streamest.workflows.diagnosis.ekf_only import mean_nis  # noqa: E402
+from streamest.workflows.diagnosis.fit_check import mean_nis  # noqa: E402
 from streamest.workflows import tumbling as T  # noqa: E402
 from streamest.workflows.diagnosis.model_file import write_model  # noqa: E402
 from streamest.config.builtin import builtin_path  # noqa: E402

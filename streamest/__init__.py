@@ -1,8 +1,10 @@
 """streamest: in-orbit calibration of a spacecraft's motion-sensing subsystem from streaming telemetry."""
 
-__version__ = "0.1.0"
+from .version import __version__
 
-__all__ = ["__version__", "simulate", "batch", "replay", "compare", "diagnose", "trace_pass", "campaign", "import_csv", "tumbling_report", "play", "monitor", "info", "list_effects", "scenarios", "summarise_recording", "demo",
+# The API (streamest/api.py: its __all__, which a test holds to every public function there).
+__all__ = ["__version__", "simulate", "batch", "replay", "compare", "diagnose", "trace_pass", "campaign", "import_csv",
+           "tumbling_report", "play", "monitor", "info", "list_effects", "scenarios", "summarise_recording", "demo",
            "open_recording", "Recording", "SimulationResult"]
 
 
@@ -16,4 +18,5 @@ def __getattr__(name: str):
 
 
 def __dir__() -> list[str]:
+    """The package's names: its version and the API."""
     return sorted(__all__)

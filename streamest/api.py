@@ -75,7 +75,7 @@ def scenarios() -> list[str]:
 
 def summarise_recording(path: str | Path) -> dict:
     """Plateaus, events and sensor levels of a recording, from its telemetry alone (no truth)."""
-    from .report.pass_summary import summarise
+    from .preprocess.pass_summary import summarise
 
     rec = Recording(path)
     return summarise(rec.read(), rec.body())
@@ -92,7 +92,6 @@ def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path 
     (std before/after, Eq. 20 coefficients with standard errors), inertia groups, leak, gyro_check.
     """
     from .interval_method.run import batch as _batch
-    from .report.batch_report import write
     from .serialise import json_safe
 
     paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
@@ -100,9 +99,12 @@ def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path 
         raise ValueError("batch needs at least one recording")
     if output_dir is not None:
         check_dir(output_dir, owned=("batch.json", "report.txt"), inputs=inputs_of(paths, body, model), force=force)
-    result = json_safe(_batch(paths, load_body(body) if body is not None else None, progress=progress, model=model))
+    raw = _batch(paths, load_body(body) if body is not None else None, progress=progress, model=model)
+    result = json_safe({k: v for k, v in raw.items() if not k.startswith("_")})  # "_plots": the figures' data
     if output_dir is not None:
-        result["outputs"] = write(result, output_dir)
+        from .report.batch_report import write
+
+        result["outputs"] = write({**result, "_plots": raw["_plots"]}, output_dir)
     return result
 
 
@@ -133,13 +135,15 @@ def tumbling_report(recordings: Iterable[str | Path], truth: str | Path, output_
     EKF with the flywheel in its state (the rigid model, default config/filter_tumbling.toml, plus
     internal_rotor:flywheel_rad_s); J_r is calibrated on the proof body (docs/method.md).
     """
+    from .report.tumbling_report import write
     from .workflows.tumbling import report
 
     recordings = list(recordings)
     if output_dir is not None:
         check_dir(output_dir, owned=("tumbling_report.json", "tumbling_report.md"),
                   inputs=inputs_of(recordings, truth, model), force=force)
-    return report([Path(r) for r in recordings], truth, output_dir, model, progress or (lambda _s: None))
+    r = report([Path(r) for r in recordings], truth, output_dir, model, progress or (lambda _s: None))
+    return write(r, output_dir) if output_dir is not None else r
 
 
 def replay(recording: str | Path, output: str | Path | None = None, *, model: str | Path | None = None,
@@ -220,6 +224,7 @@ def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Pa
     10), and with output_dir the model file (accepted by replay and batch), report.md and figures.
     workers: processes for the EKF path's candidate replays (default: all cores).
     """
+    from .report.diagnose_report import write
     from .workflows.diagnosis import diagnose as _diagnose
     from .workflows.diagnosis.run import model_for
 
@@ -231,8 +236,11 @@ def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Pa
                   inputs=inputs_of(paths, body, model),
                   force=force)
     b = load_body(body) if body is not None else None
-    return _diagnose(paths, output_dir, b, model_for(model, paths[0], b), progress=progress,
-                     ekf=ekf, workers=workers if workers is not None else (os.cpu_count() or 1))
+    r = _diagnose(paths, output_dir, b, model_for(model, paths[0], b), progress=progress,
+                  ekf=ekf, workers=workers if workers is not None else (os.cpu_count() or 1))
+    if output_dir is not None:
+        return write(r, output_dir)
+    return {k: v for k, v in r.items() if not k.startswith("_")}
 
 
 def trace_pass(recording: str | Path, model_output: str | Path | None = None, *, body: str | Path | None = None,
@@ -244,9 +252,8 @@ def trace_pass(recording: str | Path, model_output: str | Path | None = None, *,
     not_carried, proposals (random walks), refused, unexplained (with signatures), before/after NIS
     and innovation rms; with model_output, the model file written there (docs/method.md, the tracer).
     """
-    from .workflows.diagnosis.run import model_for
-    from .workflows.diagnosis.trace_run import trace_pass as _trace
     from .serialise import json_safe
+    from .workflows.diagnosis.run import model_for, trace_pass as _trace
 
     if model_output is not None:
         check_file(model_output, inputs=inputs_of([recording], body, model))
@@ -265,10 +272,13 @@ def campaign(spec: str | Path, output_dir: str | Path, *, engine: str = "local",
     {total, computed, reused, failed}, aggregate {groups, failed, timing}, wall_s, tasks_per_min
     and outputs {report, figures}; output_dir also holds summary.json, tasks.json and results/.
     """
+    from .report.campaign_report import write
     from .workflows.campaigns import campaign as _campaign
 
     check_dir(output_dir, inputs=[spec], force=True)  # a folder with results is resumed, not refused
-    return _campaign(spec, output_dir, engine, workers, address, progress)
+    summary = _campaign(spec, output_dir, engine, workers, address, progress)
+    summary["outputs"] = write(summary, output_dir)
+    return summary
 
 
 def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: int | None = None,
@@ -488,5 +498,7 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'streamest.api' has no attribute {name!r}")
 
 
-__all__ = ["simulate",  # noqa: F822 (SimulationResult comes from __getattr__) "batch", "replay", "compare", "diagnose", "campaign", "play", "monitor", "info", "list_effects", "scenarios", "summarise_recording", "demo",
+# SimulationResult comes from __getattr__ (imported with the simulator on first use).
+__all__ = ["simulate", "info", "list_effects", "scenarios", "summarise_recording", "batch", "import_csv",  # noqa: F822
+           "tumbling_report", "replay", "compare", "diagnose", "trace_pass", "campaign", "demo", "play", "monitor",
            "open_recording", "Recording", "SimulationResult"]

@@ -12,7 +12,7 @@ from pathlib import Path
 import warnings
 from typing import Callable, Sequence
 
-from . import __version__
+from .version import __version__
 from .defaults import DEMO_DIR, DEMO_HOURS
 from .outputs import undetermined_as_dash
 

@@ -10,7 +10,7 @@ from scipy import stats
 
 import streamest
 from streamest.workflows.diagnosis import diagnose
-from streamest.workflows.diagnosis.loop import _rss
+from streamest.workflows.diagnosis.paths.batch_intervals import rss as _rss
 from streamest.interval_method import global_fit
 from streamest.interval_method.calibrate import calibrate
 from streamest.interval_method.run import database

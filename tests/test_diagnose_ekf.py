@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import streamest
-from streamest.workflows.diagnosis import ekf_path
+from streamest.workflows.diagnosis.paths import ekf_state as ekf_path
 from streamest.workflows.diagnosis.model_file import declared, write_model
 
 from model_text import filter_text, ideal_unit_filter

@@ -58,7 +58,7 @@ def _store(n, steps):
     for j, (xp, Pp, xf, Pf, D, rec) in enumerate(steps):
         st.xp[j], st.Pp[j], st.xf[j], st.Pf[j], st.D[j] = xp, Pp, xf, Pf, D
         for i, (h, u, y, S) in enumerate(rec):
-            st.h[j, i], st.u[j, i], st.yS[j, i] = h, u, (y, S)
+            st.h[j, i], st.u[j, i], st.y[j, i], st.S[j, i] = h, u, y, S
     return st
 
 

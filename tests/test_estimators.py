@@ -46,7 +46,7 @@ def test_the_ekf_fed_span_by_span_is_replay(steady_recording):
 
 
 def test_the_batch_through_the_interface_is_batch():
-    ref = json_safe(batch([REPLAY_CASE]))
+    ref = json_safe({k: v for k, v in batch([REPLAY_CASE]).items() if not k.startswith("_")})
     r = estimators.run("batch", [REPLAY_CASE])
     assert json.dumps(r.summary, sort_keys=True) == json.dumps(ref, sort_keys=True)
     assert [iv.index for iv in r.intervals] == [row["index"] for row in ref["intervals"]]

@@ -17,7 +17,8 @@ import log_variants as V
 import streamest
 from streamest.ekf.output import mean_nis
 from streamest.ekf.replay import replay
-from streamest.workflows.diagnosis import ekf_only
+from streamest.workflows.diagnosis import fit_check as ekf_only
+from streamest.workflows.diagnosis import verify
 from streamest.workflows.diagnosis.model_file import write_model
 from streamest.workflows import tumbling
 from streamest.telemetry.csv_import import CsvRateWarning
@@ -112,7 +113,7 @@ def test_a_log_cut_in_flight_imports_and_reports_what_it_cannot_explain(tmp_path
 def test_a_model_that_fits_worse_is_never_kept(tmp_path, original, monkeypatch):
     # Whatever the loop found, a model file that fits worse than the one before loses it.
     info, _ = original
-    real = ekf_only._estimates
+    real = verify.estimates
 
     def spoiled(path, model):
         e = real(path, model)
@@ -120,7 +121,7 @@ def test_a_model_that_fits_worse_is_never_kept(tmp_path, original, monkeypatch):
             e["nis"] = {k: 1e6 for k in e["nis"]}  # above any NIS the rigid model gives
         return e
 
-    monkeypatch.setattr(ekf_only, "_estimates", spoiled)
+    monkeypatch.setattr(verify, "estimates", spoiled)
     dg = streamest.diagnose(info["output"], tmp_path / "dg", workers=1)
     assert dg["found"] == [] and dg["ekf_model_effects"] == []
     assert dg["refused"][0]["effect"] == ROTOR and "raises the mean NIS" in dg["refused"][0]["reason"]

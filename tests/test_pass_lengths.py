@@ -45,7 +45,7 @@ def test_an_undetermined_detection_limit_prints_and_renders_as_a_dash(tmp_path, 
     """The 2 h case's crash, without its two minutes: a diagnosis whose limit is null, through the CLI's print and the page."""
     import streamest.api as api
     from streamest.cli import main
-    from streamest.workflows.diagnosis.run import markdown
+    from streamest.report.diagnose_report import markdown
     from streamest.outputs import undetermined_as_dash
 
     fake = {"intervals": 20, "found": [], "sources": ["p.mcap"],

@@ -7,7 +7,7 @@ import pytest
 
 import streamest
 from streamest.model.inertia import principal_axes
-from streamest.report.pass_summary import spin_plateaus
+from streamest.preprocess.pass_summary import spin_plateaus
 from streamest.sim.scenario import load_scenario
 from streamest.sim.simulator import Simulator
 from streamest.sim.world import load_world

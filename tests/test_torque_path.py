@@ -12,7 +12,7 @@ import pytest
 
 import streamest
 from streamest.config.tables import ConfigError
-from streamest.workflows.diagnosis import torque_path
+from streamest.workflows.diagnosis.paths import torque_law as torque_path
 from streamest.workflows.diagnosis.model_file import write_model
 from streamest.ekf import models
 from streamest.spec.model_file import load_model
@@ -99,9 +99,11 @@ def test_torque_growing_with_time_is_found_and_measured(leak_passes, tmp_path):
     assert r.leak_onset_s == 3000.0  # from the tank_open event, not from the simulation
     lim = torque_path.detection_limits(r)
     assert 0 < lim[EFFECT] < abs(fx.get(EFFECT).default)
-    from streamest.workflows.diagnosis.run import _torque_figures
+    from streamest.report.diagnose_report import torque_figures
 
-    figs = _torque_figures(r, tmp_path)  # the report's residual against regressor, before and after
+    plots = [{"candidate": f["candidate"], "x": r.pool[f["candidate"]].values, "before": r.before.residual_N_m,
+              "after": r.after.residual_N_m, "effect": f["effect"], "regressor": f["regressor"]} for f in r.found]
+    figs = torque_figures(plots, tmp_path)  # the report's residual against regressor, before and after
     assert [Path(f).name for f in figs] == [f"fig_torque_{EFFECT}.png"] and Path(figs[0]).stat().st_size > 5000
 
 

@@ -15,6 +15,7 @@ from streamest import effects as fx
 from streamest.effects import traced
 from streamest.preprocess.hk_dynamics import HkDynamics, width
 from streamest.workflows.diagnosis import tracer
+from streamest.workflows.diagnosis.paths import interval_signals
 
 sys.path.insert(0, str(Path(__file__).parent))
 import blind_effects  # noqa: E402
@@ -66,11 +67,11 @@ def test_shift_calibration_tames_slow_noise_and_keeps_white_evidence():
     slow = np.sin(np.arange(K) / 3000.0)[:, None]
     r = walk - walk.mean()
     d = slow - slow.mean()
-    _b, t, z = tracer._zscores(r, d)
+    _b, t, z = tracer.zscores(r, d)
     assert abs(t[0]) > 5 and abs(z[0]) < 3.0  # (seeds 12-15 give t of 35-106, z of 0.7-1.6)
     fast = rng.standard_normal((K, 1))
     y = 0.05 * fast[:, 0] + rng.standard_normal(K)
-    _b, t, z = tracer._zscores(y - y.mean(), fast - fast.mean())
+    _b, t, z = tracer.zscores(y - y.mean(), fast - fast.mean())
     assert abs(z[0] - t[0]) < 0.2 * abs(t[0]) and z[0] > 3.0
 
 
@@ -81,12 +82,12 @@ def test_selection_finds_the_signal_and_nothing_in_noise():
     N = np.ones((K, 1))
     halves = (np.arange(K // 2), np.arange(K // 2, K))
     y = 0.2 * D[:, 7] + rng.standard_normal(K)
-    sel, tried, _r = tracer._select(y, N, D, [f"s{k}" for k in range(Q)], 0.01 / Q, 2, halves)
+    sel, tried, _r = tracer.select(y, N, D, [f"s{k}" for k in range(Q)], 0.01 / Q, 2, halves)
     assert [s[0] for s in sel] == [7] and abs(sel[0][1] - 0.2) < 0.03
     false = 0
     for seed in range(20):
         y0 = np.random.default_rng(100 + seed).standard_normal(K)
-        sel0, _t, _r = tracer._select(y0, N, D, [f"s{k}" for k in range(Q)], 0.01 / Q, 2, halves)
+        sel0, _t, _r = tracer.select(y0, N, D, [f"s{k}" for k in range(Q)], 0.01 / Q, 2, halves)
         false += bool(sel0)
     assert false <= 1  # alpha = 0.01 over 20 noise draws: one at most (p = 0.017)
 
@@ -132,18 +133,18 @@ def test_interval_misfit_is_calibrated_after_the_projection_and_finds_a_wander()
             cols.append(c.ravel())
     B, _ = np.linalg.qr(np.column_stack(cols))
     h = 5
-    null = tracer.interval_null(B, M, h)
+    null = interval_signals.interval_null(B, M, h)
     assert np.all(null[0] < 0)  # the projection's anticorrelation
     rng = np.random.default_rng(12)
     low = 0
     for _draw in range(20):
-        r = tracer._project(B, rng.standard_normal(J * M)).reshape(J, M)
-        low += sum(tracer.interval_misfit(r[:, m], tj, (null[0][m], null[1][m]), h)["p"] < 0.01 for m in range(M))
+        r = tracer.project(B, rng.standard_normal(J * M)).reshape(J, M)
+        low += sum(interval_signals.interval_misfit(r[:, m], tj, (null[0][m], null[1][m]), h)["p"] < 0.01 for m in range(M))
     assert low <= 4
     y = rng.standard_normal((J, M))
     y[:, 4] += np.cumsum(0.8 * rng.standard_normal(J))
-    r = tracer._project(B, y.ravel()).reshape(J, M)
-    p = [tracer.interval_misfit(r[:, m], tj, (null[0][m], null[1][m]), h)["p"] for m in range(M)]
+    r = tracer.project(B, y.ravel()).reshape(J, M)
+    p = [interval_signals.interval_misfit(r[:, m], tj, (null[0][m], null[1][m]), h)["p"] for m in range(M)]
     assert p[4] < 1e-4 and min(p[:4] + p[5:]) > 1e-3
 
 
@@ -178,7 +179,7 @@ def test_a_blind_lag_and_a_random_walk_are_traced_to_their_sensors_and_mechanism
     on Z4 to the box temperature's dynamics and added, the walk proposed and accepted as process
     noise on X5's bias with its density within 2x (the window estimator's scatter and bias), no
     term added on X5, and the fit improves."""
-    from streamest.workflows.diagnosis.trace_run import trace_pass
+    from streamest.workflows.diagnosis import trace_pass
 
     path = tmp_path / "blind.mcap"
     pl = blind_effects.plugins()

@@ -6,10 +6,10 @@ from .base import GYRO_AXES, STATE_SIGNALS, TELEMETRY_SIGNALS, Effect, EffectCon
 from .geometry import sensor_azimuth_rad, tilt_directions
 from .registry import (REGISTRY, EffectSpec, apply, check_spec, get, listing, of_target, parse_spec, register,
                        sensor_mask)
-from .registry import _discover
+from .registry import discover
 from . import traced
 
-_discover()
+discover()
 
 __all__ = ["GYRO_AXES", "STATE_SIGNALS", "TELEMETRY_SIGNALS", "Effect", "EffectContext", "SignalError",
            "sensor_azimuth_rad", "tilt_directions", "REGISTRY", "EffectSpec", "apply",

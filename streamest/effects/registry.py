@@ -10,6 +10,7 @@ from __future__ import annotations
 import importlib
 import math
 import pkgutil
+from pathlib import Path
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,13 +30,13 @@ def register(effect: Effect) -> Effect:
     return effect
 
 
-def _discover() -> None:
-    from .. import effects as package
-
-    for info in sorted(pkgutil.iter_modules(package.__path__), key=lambda i: i.name):
+def discover() -> None:
+    """Register every effect module of the package (each declares EFFECT), once, at import."""
+    package = __name__.rsplit(".", 1)[0]  # streamest.effects, this module's package
+    for info in sorted(pkgutil.iter_modules([str(Path(__file__).parent)]), key=lambda i: i.name):
         if info.name in _NOT_EFFECTS:
             continue
-        mod = importlib.import_module(f"{package.__name__}.{info.name}")
+        mod = importlib.import_module(f"{package}.{info.name}")
         effect = getattr(mod, "EFFECT", None)
         if not isinstance(effect, Effect):
             raise ValueError(f"streamest/effects/{info.name}.py defines no EFFECT = Effect(...)")

@@ -13,7 +13,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import sympy  # a development tool (the test extra): this module runs only to regenerate jacobians.py
+
 from ..effects.codegen import write_or_check
+from ..model.dynamics import nutation_damping
+from ..model.inertia import principal_tensor, principal_tensor_inverse
+from ..model.kinematics import reading
+from ..model.rigid_body import euler_rate_dot
 
 TARGET = Path(__file__).resolve().parent / "jacobians.py"
 
@@ -36,8 +42,6 @@ from numba import njit
 
 def _assign(target: str, exprs, cse_prefix: str) -> list[str]:
     """Lines computing exprs with common subexpressions, assigned to target[i] (or returned)."""
-    import sympy
-
     repl, red = sympy.cse(list(exprs), symbols=sympy.numbered_symbols(cse_prefix))
     lines = [f"    {s} = {sympy.pycode(e)}" for s, e in repl]
     return lines, red
@@ -45,11 +49,6 @@ def _assign(target: str, exprs, cse_prefix: str) -> list[str]:
 
 def generate() -> str:
     """The text of jacobians.py."""
-    import sympy
-
-    from ..model.kinematics import reading
-    from ..model.rigid_body import euler_rate_dot
-
     out = [HEADER]
     s, R, d = sympy.symbols("s0:3"), sympy.symbols("R0:3"), sympy.symbols("d0:3")
     w, wd = sympy.symbols("w0:3"), sympy.symbols("wd0:3")
@@ -96,11 +95,16 @@ def generate() -> str:
     a, b, C, k = sympy.symbols("a b C k")
     e = sympy.symbols("e0:3")
     Qd = Q * (sympy.eye(3) + sympy.Matrix([[0, -e[2], e[1]], [e[2], 0, -e[0]], [-e[1], e[0], 0]]))
-    Jp = Qd * sympy.diag(a * C, b * C, C) * Qd.T
-    Jip = Qd * sympy.diag(1 / (a * C), 1 / (b * C), 1 / C) * Qd.T
-    Mp = Qd * sympy.diag(a * C, b * C, 0) * Qd.T
+    Jp, Jip, Mp = sympy.zeros(3, 3), sympy.zeros(3, 3), sympy.zeros(3, 3)
+    principal_tensor.py_func(Qd, [a * C, b * C, C], Jp)  # the model's own products (model/inertia.py)
+    principal_tensor_inverse.py_func(Qd, [a * C, b * C, C], Jip)
+    principal_tensor.py_func(Qd, [a * C, b * C, 0], Mp)
+    damp = [0, 0, 0]
+    # the model's damping law (model/dynamics.py), -k M Omega, with k folded into M: -1 (k M) Omega is
+    # the same torque, and sympy then spreads the sign over the terms as the matrix product does
+    nutation_damping.py_func(1, k * Mp, w, damp)
     f = [0, 0, 0]
-    euler_rate_dot.py_func(Jp, Jip, w, list(sympy.Matrix(tau) - k * Mp * sympy.Matrix(w)), h, hd, f)
+    euler_rate_dot.py_func(Jp, Jip, w, [tau[i] + damp[i] for i in range(3)], h, hd, f)
     at0 = {v: 0 for v in e}
     exprs = [sympy.diff(f[i], v).subs(at0) for v in (a, b, *e) for i in range(3)]
     lines, red = _assign("", exprs, "z")

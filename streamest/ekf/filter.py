@@ -122,8 +122,8 @@ class Output(NamedTuple):
 class Store(NamedTuple):
     """For the smoother (0 rows: not stored), per update f of the span: D (N, 3, n), the rate rows
     of Phi - I of its prediction; per scalar measurement s in the order applied (slots GYRO_SLOT +
-    a for the gyros, then ACCEL_SLOT + k for the accelerometers), its h (N, 3 + M, n), u = P h (N, 3 + M, n) and (innovation, S)
-    (N, 3 + M, 2), S = 0 where it was not applied; and where keep[f] >= 0, in row keep[f], the
+    a for the gyros, then ACCEL_SLOT + k for the accelerometers), its h (N, 3 + M, n), u = P h (N, 3 + M, n),
+    innovation y (N, 3 + M) and S (N, 3 + M), S = 0 where it was not applied; and where keep[f] >= 0, in row keep[f], the
     predicted and filtered x and P (the output samples, the partial-gain steps, the first)."""
 
     keep: np.ndarray
@@ -134,7 +134,8 @@ class Store(NamedTuple):
     D: np.ndarray
     h: np.ndarray
     u: np.ndarray
-    yS: np.ndarray
+    y: np.ndarray
+    S: np.ndarray
 
     @classmethod
     def none(cls, n: int, m: int) -> "Store":
@@ -148,7 +149,7 @@ class Store(NamedTuple):
         rows = np.where(keep, np.cumsum(keep) - 1, -1).astype(np.int64)
         return cls(rows, np.empty((nk, n)), np.empty((nk, n, n)), np.empty((nk, n)), np.empty((nk, n, n)),
                    np.empty((N, 3, n)), np.empty((N, ACCEL_SLOT + m, n)), np.empty((N, ACCEL_SLOT + m, n)),
-                   np.zeros((N, ACCEL_SLOT + m, 2)))
+                   np.zeros((N, ACCEL_SLOT + m)), np.zeros((N, ACCEL_SLOT + m)))
 
 
 def partial_steps(fr: Frames) -> np.ndarray:
@@ -255,8 +256,8 @@ def _record(st, f, s, h, u, y, r_var):
     """Keep scalar measurement s of update f for the smoother: h, u = P h, the innovation y and S = h u + R."""
     st.h[f, s] = h
     st.u[f, s] = u
-    st.yS[f, s, 0] = y
-    st.yS[f, s, 1] = h @ u + r_var
+    st.y[f, s] = y
+    st.S[f, s] = h @ u + r_var
 
 
 @njit(cache=True)
@@ -317,7 +318,8 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
                     D[:] = D + A + np.ascontiguousarray(A[:, r:r + 3]) @ D
         if store:
             st.D[f] = D
-            st.yS[f] = 0.0
+            st.y[f] = 0.0
+            st.S[f] = 0.0
             if st.keep[f] >= 0:
                 st.xp[st.keep[f]] = x
                 st.Pp[st.keep[f]] = P

@@ -29,6 +29,8 @@ from numba import njit
 
 from typing import NamedTuple
 
+from ..model.dynamics import nutation_damping
+from ..model.inertia import principal_tensor, principal_tensor_inverse
 from ..model.rigid_body import euler_rate_dot
 from ..parts import Parts
 from ..spec.model_file import BLOCKS
@@ -133,24 +135,15 @@ def rotation(theta, out):
 @njit(cache=True)
 def inertia(Q0, C, ratios, theta, J, J_inv, M, Q):
     """J, J^-1, M = Q diag(A, B, 0) Q^T and the axes Q = Q0 exp(theta) (tank axes, in place) from
-    A/C, B/C, the axes rotation theta and the prior axes Q0."""
+    A/C, B/C, the axes rotation theta and the prior axes Q0 (model/inertia.py's products)."""
     R = np.empty((3, 3))
     rotation(theta, R)
     Q[:] = mm3(Q0, R)
     d = np.array([ratios[0] * C, ratios[1] * C, C])
-    for i in range(3):
-        for j in range(3):
-            sj = 0.0
-            si = 0.0
-            sm = 0.0
-            for k in range(3):
-                sj += Q[i, k] * d[k] * Q[j, k]
-                si += Q[i, k] / d[k] * Q[j, k]
-                if k < 2:
-                    sm += Q[i, k] * d[k] * Q[j, k]
-            J[i, j] = sj
-            J_inv[i, j] = si
-            M[i, j] = sm
+    principal_tensor(Q, d, J)
+    principal_tensor_inverse(Q, d, J_inv)
+    d[2] = 0.0  # the damping acts on the transverse rates only
+    principal_tensor(Q, d, M)
 
 
 @njit(cache=True)
@@ -239,7 +232,9 @@ def rate_dot_at(J, Ji, M, x, w, ix, tm, inputs, out):
     if ix.tau >= 0:
         tau += x[ix.tau:ix.tau + 3]
     if ix.damp >= 0:
-        tau -= x[ix.damp] * mv3(M, w)
+        damp = np.empty(3)
+        nutation_damping(x[ix.damp], M, w, damp)
+        tau += damp
     h, hd = rotor_momentum(x, ix.rot, inputs)
     euler_rate_dot(J, Ji, w, tau, h, hd, out)
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -52,10 +52,19 @@ class Smoothed:
     x_first: np.ndarray  # (n,)
 
 
+class Start(NamedTuple):
+    """The filter's state where a call starts afresh: x, P, the last update's time (s), the counters."""
+
+    x: np.ndarray
+    P: np.ndarray
+    t_last: float
+    stats: np.ndarray
+
+
 @dataclass
 class Call:
     """One filter.run_span call of the forward pass: its inputs, and where the state was set
-    before it (a segment's start, a restart, an inertia acquisition), that state: (x, P, t_last, stats)."""
+    before it (a segment's start, a restart, an inertia acquisition), that state (Start)."""
 
     frames: kf.Frames
     ix: kf.Index
@@ -63,7 +72,7 @@ class Call:
     tm: kf.Terms
     tu: kf.Tuning
     reset: np.ndarray  # (n,) bool: the states set afresh just before it
-    start: tuple | None
+    start: Start | None
     segment: bool  # the first call of a segment (start is then set)
 
 
@@ -81,7 +90,7 @@ class Calls:
         segment = frames.t_s[0] - self._seg_t0 >= self.segment_s
         if segment:
             self._seg_t0 = frames.t_s[0]
-        start = (x.copy(), P.copy(), t_last, stats.copy()) if segment or reset is not None else None
+        start = Start(x.copy(), P.copy(), t_last, stats.copy()) if segment or reset is not None else None
         self.calls.append(Call(frames, ix, geo, tm, tu, np.zeros(len(x), np.bool_) if reset is None else reset,
                                start, segment))
 
@@ -103,7 +112,7 @@ def rerun(segment: list[Call], n: int) -> list[tuple[Call, kf.Store, np.ndarray]
     t_last = np.nan
     for c in segment:
         if c.start is not None:
-            x, P, t_last, stats = c.start[0].copy(), c.start[1].copy(), c.start[2], c.start[3].copy()
+            x, P, t_last, stats = c.start.x.copy(), c.start.P.copy(), c.start.t_last, c.start.stats.copy()
         N, m = c.frames.accel.shape
         consider = kf.partial_steps(c.frames)
         keep = (c.frames.emit > 0) | consider
@@ -157,10 +166,10 @@ def backward_piece(st, consider, reset_first, i_rate, lam, Lam, out_steps, out_x
             _from_filter(st.xp[row], st.Pp[row], st.xf[row], st.Pf[row], lam, Lam)
         else:
             for s in range(st.h.shape[1] - 1, -1, -1):  # the scalar updates, last applied first
-                S = st.yS[k, s, 1]
+                S = st.S[k, s]
                 if S == 0.0:
                     continue
-                _before_update(st.h[k, s], st.u[k, s], st.yS[k, s, 0], S, lam, Lam, v, support)
+                _before_update(st.h[k, s], st.u[k, s], st.y[k, s], S, lam, Lam, v, support)
         # Back through the prediction, Phi = (I + D) Z: D in the rate rows, Z zeroes what was set afresh.
         D = st.D[k]
         l0, l1, l2 = lam[r], lam[r + 1], lam[r + 2]

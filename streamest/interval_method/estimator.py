@@ -42,7 +42,8 @@ class IntervalMethod:
         names = tuple(self.body.accel_names)
         sources = [(s, Telemetry.concat(spans, names)) for s, spans in self.spans.items()]
         passes, db, body = database_of(sources, self.body, self.say)
-        self.result = json_safe(calibrated(passes, db, body, list(self.spans), self.say, self.model))
+        r = calibrated(passes, db, body, list(self.spans), self.say, self.model)
+        self.result = json_safe({k: v for k, v in r.items() if not k.startswith("_")})
 
     def results(self) -> Results:
         """The batch dictionary and each interval's estimates."""

@@ -10,10 +10,12 @@ from typing import Callable
 import numpy as np
 
 from ..config.body import Body
+from ..effects import REGISTRY
 from ..model import identification
 from ..model.error_model import TERM_KEYS
 from ..model.inertia import principal_axes
 from ..model.sensor_output import lowpass_noise_gain
+from ..spec.model_file import load_model
 from ..telemetry.frames import Telemetry
 from ..telemetry.mcap_io import Recording
 from . import effect_regressors as er, global_fit, gyro_check, leak, spin_torque
@@ -160,9 +162,6 @@ def calibrated(passes: list[PassData], db: list[IntervalData], body: Body, sourc
                say: Callable[[str], None] = lambda _s: None, model: str | Path | None = None) -> dict:
     """The batch calibration of these passes' intervals (from database or database_of); the results dictionary."""
     say(f"{len(db)} intervals; calibrating (Eq. 18, Eq. 20)")
-    from ..effects import REGISTRY
-    from ..spec.model_file import load_model
-
     fm = load_model(body, model)  # the same validation as the EKF's: one reader of model files
     cal = calibrate(db, body, consider=considered_tilts(fm.layout))
     declared_effects, known_torque = [], []
@@ -282,6 +281,18 @@ def calibrated(passes: list[PassData], db: list[IntervalData], body: Body, sourc
         rows.append(r)
     f = cal.fit
     extra_out = {"model_effects": model_effects(cal, db, body, declared_effects)} if model is not None else {}
+    # The paper's Fig. 9 for the report: one interval's fitted rates against Euler's equations
+    # integrated with its identified tensor and torque (the middle one of those identified).
+    plots: dict = {}
+    identified = [j for j, est in enumerate(estimates) if est.converged]
+    if identified:
+        j = identified[len(identified) // 2]
+        iv, est = db[j], estimates[j]
+        t = iv.fit.t0_s + np.arange(0.0, iv.fit.duration_s, 1 / 30)
+        w = iv.fit.rates(t) + cal.solutions[j].rate_correction_rad_s
+        tau = principal_axes(est.J_kg_m2).axes @ est.torque_principal_N_m
+        plots["rate_fit_check"] = {"interval": iv.index, "t_s": t, "fit_rad_s": w,
+                                   "integrated_rad_s": identification.integrate(est.J_kg_m2, tau, w[0], len(t) - 1, 1 / 30)}
     return {
         **extra_out,
         "sources": list(sources),
@@ -307,4 +318,5 @@ def calibrated(passes: list[PassData], db: list[IntervalData], body: Body, sourc
         "inertia": {"C_fixed_kg_m2": C, "groups": groups},
         "leak": leak_out,
         "gyro_check": gyro,
+        "_plots": plots,  # the report's figures' data, never written to the JSON
     }

@@ -29,6 +29,14 @@ from .rigid_body import euler_rate_dot
 N_STATE = 6
 
 
+@njit(cache=True, inline="always")
+def nutation_damping(k, M, rate, out):
+    """The liquid's nutation damping, -k M Omega with M = Q diag(A, B, 0) Q^T (inertia.damping_matrix),
+    N m, in place: the simulator's integrator and the EKF's process model both take it from here."""
+    for i in range(3):
+        out[i] = -k * (M[i, 0] * rate[0] + M[i, 1] * rate[1] + M[i, 2] * rate[2])
+
+
 @dataclass(frozen=True)
 class DynamicsParams:
     """Numeric parameters of the integrator (the simulator derives them from its World: sim/liquid.py)."""
@@ -60,8 +68,9 @@ def _rhs(x, tau, J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, tq_kind, tq_value, s
     rate = x[0:3]
     t_tot, h, hd, wd = scratch[0], scratch[1], scratch[2], scratch[3]
     spring = ks * x[3] + cs * x[4]
+    nutation_damping(k_nd, M_nd, rate, t_tot)
     for i in range(3):
-        t_tot[i] = tau[i] - k_nd * (M_nd[i, 0] * rate[0] + M_nd[i, 1] * rate[1] + M_nd[i, 2] * rate[2])
+        t_tot[i] += tau[i]
         h[i] = Is * x[4] * u[i]
         # The spring and damper act on the tank as -h' = u (k theta + c theta'); the rotor's
         # own u (u.Omega') inertia is what Jb = J - Is u u^T leaves out.
@@ -175,5 +184,9 @@ class Dynamics:
         return out_x, out_xd, out_q
 
     def damping_torque(self, rate_rad_s: np.ndarray) -> np.ndarray:
-        """The nutation-damping torque at the given rates (n, 3), N m."""
-        return -self.p.k_nd * rate_rad_s @ self.p.M_nd.T
+        """The nutation-damping torque at the given rates (n, 3), N m (nutation_damping)."""
+        w = np.ascontiguousarray(rate_rad_s, dtype=float)
+        out = np.empty_like(w)
+        for n in range(len(w)):
+            nutation_damping(self.p.k_nd, self.p.M_nd, w[n], out[n])
+        return out

@@ -17,7 +17,7 @@ import numpy as np
 
 from . import analytic
 from .dynamics import Dynamics, DynamicsParams
-from .inertia import ratios_from_r_s
+from .inertia import ratios_from_r_s, tensor
 
 R_TOLERANCE = 1e-6  # the paper's iteration criterion on r
 MAX_ITERATIONS = 50
@@ -43,7 +43,7 @@ class InertiaEstimate:
     @property
     def J_kg_m2(self) -> np.ndarray:
         """The tensor in tank axes, J = Q diag(A, B, C) Q^T."""
-        return self.axes @ np.diag(self.moments_kg_m2) @ self.axes.T
+        return tensor(self.axes, self.moments_kg_m2)
 
     @property
     def torque_tank_N_m(self) -> np.ndarray:

@@ -11,6 +11,44 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def principal_tensor(Q, d, out):
+    """out = Q diag(d) Q^T (3x3, in place; Q, d and out may be sympy objects through .py_func): the
+    tensor J from the principal axes Q and moments d = (A, B, C), or the nutation damping's
+    M = Q diag(A, B, 0) Q^T with d = (A, B, 0). The one place the product is written."""
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += Q[i, k] * d[k] * Q[j, k]
+            out[i, j] = s
+
+
+@njit(cache=True)
+def principal_tensor_inverse(Q, d, out):
+    """out = Q diag(d)^-1 Q^T = J^-1 (3x3, in place) from the principal axes Q and moments d."""
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += Q[i, k] / d[k] * Q[j, k]
+            out[i, j] = s
+
+
+def tensor(axes: np.ndarray, moments_kg_m2) -> np.ndarray:
+    """J = Q diag(A, B, C) Q^T in tank axes, kg m^2 (principal_tensor)."""
+    out = np.empty((3, 3))
+    principal_tensor(np.ascontiguousarray(axes, dtype=float), np.asarray(moments_kg_m2, float), out)
+    return out
+
+
+def damping_matrix(J_kg_m2: np.ndarray) -> np.ndarray:
+    """M = Q diag(A, B, 0) Q^T of a tensor J: the nutation damping's -k M Omega acts on the transverse rates only."""
+    p = principal_axes(J_kg_m2)
+    return tensor(p.axes, [p.A, p.B, 0.0])
 
 
 @dataclass(frozen=True)
@@ -37,7 +75,7 @@ class Principal:
 
     def tensor(self) -> np.ndarray:
         """J = Q diag(A, B, C) Q^T in tank axes, kg m^2."""
-        return self.axes @ np.diag(self.moments_kg_m2) @ self.axes.T
+        return tensor(self.axes, self.moments_kg_m2)
 
 
 def principal_axes(J_kg_m2: np.ndarray) -> Principal:

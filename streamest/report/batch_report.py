@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.euler_fit import RateFit
 from ..outputs import write_report
 from ..serialise import json_safe
+from .plotting import plt
 
 
 def _fmt(x: float, scale: float = 1e6, nd: int = 2) -> str:
@@ -131,19 +131,8 @@ def headline(r: dict) -> str:
     return "\n".join(L)
 
 
-def _fit_of(row: dict) -> RateFit:
-    f = row["rate_fit"]
-    return RateFit(f["t0_s"], f["duration_s"], f["nutation_rate_rad_s"], f["a_per_s"], np.array(f["coefficients"]),
-                   np.array(f["residual_rms_rad_s"]))
-
-
 def figures(r: dict, out: Path) -> list[Path]:
     """Figs. 6, 7, 9 and 11 of the paper, from the results."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     paths = []
     rows = r["intervals"]
     names = list(r["accelerometers"])
@@ -182,27 +171,17 @@ def figures(r: dict, out: Path) -> list[Path]:
     paths.append(out / "fig7_cm_vs_spin.png")
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
-    # Fig. 9: one interval's fitted rates against the integration of the identified system.
-    ok = [x for x in rows if x["inertia"]["converged"]]
-    if ok:
-        from ..model.identification import integrate
-        from ..model.inertia import principal_axes
-
-        x = ok[len(ok) // 2]
-        fit = _fit_of(x)
-        dw = np.array(x["rate_correction_rad_s"])
-        t = fit.t0_s + np.arange(0.0, fit.duration_s, 1 / 30)
-        w = fit.rates(t) + dw
-        J = np.array(x["inertia"]["J_kg_m2"])
-        tau_tank = principal_axes(J).axes @ np.array(x["inertia"]["torque_principal_N_m"])
-        xs = integrate(J, tau_tank, w[0], len(t) - 1, 1 / 30)
+    # Fig. 9: one interval's fitted rates against the integration of the identified system (the batch's).
+    chk = r.get("_plots", {}).get("rate_fit_check")
+    if chk is not None:
+        t, w, xs = (np.asarray(chk[k]) for k in ("t_s", "fit_rad_s", "integrated_rad_s"))
         fig, ax = plt.subplots(figsize=(8, 4))
         for k, lab in enumerate("XYZ"):
             ax.plot(t - t[0], (w[:, k] - w[0, k]) * 1e3, lw=1, label=f"fit {lab}")
             ax.plot(t[1:] - t[0], (xs[:, k] - w[0, k]) * 1e3, ".", ms=1)
         ax.set_xlabel("t - t0, s")
         ax.set_ylabel("Omega - Omega(0), 1e-3 rad/s")
-        ax.set_title(f"Interval {x['index']}: fit (lines) and Euler integration of the identified system (dots), cf. Fig. 9")
+        ax.set_title(f"Interval {chk['interval']}: fit (lines) and Euler integration of the identified system (dots), cf. Fig. 9")
         ax.legend(fontsize=7)
         fig.tight_layout()
         paths.append(out / "fig9_rate_fit.png")
@@ -235,6 +214,7 @@ def write(r: dict, out_dir: str | Path) -> dict:
     """Write batch.json, report.txt and the figures into out_dir; returns their paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    res = write_report(out, json_safe(r), "batch.json", {"report.txt": tables},
+    res = write_report(out, json_safe({k: v for k, v in r.items() if not k.startswith("_")}), "batch.json",
+                       {"report.txt": tables},
                        lambda: [str(p) for p in figures(r, out)])
     return res["outputs"]

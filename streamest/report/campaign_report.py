@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from .plotting import plt
 
 
 def _md_replay(name: str, g: dict) -> list[str]:
@@ -43,11 +44,6 @@ def _md_diagnose(groups: dict) -> list[str]:
 
 
 def _figures(summary: dict, folder: Path) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     out = []
     groups = summary["aggregate"]["groups"]
     if summary["run"] == "replay" and any("nees" in g for g in groups.values()):

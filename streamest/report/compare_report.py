@@ -15,6 +15,7 @@ import numpy as np
 
 from ..outputs import write_report
 from ..serialise import json_safe
+from .plotting import plt
 
 GROUPS = ("rate", "c.m.", "bias", "scale", "inertia", "torque")
 
@@ -87,11 +88,6 @@ def markdown(r: dict, figures: list[str]) -> str:
 
 def figures(r: dict, out: Path) -> list[Path]:
     """Time series (every trace with its 1-sigma band, the batch's interval points) and z histograms."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     params = r["_parameters"]
     traces = r["_traces"]
     labels = r["estimates"]

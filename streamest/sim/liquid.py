@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.dynamics import DynamicsParams
-from ..model.inertia import principal_axes
+from ..model.inertia import damping_matrix, principal_axes
 from .world import World
 
 
@@ -23,8 +23,7 @@ def dynamics_params(world: World) -> DynamicsParams:
         k, c = mu * w_s ** 2, 2 * world.slosh_damping_ratio * w_s * mu
     else:
         k = c = 0.0
-    p = principal_axes(J)
-    M = p.axes @ np.diag([p.A, p.B, 0.0]) @ p.axes.T
+    M = damping_matrix(J)
     k_nd = 1.0 / world.nutation_damping_time_s if world.nutation_damping_time_s > 0 else 0.0
     return DynamicsParams(J, np.linalg.inv(Jb), Is, k, c, u.copy(), k_nd, M, world.cm_lag_s)
 

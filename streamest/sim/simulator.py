@@ -15,7 +15,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from .. import __version__
+from ..version import __version__
 from ..config.body import load_body
 from ..config.tables import ConfigError
 from .. import effects as fx

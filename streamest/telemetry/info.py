@@ -60,7 +60,7 @@ def info(path: str | Path) -> dict:
     tallies: dict[str, _TopicTally] = {}
     accel_names: tuple[str, ...] = ()
     for _chunk, msgs in rec.iter_raw():
-        series, events = rec._decode_chunk(msgs)
+        series, events = rec.decode_chunk(msgs)
         per_topic_msgs: dict[str, int] = {}
         for topic, _lt, _d in msgs:
             per_topic_msgs[topic] = per_topic_msgs.get(topic, 0) + 1
@@ -70,7 +70,7 @@ def info(path: str | Path) -> dict:
             tallies.setdefault(topic, _TopicTally()).add(s.t_ns, per_topic_msgs.get(topic, 0), keep_times=True)
         for topic, n in per_topic_msgs.items():
             if topic not in series:
-                times = np.array([e.t_ns for e in events], np.int64) if rec._kind(topic) == "Event" else \
+                times = np.array([e.t_ns for e in events], np.int64) if rec.kind_of(topic) == "Event" else \
                     np.zeros(0, np.int64)
                 tallies.setdefault(topic, _TopicTally()).add(times, n, keep_times=False)
     try:
@@ -89,13 +89,13 @@ def info(path: str | Path) -> dict:
     for topic in sorted(tallies):
         tl = tallies[topic]
         t = tl.times()
-        if len(t) > 1 and rec._kind(topic) != "Event":
+        if len(t) > 1 and rec.kind_of(topic) != "Event":
             rate = 1e9 / float(np.median(np.diff(t)))  # the nominal rate, unaffected by gaps
         else:
             rate = tl.samples / duration_s if duration_s > 0 else None
         topics[topic] = {"count": tl.samples, "messages": tl.messages,
                          "rate_hz": None if rate is None else round(rate, 4),
-                         "kind": rec._kind(topic) or "unknown",
+                         "kind": rec.kind_of(topic) or "unknown",
                          "truth": topic.startswith(TRUTH_PREFIX)}
     sim = rec.metadata("streamest.simulation") if "streamest.simulation" in rec.metadata_names else None
     out = {

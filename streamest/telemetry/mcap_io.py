@@ -28,6 +28,8 @@ from mcap.records import Channel, Metadata, Schema
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
+from ..version import __version__
+from ..config.body import body_from_dict
 from ..outputs import partial_path
 from .frames import Event, Series, Telemetry
 from .schema import MESSAGES, NUMPY_DTYPES, TELEMETRY_TOPICS, TOPICS, TRUTH_PREFIX, descriptor_set_bytes, message_class
@@ -141,8 +143,6 @@ class RecordingWriter:
 
     def __init__(self, path: str | Path, *, chunk_size: int = 1 << 20, flush_interval_s: float = 1.0,
                  packet_s: float = 1.0, compress: bool = True, atomic: bool = False) -> None:
-        from .. import __version__
-
         self.path = Path(path)
         self.writing_path = partial_path(self.path) if atomic else self.path
         self._fh = open(self.writing_path, "wb")
@@ -431,8 +431,6 @@ class Recording:
 
     def body(self):
         """The body description the recording carries (metadata streamest.body)."""
-        from ..config.body import body_from_dict
-
         data = self.metadata("streamest.body")
         if data is None:
             raise RecordingError(f"{self.path}: no streamest.body metadata; pass the body file explicitly")
@@ -507,7 +505,8 @@ class Recording:
                     pos = body + length
                 yield c, out
 
-    def _kind(self, topic: str) -> str:
+    def kind_of(self, topic: str) -> str:
+        """The message type of a topic's channel ("" if the recording has no such topic)."""
         for ch in self._scan.channels.values():
             if ch.topic == topic:
                 kind = ch.metadata.get("streamest.kind")
@@ -518,7 +517,8 @@ class Recording:
                     return sc.name.rsplit(".", 1)[-1]
         return TOPICS.get(topic, "")
 
-    def _decode_chunk(self, msgs: list[tuple[str, int, bytes]]) -> tuple[dict[str, Series], list[Event]]:
+    def decode_chunk(self, msgs: list[tuple[str, int, bytes]]) -> tuple[dict[str, Series], list[Event]]:
+        """A chunk's raw messages (topic, log time, bytes) as columnar series per topic, and its events."""
         by_topic: dict[str, tuple[list, list]] = {}
         for topic, lt, data in msgs:
             d, t = by_topic.setdefault(topic, ([], []))
@@ -526,7 +526,7 @@ class Recording:
             t.append(lt)
         series, events = {}, []
         for topic, (datas, lts) in by_topic.items():
-            kind = self._kind(topic)
+            kind = self.kind_of(topic)
             if kind == "Event":
                 for d, lt in zip(datas, lts):
                     try:
@@ -548,13 +548,13 @@ class Recording:
         parts: dict[str, list[Series]] = {t: [] for t in topics}
         events: list[Event] = []
         for _c, msgs in self.iter_raw(topics, None if start_ns is None else start_ns - 10**10, end_ns):
-            ser, ev = self._decode_chunk(msgs)
+            ser, ev = self.decode_chunk(msgs)
             for t, s in ser.items():
                 parts[t].append(s)
             events += ev
         out = {}
         for t, p in parts.items():
-            kind = self._kind(t)
+            kind = self.kind_of(t)
             if kind not in MESSAGES:
                 kind = TOPICS.get(t, "")
             if kind in MESSAGES and kind != "Event":
@@ -592,7 +592,7 @@ class Recording:
         end_ns = None if end_s is None else int(round(end_s * 1e9))
         where = {id(c): i for i, c in enumerate(self._scan.chunks)}
         for c, msgs in self.iter_raw(TELEMETRY_TOPICS + (AUX_TOPIC,), start_ns, end_ns, chunk_indices):
-            ser, ev = self._decode_chunk(msgs)
+            ser, ev = self.decode_chunk(msgs)
             f = ser.get("/mss/frames")
             h = ser.get("/mss/housekeeping")
             x = ser.get(AUX_TOPIC)

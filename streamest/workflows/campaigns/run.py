@@ -9,7 +9,6 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
 
-from ...report.campaign_report import write
 from . import engines, spec as spec_mod
 from .aggregate import aggregate
 from .store import Store
@@ -56,6 +55,4 @@ def campaign(spec: str | Path, output_dir: str | Path, engine: str = "local", wo
                "wall_s": wall, "tasks_per_min": computed / wall * 60.0 if computed and wall > 0 else None,
                "aggregate": aggregate(c, results)}
     store.write_json("summary.json", summary)
-
-    summary["outputs"] = write(summary, output_dir)
     return summary

@@ -28,13 +28,14 @@ the spec's seed: every case and setting of a seed sees the same noise (paired co
 
 from __future__ import annotations
 
+import importlib.util
 import glob
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ... import __version__
+from ...version import __version__
 from ...config.builtin import builtin_path
 from ...config.tables import ConfigError, Table
 from ... import effects as fx
@@ -138,8 +139,6 @@ def plugin_effects(path: str | Path | None) -> dict[str, fx.Effect]:
     """Fresh instances of a plugin module's effects (its plugins() -> {name: Effect}); {} without one."""
     if path is None:
         return {}
-    import importlib.util
-
     spec = importlib.util.spec_from_file_location(f"streamest_plugins_{Path(path).stem}", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
@@ -152,8 +151,6 @@ def expected_of(path: str | Path | None) -> dict:
     """A plugin module's EXPECTED (for scoring only: each effect's right channel and mechanism); {} without."""
     if path is None:
         return {}
-    import importlib.util
-
     spec = importlib.util.spec_from_file_location(f"streamest_plugins_{Path(path).stem}_expected", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

@@ -19,10 +19,9 @@ from ...sim.simulator import build
 from ...telemetry.mcap_io import Recording
 from ..compare import compare
 from ..consistency import drawn_world, nees_of
-from ..diagnosis import diagnose
+from ..diagnosis import diagnose, trace_pass
 from ..diagnosis.run import model_for
 from ..diagnosis.scoring import score, score_trace
-from ..diagnosis.trace_run import trace_pass
 from .spec import Task, expected_of, plugin_effects
 
 

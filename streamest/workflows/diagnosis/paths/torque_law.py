@@ -1,4 +1,6 @@
-"""The closed loop on the torque: the torque about the spin axis per interval, tested against the
+"""Evidence path "batch-torque": the torque about the spin axis per interval against the torque law.
+
+The closed loop on the torque: the torque about the spin axis per interval, tested against the
 torque law the model has, for a law it lacks (a leak torque growing with time, one varying with
 the spin or the temperature).
 
@@ -14,8 +16,9 @@ regressor added in turn:
 Bonferroni over the candidates (alpha / K); the best significant one must replicate out of
 sample, on the even and on the odd intervals alone (its coefficient's sign kept and beyond
 loop.HALF_T standard errors in both), is added, and the next round starts, until nothing passes.
-The registry's torque effects are candidates with the registry's regressor about the spin axis;
-the others (time, spin, temperature, HPT squared, time since a firing) are indications.
+The candidates are the dictionary's torque entries (dictionary.torque_candidates): the registry's
+torque effects with the registry's regressor about the spin axis, the leads (spin, HPT squared,
+time since a firing: indications) and the traced signals about the spin axis.
 
 Candidates can be confounded: on a pass where HPT falls linearly after the opening, HPT^2 and the
 time since the opening fit equally well (F 1788 and 1792 on one seed). The leader is tested given
@@ -32,27 +35,19 @@ import numpy as np
 from scipy import stats
 from scipy.optimize import brentq
 
-from ...config.body import Body
-from ...interval_method.database import IntervalData, PassData
-from ...interval_method.effect_regressors import interval_context, torque_column
-from ...interval_method.spin_torque import (SpinTorques, TorqueLaw, base_columns, fit_law, leak_onset,
-                                           spin_torques)
-from ... import effects as fx
-from .loop import ALPHA, HALF_T, PLAUSIBLE
+from ....config.body import Body
+from ....interval_method.database import IntervalData, PassData
+from ....interval_method.spin_torque import (SpinTorques, TorqueLaw, base_columns, fit_law, leak_onset,
+                                            spin_torques)
+from .... import effects as fx
+from .. import dictionary
+from ..dictionary import Candidate
+from ....spec.model_file import load_model
+from ..evidence import ALPHA, HALF_T, PLAUSIBLE, Evidence, PassContext
 
 MAX_ROUNDS = 3
 JOINT_MAX = 3  # the leader and up to two rivals, tested given each other
 SENSOR = "torque"  # what a torque finding names in place of a sensor
-
-
-@dataclass(frozen=True)
-class TorqueCandidate:
-    """A regressor of the spin-axis torque: its name, description, registry effect (or None), values (J,)."""
-
-    name: str
-    regressor: str
-    effect: str | None
-    values: np.ndarray
 
 
 @dataclass
@@ -65,47 +60,10 @@ class TorqueResult:
     tried: list[dict] = field(default_factory=list)
     intervals: int = 0
     leak_onset_s: float = np.inf
-    pool: dict = field(default_factory=dict)  # candidate name -> TorqueCandidate (regressors over the intervals)
+    pool: dict = field(default_factory=dict)  # candidate name -> dictionary.Candidate (regressors over the intervals)
 
 
-def traced_candidates(db: list[IntervalData], sols: list | None, body: Body, st: SpinTorques) -> list[TorqueCandidate]:
-    """The tracer's torque dictionary (effects/traced.py) as interval means about the spin axis: each a
-    candidate under its traced term's name, which the model file carries as a torque term."""
-    ctx = interval_context(db, sols if sols is not None else [None] * len(db), body, None)
-    out = []
-    for s in fx.traced.dictionary("torque"):
-        name = fx.traced.name("torque", s.name)
-        try:
-            g = np.broadcast_to(fx.get(name).regressor(ctx), (len(db), 3))
-        except (fx.SignalError, AttributeError, TypeError):
-            continue
-        out.append(TorqueCandidate(name, f"{s.name}: {s.meaning} ({s.unit}), about the spin axis", name,
-                                   np.einsum("jk,jk->j", g, st.spin_axis)))
-    return out
-
-
-def build(db: list[IntervalData], st: SpinTorques, leak_onset: float, body: Body | None = None,
-          sols: list | None = None) -> dict[str, TorqueCandidate]:
-    """Every candidate's regressor over the intervals (constant ones dropped); with the body, the
-    tracer's dictionary too."""
-    spin = np.array([np.linalg.norm(iv.fit.mean_rate()) for iv in db])
-    hpt = np.array([iv.hpt_bar for iv in db])
-    since = np.array([iv.since_firing_s for iv in db])
-    specs = [TorqueCandidate(e.name, e.regressor_name + " (about the spin axis)", e.name,
-                             torque_column(e.name, st, leak_onset))
-             for e in fx.REGISTRY.values() if e.target == "torque"]
-    specs += [
-        TorqueCandidate("spin_rate", "|Omega|, rad/s", None, spin),
-        TorqueCandidate("hpt_squared", "HPT^2, bar^2 (a leak not proportional to pressure)", None, hpt ** 2),
-        TorqueCandidate("after_firing", "exp(-(time since the latest firing) / 600 s)", None,
-                        np.exp(-np.nan_to_num(since, nan=np.inf) / 600.0)),  # no firing before: 0
-    ]
-    if body is not None:
-        specs += traced_candidates(db, sols, body, st)
-    return {c.name: c for c in specs if np.all(np.isfinite(c.values)) and np.ptp(c.values) > 0}
-
-
-def _test(st: SpinTorques, cols: dict, cand: TorqueCandidate, current: TorqueLaw) -> tuple[float, float, TorqueLaw]:
+def _test(st: SpinTorques, cols: dict, cand: Candidate, current: TorqueLaw) -> tuple[float, float, TorqueLaw]:
     f = fit_law(st, {**cols, cand.name: cand.values})
     if f.dof >= current.dof:  # collinear with the law already there
         return 0.0, 1.0, f
@@ -113,7 +71,7 @@ def _test(st: SpinTorques, cols: dict, cand: TorqueCandidate, current: TorqueLaw
     return float(F), float(stats.f.sf(F, current.dof - f.dof, max(f.dof, 1))) if F > 0 else 1.0, f
 
 
-def _halves(st: SpinTorques, cols: dict, cand: TorqueCandidate) -> dict[str, tuple[float, float]]:
+def _halves(st: SpinTorques, cols: dict, cand: Candidate) -> dict[str, tuple[float, float]]:
     out = {}
     n = len(st.torque_N_m)
     for key, rows in (("even", np.arange(0, n, 2)), ("odd", np.arange(1, n, 2))):
@@ -129,7 +87,7 @@ def run(passes: list[PassData], db: list[IntervalData], body: Body, alpha: float
     """The loop over the intervals' spin-axis torques; `declared`: torque effects the model already has."""
     st = spin_torques(db, body.preflight_inertia_kg_m2, body.sample_rate_hz)
     t_on = leak_onset(passes, db)
-    pool = build(db, st, t_on, body)
+    pool = dictionary.torque_candidates(db, st, t_on, body)
     cols = base_columns(db)
     for name in declared:
         if name in pool:
@@ -225,3 +183,21 @@ def detection_limits(res: TorqueResult, alpha: float = ALPHA, power: float = 0.9
 
     z = brentq(miss, 0.0, z_thr + 20.0)
     return {k: float(z * v["sigma"]) for k, v in first.items() if "sigma" in v and k in fx.REGISTRY}
+
+
+class TorqueLawPath:
+    """The spin-axis torque per interval against the law the model has (its known torques declared)."""
+
+    name, stage = "batch-torque", "registry"
+
+    def applies(self, p: PassContext) -> bool:
+        """Wherever the pass has batch intervals."""
+        return p.has_intervals
+
+    def gather(self, p: PassContext, model=None) -> Evidence:
+        """The loop over the torques (TorqueResult); the model's known and estimated torques are part of the law."""
+        p.say("the loop on the torque about the spin axis")
+        passes, db, body = p.batch
+        fm = load_model(body, model)
+        declared = tuple(n for n, _v in fm.known_torque) + fm.layout.torque_terms
+        return Evidence(self.name, self.stage, run(passes, db, body, p.alpha, declared))

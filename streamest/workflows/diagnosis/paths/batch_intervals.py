@@ -1,5 +1,6 @@
-"""The closed loop on the batch path: find the residual, trace it to an effect, add it, repeat.
+"""Evidence path "batch-intervals": the registry's effects and the leads on the batch intervals' joint Eq. 20 fit.
 
+The closed loop on the batch path: find the residual, trace it to an effect, add it, repeat.
 Each round fits the joint Eq. 20 model (interval_method.global_fit) once more per candidate with
 the candidate's regressor added (one coefficient per accelerometer) and tests the drop of the
 residual sum of squares with an F-test; the threshold is Bonferroni-corrected over the
@@ -21,19 +22,17 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import stats
 
-from ...config.body import Body
-from ...effects import REGISTRY
-from ...interval_method import global_fit
-from ...interval_method.calibrate import calibrate
-from ...interval_method.database import IntervalData
-from ...interval_method.effect_regressors import fit_carried
-from . import candidates as cands
+from ....config.body import Body
+from ....effects import REGISTRY
+from ....interval_method import global_fit
+from ....interval_method.calibrate import calibrate
+from ....interval_method.database import IntervalData
+from ....interval_method.effect_regressors import fit_carried
+from .. import dictionary
+from ..evidence import ALPHA, HALF_T, PLAUSIBLE, Evidence, PassContext
 
-ALPHA = 0.01
 MAX_ROUNDS = 4
-HALF_T = 2.0
 LOOP_STEP_TOL = 0.02  # a candidate fit, started from the current one, stops within 2 % of its sigmas (about 1 % left)
-PLAUSIBLE = 100.0  # a registry effect's coefficient beyond this many times its realistic magnitude is not it
 
 
 @dataclass
@@ -61,7 +60,7 @@ class LoopResult:
     before: global_fit.GlobalFit | None = None
     after: global_fit.GlobalFit | None = None
     intervals: int = 0
-    pool: dict = field(default_factory=dict)  # candidate name -> Candidate (regressors over the intervals)
+    pool: dict = field(default_factory=dict)  # candidate name -> dictionary.Candidate (regressors over the intervals)
     interval_times_s: list = field(default_factory=list)
     intervals_used: list = field(default_factory=list)  # (IntervalData, Eq. 18 solution) of the fits
 
@@ -72,7 +71,8 @@ class LoopResult:
                            self.before)
 
 
-def _rss(f: global_fit.GlobalFit) -> tuple[float, int, int]:
+def rss(f: global_fit.GlobalFit) -> tuple[float, int, int]:
+    """(residual sum of squares, data, rank) of a joint fit."""
     n = f.intervals * len(f.residual_std_per_accel_m_s2)
     return f.residual_std_m_s2 ** 2 * max(n - f.rank, 1), n, f.rank
 
@@ -115,7 +115,7 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
     ivs = [c[0] for c in chosen]
     sols = [c[1] for c in chosen]
     current = global_fit.fit(ivs, body)
-    pool = cands.build(ivs, sols, body, current)
+    pool = dictionary.batch_candidates(ivs, sols, body, current)
     res = LoopResult([], [], current, current, len(ivs), pool, [0.5 * (iv.t0_s + iv.t1_s) for iv in ivs],
                      list(zip(ivs, sols)))
     extra: dict[str, np.ndarray] = {}
@@ -126,7 +126,7 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
         if not left:
             break
         thr = alpha / len(pool)
-        rss0, n, r0 = _rss(current)
+        rss0, n, r0 = rss(current)
         tried = {}
         best = {}
         for k, c in left.items():
@@ -135,7 +135,7 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
                      else _fit(ivs, body, extra, {**extra_gyro, k: c.values}, current))
             except ValueError:
                 continue
-            rss1, _, r1 = _rss(f)
+            rss1, _, r1 = rss(f)
             q = max(r1 - r0, 1)
             F = ((rss0 - rss1) / q) / (rss1 / max(n - r1, 1))
             p = float(stats.f.sf(F, q, max(n - r1, 1))) if F > 0 else 1.0
@@ -184,3 +184,18 @@ def run(db: list[IntervalData], body: Body, alpha: float = ALPHA, max_rounds: in
         current = f
     res.after = current
     return res
+
+
+class BatchIntervalsPath:
+    """The registry's effects and the leads, one coefficient per sensor, in the joint Eq. 20 fit."""
+
+    name, stage = "batch", "registry"
+
+    def applies(self, p: PassContext) -> bool:
+        """Wherever the pass has batch intervals."""
+        return p.has_intervals
+
+    def gather(self, p: PassContext, model=None) -> Evidence:
+        """The loop over the intervals (LoopResult)."""
+        p.say(f"{len(p.batch[1])} intervals; the loop on the batch residuals")
+        return Evidence(self.name, self.stage, run(p.batch[1], p.batch[2], p.alpha))

@@ -1,4 +1,4 @@
-"""The closed loop on the EKF: each candidate effect in the filter's state, tested on its estimate.
+"""Evidence path "ekf": each candidate effect in the EKF's state, tested on its estimate.
 
 The batch path sees interval means only; effects whose signature lives inside an interval (a
 tilted axis seen through the nutation, a bias that follows the voltage's dips) or that need the
@@ -35,7 +35,9 @@ equations (spec/model_file.py rotor_momentum_kg_m2), tested the same way on 3 do
 
 from __future__ import annotations
 
+import multiprocessing
 import tempfile
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -43,17 +45,17 @@ from typing import Callable
 import numpy as np
 from scipy import stats
 
-from ...config.body import Body
-from ...ekf.filter import counters
-from ...ekf.output import mean_nis, offered_rms
-from ...ekf.kernel_inputs import can_estimate
-from ...ekf.replay import replay
-from ... import effects as fx
-from ...preprocess.free_flight import recording_window_s
-from ...preprocess.lowpass import lowpass_with_rate
-from ...telemetry.mcap_io import AUX_TOPIC, Recording
-from .loop import ALPHA, PLAUSIBLE
-from .model_file import ROTOR, declared, rotor_channel, rotor_prior, write_model
+from ....config.body import Body
+from ....ekf.filter import counters
+from ....ekf.output import mean_nis, offered_rms
+from ....ekf.kernel_inputs import can_estimate
+from ....ekf.replay import replay
+from .... import effects as fx
+from ....preprocess.free_flight import recording_window_s
+from ....preprocess.lowpass import lowpass_with_rate
+from ....telemetry.mcap_io import AUX_TOPIC, Recording
+from ..evidence import ALPHA, PLAUSIBLE, Evidence, PassContext
+from ..model_file import ROTOR, declared, rotor_channel, rotor_prior, write_model
 
 MAX_ROUNDS = 3
 HALF_Z = 1.5  # each half beyond this z: the whole-pass test (Bonferroni) already holds the false alarms
@@ -271,9 +273,6 @@ def _test_all(path, model, pool: list[str], body: Body, wd: Path, workers: int) 
     """test_effect for each candidate of a round: independent replays, on `workers` processes."""
     if workers <= 1 or len(pool) <= 1:
         return [test_effect(path, model, n, body, wd) for n in pool]
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
     # fork: the workers inherit the loaded modules and the compiled kernels (no second start-up)
     with ProcessPoolExecutor(max_workers=min(workers, len(pool)), mp_context=multiprocessing.get_context("fork")) as ex:
         return list(ex.map(test_effect, *zip(*[(path, model, n, body, wd) for n in pool])))
@@ -481,3 +480,21 @@ def _replicate(path, model, effect, body, wd, named, full: Test, span) -> dict |
     if not all(1.0 / HALF_RATIO <= s_hat <= HALF_RATIO for s_hat, _ in fits):
         return None
     return zs
+
+
+class EkfStatePath:
+    """Each registry effect the EKF can carry (and a rotor on each auxiliary channel), in its state."""
+
+    name, stage = "ekf", "registry"
+
+    def applies(self, p: PassContext) -> bool:
+        """Wherever the EKF runs: asked for, or the pass has no batch intervals (then it is the only path)."""
+        return p.ekf or not p.has_intervals
+
+    def gather(self, p: PassContext, model=None) -> Evidence:
+        """The rounds of candidate tests (EkfLoopResult), the model files in a temporary folder."""
+        body = p.body or Recording(p.path).body()
+        with tempfile.TemporaryDirectory() as tmp:
+            p.say("the loop on the EKF: each candidate effect in its state")
+            er = run(p.path, body, model, p.alpha, p.say, Path(tmp) / "ekf", p.workers)
+        return Evidence(self.name, self.stage, er)
