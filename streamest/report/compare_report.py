@@ -124,7 +124,9 @@ def figures(r: dict, out: Path) -> list[Path]:
             ax.tick_params(labelsize=6)
         for ax in list(axes.flat)[len(ps):]:
             ax.axis("off")
-        axes.flat[0].legend(fontsize=6)
+        labelled = [ax for ax in axes.flat if ax.get_legend_handles_labels()[0]]
+        if labelled:
+            labelled[0].legend(fontsize=6)
         fig.tight_layout()
         path = out / f"{name}.png"
         fig.savefig(path, dpi=110)
