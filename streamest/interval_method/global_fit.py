@@ -28,6 +28,7 @@ import numpy as np
 
 from ..config.body import Body
 from ..model.error_model import TERM_KEYS
+from ..model.kinematics import cm_of_spin_many
 from . import cm_rate, regression
 from .database import IntervalData
 
@@ -87,8 +88,8 @@ class GlobalFit:
                        stderr=se[9:NA].reshape(self.coefficients.shape), gyro_stderr=se[NA:].reshape(-1, 3))
 
     def cm_at(self, spin_rad_s: float) -> np.ndarray:
-        """The fitted c.m. curve at a rate magnitude, m, tank axes."""
-        return self.cm_zero_spin_m + self.cm_spin_shift_m_per_rad2_s2 * spin_rad_s ** 2
+        """The fitted c.m. curve at a rate magnitude, m, tank axes (kinematics.cm_of_spin)."""
+        return cm_of_spin_many(self.cm_zero_spin_m, self.cm_spin_shift_m_per_rad2_s2, spin_rad_s ** 2)
 
     def cm_sigma_at(self, spin_rad_s: float) -> np.ndarray:
         """Standard error of the c.m. curve at a rate magnitude, m (d0 and D with their covariance)."""

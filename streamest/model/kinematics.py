@@ -36,6 +36,26 @@ def reading(s, R, cm, rate, rate_dot, sigma0, cm_dot, cm_ddot):
     return s[0] * f0 + s[1] * f1 + s[2] * f2
 
 
+@njit(cache=True, inline="always")
+def cm_of_spin(cm0, shift, spin_sq, out):
+    """The system c.m. with the liquid settled at a spin (Fig. 7's law), m, tank axes, in place:
+    d_C = cm0 + shift |Omega|^2, spin_sq = |Omega|^2 ((rad/s)^2). The batch fit's c.m. curve, the
+    EKF's c.m. where its state carries the shift, and the simulator's quasi-static c.m. (with the
+    lagged |Omega|^2) all take it from here."""
+    for i in range(3):
+        out[i] = cm0[i] + shift[i] * spin_sq
+
+
+def cm_of_spin_many(cm0: np.ndarray, shift: np.ndarray, spin_sq: np.ndarray) -> np.ndarray:
+    """cm_of_spin at many instants: (N, 3) from spin_sq (N,), or (3,) from a scalar."""
+    s = np.atleast_1d(np.asarray(spin_sq, float))
+    out = np.empty((len(s), 3))
+    c0, sh = np.asarray(cm0, float), np.asarray(shift, float)
+    for k in range(len(s)):
+        cm_of_spin(c0, sh, s[k], out[k])
+    return out if np.ndim(spin_sq) else out[0]
+
+
 @njit(cache=True)
 def _readings(S, R, cm, rate, rate_dot, sigma0, cm_dot, cm_ddot, out):
     n = rate.shape[0]

@@ -245,7 +245,7 @@ class Simulator:
         w2, w2d = x[:, 5], xd[:, 5]
         w2dd = (2.0 * np.einsum("ij,ij->i", rate, rate_dot) - w2d) / w.cm_lag_s
         D2, g = w.cm_spin_shift_m_per_rad2_s2, w.slosh_cm_m_per_rad
-        cm = w.cm_zero_spin_m + np.outer(w2, D2) + np.outer(x[:, 3], g)
+        cm = kinematics.cm_of_spin_many(w.cm_zero_spin_m, D2, w2) + np.outer(x[:, 3], g)
         cm_dot = np.outer(w2d, D2) + np.outer(x[:, 4], g)
         cm_ddot = np.outer(w2dd, D2) + np.outer(xd[:, 4], g)
         sigma0 = force / b.mass_kg
