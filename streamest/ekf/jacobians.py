@@ -2,6 +2,8 @@
 model.rigid_body.euler_rate_dot (Eqs. 2-4): do not edit.
 
 reading_gradient: Eq. 16's reading along s and its partials in Omega, Omega' and the c.m. d.
+cm_of_spin_partials: the c.m. of the liquid settled at a spin (model.kinematics.cm_of_spin) and
+its partials in Omega and in the shift.
 euler_partials: d Omega'/d Omega, d Omega'/d tau, d Omega'/d h and d Omega'/d h' of Euler's
 equations at fixed J (J^-1 given beside it).
 inertia_partials: d Omega'/d (A/C, B/C) and d Omega'/d delta of Euler's equations with the
@@ -49,6 +51,29 @@ def reading_gradient(s, R, d, w, wd, g_w, g_wd, g_d):
     g_d[1] = s0*(wd2 - x17) + s1*(x3 + x5) + s2*(-wd0 - x18)
     g_d[2] = s0*(-wd1 - x16) + s1*(wd0 - x18) + s2*(x3 + x4)
     return s0*(w0*x12 + wd1*x0 - wd2*x1 - x2*x7) + s1*(w1*x12 - wd0*x0 + wd2*x2 - x1*x7) + s2*(w2*x12 + wd0*x1 - wd1*x2 - x0*x7)
+
+
+@njit(cache=True)
+def cm_of_spin_partials(c, sh, w, d, D_w, D_sh):
+    """d = c + sh |w|^2 (model.kinematics.cm_of_spin), d d/d w (3x3) and d d_i/d sh_i (3,), in place."""
+    c0, c1, c2 = c[0], c[1], c[2]
+    sh0, sh1, sh2 = sh[0], sh[1], sh[2]
+    w0, w1, w2 = w[0], w[1], w[2]
+    d[0] = c0 + sh0*(w0**2 + w1**2 + w2**2)
+    d[1] = c1 + sh1*(w0**2 + w1**2 + w2**2)
+    d[2] = c2 + sh2*(w0**2 + w1**2 + w2**2)
+    D_w[0, 0] = 2*sh0*w0
+    D_w[0, 1] = 2*sh0*w1
+    D_w[0, 2] = 2*sh0*w2
+    D_w[1, 0] = 2*sh1*w0
+    D_w[1, 1] = 2*sh1*w1
+    D_w[1, 2] = 2*sh1*w2
+    D_w[2, 0] = 2*sh2*w0
+    D_w[2, 1] = 2*sh2*w1
+    D_w[2, 2] = 2*sh2*w2
+    D_sh[0] = w0**2 + w1**2 + w2**2
+    D_sh[1] = w0**2 + w1**2 + w2**2
+    D_sh[2] = w0**2 + w1**2 + w2**2
 
 
 @njit(cache=True)

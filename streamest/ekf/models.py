@@ -35,7 +35,7 @@ from ..model.rigid_body import euler_rate_dot
 from ..parts import Parts
 from ..spec.model_file import BLOCKS
 from ..effects import compiled as gen
-from .jacobians import euler_partials, inertia_partials, reading_gradient
+from .jacobians import cm_of_spin_partials, euler_partials, inertia_partials, reading_gradient
 
 
 # Block starts in the state vector, -1 for a block not in the state: one field per block of the
@@ -353,13 +353,22 @@ def accel_measurement(x, k, ix, geo, tm, x_lin, wdot, A, h_row):
 
         z = (1 + scale) a + bias + sum_lin c_l X_l + sum_terms p_t g_t(a, f_t),
 
-    a = Eq. 16 along the sensitive axis, f_t along term t's direction (Terms); x_lin (M, K) the
+    a = Eq. 16 along the sensitive axis at the c.m. d (the state's cm_m, and where the state carries
+    the liquid's shift with the spin, d = cm_m + shift |Omega|^2: model.kinematics.cm_of_spin),
+    f_t along term t's direction (Terms); x_lin (M, K) the
     linear telemetry terms' regressors at this update. g_t and its partials come from the
     generated terms, so d z / d (Omega, Omega', d) = (1 + scale + sum p dg/da) grad a + sum p dg/df grad f.
     """
     n = x.shape[0]
     w = x[ix.rate:ix.rate + 3]
     d = x[ix.cm:ix.cm + 3] if ix.cm >= 0 else geo.cm_prior
+    n_c = 3 if ix.cmspin >= 0 else 0  # the c.m.'s shift with the spin, where the state carries it
+    dd_dw = np.empty((n_c, n_c))
+    dd_dsh = np.empty(n_c)
+    if n_c:
+        d_spin = np.empty(3)
+        cm_of_spin_partials(d, x[ix.cmspin:ix.cmspin + 3], w, d_spin, dd_dw, dd_dsh)
+        d = d_spin
     g_w = np.empty(3)
     g_wd = np.empty(3)
     g_d = np.empty(3)
@@ -407,6 +416,9 @@ def accel_measurement(x, k, ix, geo, tm, x_lin, wdot, A, h_row):
     if ix.cm >= 0:
         for j in range(3):
             h_row[ix.cm + j] += g_d[j]
+    for j in range(n_c):  # through d = cm_m + shift |Omega|^2
+        h_row[ix.cmspin + j] += g_d[j] * dd_dsh[j]
+        h_row[ix.rate + j] += g_d[0] * dd_dw[0, j] + g_d[1] * dd_dw[1, j] + g_d[2] * dd_dw[2, j]
     if ix.bias >= 0:
         h_row[ix.bias + k] += 1.0
     if ix.scale >= 0:

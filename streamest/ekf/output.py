@@ -269,6 +269,11 @@ def truth_check(run, rec: Recording) -> dict:
     if st is not None and len(st):
         ref["cm_m"] = st.cm_m[-1]
         ref["torque_N_m"] = st.torque_N_m[-1]  # external (leak, thrusters, effects); damping is its own state
+    world = md.get("world") or {}
+    if L.has("cm_spin_shift_m_per_rad2_s2") and "cm_spin_shift_m_per_rad2_s2" in world:
+        # with the liquid's shift in the state, cm_m is the c.m. at zero spin (Fig. 7's law)
+        ref["cm_m"] = np.array(world["cm_zero_spin_m"])
+        ref["cm_spin_shift_m_per_rad2_s2"] = np.array(world["cm_spin_shift_m_per_rad2_s2"])
     if "accel_errors" in md:
         ref["accel_bias_m_s2"] = np.array([md["accel_errors"][n]["bias"] for n in names])
         ref["accel_scale"] = np.array([md["accel_errors"][n]["scale"] for n in names])

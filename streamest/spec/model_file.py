@@ -70,6 +70,8 @@ BLOCKS: tuple[Block, ...] = (
     Block("gyro_bias_rad_s", 3, "rad/s", "gyro axes", "gyro bias", "gbias", "xyz"),
     Block("rotor_momentum_kg_m2", 3, "kg m^2", "tank axes",
           "an internal rotor's J_r times its spin axis: h = k w, w the speed channel of [rotor]", "rot", "xyz"),
+    Block("cm_spin_shift_m_per_rad2_s2", 3, "m/(rad/s)^2", "tank axes",
+          "the liquid's shift of the c.m. with the spin (Fig. 7): d_C = cm_m + shift |Omega|^2", "cmspin", "xyz"),
 )
 BLOCK_NAMES = tuple(b.name for b in BLOCKS)
 
