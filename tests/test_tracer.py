@@ -44,10 +44,11 @@ def test_housekeeping_dynamics_are_the_same_in_pieces_as_at_once():
     V = 28 - 0.8 * (np.sin(t * 0.4) > 0.95)
     T = 25 + np.outer(np.cos(t / 700), np.ones(6))
     deficit = np.maximum(28 - V, 0)
-    whole = HkDynamics().step(t, box, hpt, V, T, deficit)
+    ch = {"box_temperature_degC": box, "hpt_bar": hpt, "bus_voltage_V": V, "accel_temperature_degC": T}
+    whole = HkDynamics().step(t, ch, deficit)
     d = HkDynamics()
     cuts = np.r_[0, np.sort(rng.choice(np.arange(1, len(t)), 6, replace=False)), len(t)]
-    parts = np.vstack([d.step(t[a:b], box[a:b], hpt[a:b], V[a:b], T[a:b], deficit[a:b]) for a, b in zip(cuts, cuts[1:])])
+    parts = np.vstack([d.step(t[a:b], {k: v[a:b] for k, v in ch.items()}, deficit[a:b]) for a, b in zip(cuts, cuts[1:])])
     assert whole.shape == (len(t), width(6))
     np.testing.assert_allclose(parts, whole, rtol=1e-9, atol=1e-9)
     # A first-order lag of 300 s passes a sine of 1/900 rad/s at 1/sqrt(1 + (1/3)^2) = 0.949 of its amplitude

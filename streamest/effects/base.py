@@ -25,6 +25,8 @@ from typing import Callable
 
 import numpy as np
 
+from ..model.channels import CHANNELS
+
 GYRO_AXES: tuple[str, ...] = ("GX", "GY", "GZ")
 
 # Signals the EKF computes from its predicted state (with their gradients): name -> meaning.
@@ -33,13 +35,11 @@ STATE_SIGNALS: dict[str, str] = {
     "force_along_m_s2": "Eq. 16's specific force along the effect's own `direction` per sensor, (N, M)",
     "rate_rad_s": "the body rate, tank axes, (N, 3); a gyro term returns (N, 3), one column per gyro axis",
 }
-# Signals from telemetry and geometry alone (known before an update).
+# Signals from telemetry and geometry alone (known before an update): every housekeeping channel
+# (model/channels.py) under its name, and what the stages derive.
 TELEMETRY_SIGNALS: dict[str, str] = {
-    "accel_temperature_degC": "each accelerometer's temperature, (N, M)",
+    **{c.name: f"{c.doc}, (N, {'M' if c.width == 'M' else 1})" for c in CHANNELS},
     "accel_temperature_rate_degC_s": "its rate of change, causal in the EKF, (N, M)",
-    "box_temperature_degC": "the MSS box temperature, (N, 1)",
-    "hpt_bar": "the high-pressure tank pressure, (N, 1)",
-    "bus_voltage_V": "the bus voltage, (N, 1)",
     "bus_voltage_nominal_V": "the body's nominal bus voltage (Body.bus_nominal_V), scalar",
     "sun_azimuth_rad": "the sun's azimuth in the spin plane (preprocess/revolution_phase.py), nan where unknown, (N, 1)",
     "sensor_azimuth_rad": "each sensor's azimuth about tank Y, atan2(x, z) of its position, (M,)",

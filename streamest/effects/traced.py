@@ -33,12 +33,13 @@ from typing import Callable
 
 import numpy as np
 
+from ..model import channels
 from .base import Effect, check
 
 PREFIX = "trace_"
 # The housekeeping channels with one value per instant, and the lags the dictionary has (s): the
 # causal signals preprocess/hk_dynamics.py computes for every stage.
-SCALAR_CHANNELS: tuple[str, ...] = ("box_temperature_degC", "hpt_bar", "bus_voltage_V")
+SCALAR_CHANNELS: tuple[str, ...] = channels.SCALAR  # model/channels.py
 LAGS_S: tuple[float, ...] = (60.0, 300.0, 1200.0)
 TARGETS: tuple[str, ...] = ("accel", "gyro", "torque")
 AXES = "xyz"
@@ -76,9 +77,7 @@ def _channel(ch: str) -> Callable:
     return fn
 
 
-_FAMILY = {"box_temperature_degC": ("box_temperature", "degC", "the box temperature"),
-           "hpt_bar": ("hpt", "bar", "the high-pressure tank pressure"),
-           "bus_voltage_V": ("bus_voltage", "V", "the bus voltage")}
+_FAMILY = {c.name: (c.family, c.unit, c.meaning) for c in channels.CHANNELS if c.width == 1}
 
 
 def _dictionary() -> tuple[Signal, ...]:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config.body import Body
+from ..model.channels import CHANNELS, SCALAR
 from ..model.inertia import principal_axes
 from ..model.sensor_output import lowpass_group_delay_s
 from ..preprocess import PreprocessReport, dips, hk_dynamics, preprocess
@@ -49,6 +50,9 @@ class IntervalData:
     since_firing_s: float = np.nan
     # Interval means of the housekeeping's causal rates and lags (preprocess/hk_dynamics.py), for traced terms
     dynamics: dict = field(default_factory=dict)
+    # Interval means of every scalar housekeeping channel by name (model/channels.py: the telemetry
+    # context's signals on intervals)
+    channels: dict = field(default_factory=dict)
 
     @property
     def nutation_magnitude_rad_s(self) -> float:
@@ -104,6 +108,12 @@ def _hk_means(hk, t0_ns: int, t1_ns: int, m: int) -> tuple[np.ndarray, np.ndarra
             float(h.bus_voltage_V.mean()))
 
 
+def _channel_means(hk, t0_ns: int, t1_ns: int) -> dict[str, float]:
+    """Every scalar channel's mean over the interval (nan where it has fewer than two samples)."""
+    h = hk.between(t0_ns, t1_ns)
+    return {c: float(getattr(h, c).mean()) if len(h) >= 2 else np.nan for c in SCALAR}
+
+
 def _hk_rates(hk, t0_ns: int, t1_ns: int) -> tuple[float, float, float]:
     """Least-squares slopes of T_b, HPT and the bus voltage over the interval (per s)."""
     h = hk.between(t0_ns, t1_ns)
@@ -119,8 +129,7 @@ def _dynamics(hk, m: int) -> tuple[np.ndarray, np.ndarray]:
     if len(hk) == 0:
         return np.zeros(0), np.zeros((0, hk_dynamics.width(m)))
     deficit, _ = dips.causal_deficit(hk.t_s, hk.bus_voltage_V, None)
-    return hk.t_s, hk_dynamics.HkDynamics().step(hk.t_s, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V,
-                                                 hk.accel_temperature_degC, deficit)
+    return hk.t_s, hk_dynamics.HkDynamics().step(hk.t_s, {c.name: getattr(hk, c.name) for c in CHANNELS}, deficit)
 
 
 def _interval_means(t_s: np.ndarray, values: np.ndarray, t0_s: float, t1_s: float, m: int) -> dict:
@@ -162,7 +171,7 @@ def build(tel: Telemetry, body: Body, source: str, first_index: int = 0) -> list
                 T, Tr, Tb, hpt, V, rate[c.i0:c.i1].mean(axis=0), int(p.bad[c.i0:c.i1].sum()),
                 *_hk_rates(part.housekeeping, t0_ns, t1_ns),
                 0.5 * (c.t0_s + c.t1_s) - max(firings) if firings else np.nan,
-                _interval_means(hk_t, hk_dyn, c.t0_s, c.t1_s, m)))
+                _interval_means(hk_t, hk_dyn, c.t0_s, c.t1_s, m), _channel_means(part.housekeeping, t0_ns, t1_ns)))
             k += 1
         out.append(pd)
     return out

@@ -13,6 +13,7 @@ import numpy as np
 
 from .. import effects as fx
 from ..config.body import Body
+from ..model.channels import SCALAR
 from ..preprocess import context
 from . import cm_rate, global_fit
 from .database import IntervalData
@@ -46,9 +47,8 @@ def interval_context(db: list[IntervalData], sols: list, body: Body, fit) -> fx.
         rate_rad_s=lambda: np.array([iv.fit.mean_rate() for iv in db]),
         accel_temperature_degC=lambda: np.array([iv.temperature_degC for iv in db]),
         accel_temperature_rate_degC_s=lambda: np.array([iv.temperature_rate_degC_s for iv in db]),
-        box_temperature_degC=lambda: col(lambda iv: iv.box_temperature_degC),
-        hpt_bar=lambda: col(lambda iv: iv.hpt_bar),
-        bus_voltage_V=lambda: col(lambda iv: iv.bus_voltage_V),
+        # every scalar channel (model/channels.py), as its interval mean
+        **{c: (lambda c=c: col(lambda iv: iv.channels[c])) for c in SCALAR},
         # the traced terms' signals (effects/traced.py), as interval means
         housekeeping_dynamics=lambda: _dynamics_means(db),
         time_s=lambda: col(lambda iv: 0.5 * (iv.t0_s + iv.t1_s)),

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..model.channels import CHANNELS
 from ..telemetry.frames import Event, Series, Telemetry
 
 
@@ -160,10 +161,9 @@ def _telemetry(frames: list, housekeeping: list, events: list, names: tuple[str,
     if housekeeping:
         hs = Series("Housekeeping", {
             "t_ns": np.array([h.t_ns for h in housekeeping], np.int64),
-            "accel_temperature_degC": np.array([h.accel_temperature_degC for h in housekeeping], np.float32).reshape(-1, m),
-            "box_temperature_degC": np.array([h.box_temperature_degC for h in housekeeping], np.float32),
-            "hpt_bar": np.array([h.hpt_bar for h in housekeeping], np.float32),
-            "bus_voltage_V": np.array([h.bus_voltage_V for h in housekeeping], np.float32)}, names)
+            **{c.name: np.array([getattr(h, c.name) for h in housekeeping], np.float32).reshape((-1, m) if c.width == "M"
+                                                                                                else (-1,))
+               for c in CHANNELS}}, names)
     else:
         hs = Series.empty("Housekeeping", names)
     return Telemetry(fs, hs, sorted(events, key=lambda e: e.t_ns))

@@ -20,6 +20,7 @@ import numpy as np
 from .. import effects as fx
 from ..config.body import Body
 from ..model import error_model
+from ..model.channels import CHANNELS
 from ..model.inertia import principal_axes
 from ..model.kinematics import readings
 from . import hk_dynamics, housekeeping
@@ -30,8 +31,7 @@ Provider = Callable[[], np.ndarray] | np.ndarray
 # signals where the stage has them): "updates" the EKF's, "samples" the tracer's (the EKF's
 # output samples, ~1 Hz), "intervals" the batch path's interval means.
 BODY_SIGNALS = ("bus_voltage_nominal_V", "sensor_azimuth_rad", "accel_reference_temperature_degC", "spin_axis")
-HOUSEKEEPING_SIGNALS = ("accel_temperature_degC", "accel_temperature_rate_degC_s", "box_temperature_degC", "hpt_bar",
-                        "bus_voltage_V", "housekeeping_dynamics")
+HOUSEKEEPING_SIGNALS = (*(c.name for c in CHANNELS), "accel_temperature_rate_degC_s", "housekeeping_dynamics")
 STAGES: dict[str, tuple[str, ...]] = {
     "updates": (*BODY_SIGNALS, *HOUSEKEEPING_SIGNALS, "sun_azimuth_rad", "time_since_leak_s", "time_s",
                 "measured_rate_rad_s", "measured_reading_m_s2"),
@@ -77,10 +77,8 @@ def from_rows(rows: np.ndarray, body: Body, sun_azimuth: Callable[[], np.ndarray
         rate = lambda: np.asarray(gyro_rad_s, float) @ np.linalg.pinv(body.gyro.axes).T  # noqa: E731
     return build(
         body,
-        accel_temperature_degC=hk.of(rows, "accel_temperature_degC"),
+        **{c.name: hk.of(rows, c.name) for c in CHANNELS},  # every channel (model/channels.py), by name
         accel_temperature_rate_degC_s=hk.of(rows, "accel_temperature_rate_degC_s"),
-        box_temperature_degC=hk.of(rows, "box_temperature_degC"), hpt_bar=hk.of(rows, "hpt_bar"),
-        bus_voltage_V=hk.of(rows, "bus_voltage_V"),
         housekeeping_dynamics=lambda: _dynamics_of(rows, m),
         sun_azimuth_rad=(lambda: _column(sun_azimuth())) if sun_azimuth is not None else None,
         time_since_leak_s=_column(time_since_leak_s) if time_since_leak_s is not None else None,

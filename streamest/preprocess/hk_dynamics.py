@@ -62,21 +62,23 @@ class HkDynamics:
     lag_t_s: float = np.nan
     lag_y: np.ndarray | None = None  # (len(LAGS_S), channels) the lags' outputs at lag_t_s
 
-    def step(self, t_s: np.ndarray, box_degC: np.ndarray, hpt_bar: np.ndarray, bus_V: np.ndarray,
-             accel_degC: np.ndarray, deficit_V: np.ndarray, commit: bool = True) -> np.ndarray:
-        """The columns (N, width(M)) at these samples, from these and the past ones; commit=False
-        leaves the carried state as it was (a look-ahead sample, computed as the next call will)."""
+    def step(self, t_s: np.ndarray, channels: dict[str, np.ndarray], deficit_V: np.ndarray,
+             commit: bool = True) -> np.ndarray:
+        """The columns (N, width(M)) at these samples, from these and the past ones, of the channels
+        by name (every scalar channel and accel_temperature_degC: a Housekeeping series' columns);
+        commit=False leaves the carried state as it was (a look-ahead sample, computed as the next call will)."""
         t_s = np.asarray(t_s, float)
-        scal = np.column_stack([box_degC, hpt_bar, bus_V]).astype(float)
-        X = np.column_stack([scal, np.asarray(accel_degC, float)])
+        scal = np.column_stack([channels[c] for c in SCALAR_CHANNELS]).astype(float)
+        X = np.column_stack([scal, np.asarray(channels["accel_temperature_degC"], float)])
+        S = len(SCALAR_CHANNELS)
         if len(t_s) == 0:
-            return np.zeros((0, width(X.shape[1] - 3)))
+            return np.zeros((0, width(X.shape[1] - S)))
         slope, hist = rates.causal_slope(t_s, scal, deficit_V, self.slope_history)
         lags, t_last, y_last = _lags(t_s, X, self.lag_t_s, self.lag_y)
         if commit:
             self.slope_history, self.lag_t_s, self.lag_y = hist, t_last, y_last
         k = len(LAGS_S)
-        out = [slope] + [lags[j][:, c:c + 1] for c in range(3) for j in range(k)] + [lags[j][:, 3:] for j in range(k)]
+        out = [slope] + [lags[j][:, c:c + 1] for c in range(S) for j in range(k)] + [lags[j][:, S:] for j in range(k)]
         return np.column_stack(out)
 
 

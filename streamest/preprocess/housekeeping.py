@@ -13,15 +13,14 @@ from __future__ import annotations
 import numpy as np
 
 from ..config.body import Body
+from ..model.channels import CHANNELS
 from ..parts import Part, Parts
 from . import hk_dynamics
 
-# (name, width: 1 or "M" for one per accelerometer, what it holds); the dynamics follow them.
+# (name, width: 1 or "M" for one per accelerometer, what it holds): every channel (model/channels.py),
+# then what the rows derive from them causally; the dynamics follow.
 COLUMNS: tuple[tuple[str, int | str, str], ...] = (
-    ("accel_temperature_degC", "M", "each accelerometer's temperature T, degC (Eq. 1's polynomials, Eq. 20)"),
-    ("box_temperature_degC", 1, "the MSS electronics-box temperature T_b, degC"),
-    ("hpt_bar", 1, "the high-pressure transducer, bar"),
-    ("bus_voltage_V", 1, "the bus voltage, V"),
+    *((c.name, c.width, c.doc) for c in CHANNELS),
     ("dip_deficit_V", 1, "the bus voltage's causal dip deficit below its baseline, V (dips.causal_deficit)"),
     ("accel_temperature_rate_degC_s", "M", "each accelerometer temperature's trailing rate, degC/s (rates.causal_slope)"),
 )
@@ -56,14 +55,12 @@ def rows(hk, deficit: np.ndarray, slope: np.ndarray, dynamics: hk_dynamics.HkDyn
     `dynamics` (which carries the lags and rates on; commit=False: a look-ahead sample, leaving it
     as it was), the dynamics' columns too."""
     m = hk.accel_temperature_degC.shape[1]
-    values = {"accel_temperature_degC": hk.accel_temperature_degC, "box_temperature_degC": hk.box_temperature_degC,
-              "hpt_bar": hk.hpt_bar, "bus_voltage_V": hk.bus_voltage_V, "dip_deficit_V": deficit,
+    values = {**{c.name: getattr(hk, c.name) for c in CHANNELS}, "dip_deficit_V": deficit,
               "accel_temperature_rate_degC_s": slope}
     cols = columns(m, False).pack(values, len(hk.t_s))
     if dynamics is None:
         return cols
-    dyn = dynamics.step(hk.t_s, hk.box_temperature_degC, hk.hpt_bar, hk.bus_voltage_V, hk.accel_temperature_degC,
-                        deficit, commit)
+    dyn = dynamics.step(hk.t_s, {c.name: getattr(hk, c.name) for c in CHANNELS}, deficit, commit)
     return np.column_stack([cols, dyn])
 
 
@@ -73,7 +70,8 @@ def default_row(body: Body, dynamics: bool) -> np.ndarray:
     m = body.n_accel
     t = columns(m, dynamics)
     out = np.zeros(t.width)
+    for c in CHANNELS:
+        t.of(out, c.name)[:] = c.default
     t.of(out, "accel_temperature_degC")[:] = body.stack("t_ref_degC")
-    t.of(out, "box_temperature_degC")[:] = 20.0
     t.of(out, "bus_voltage_V")[:] = body.bus_nominal_V
     return out

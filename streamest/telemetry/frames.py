@@ -13,6 +13,7 @@ from typing import Iterator, NamedTuple
 
 import numpy as np
 
+from ..model.channels import CHANNELS
 from .schema import MESSAGES, NUMPY_DTYPES, MessageType
 
 
@@ -115,14 +116,17 @@ class FrameView(NamedTuple):
     gyro_rad_s: np.ndarray
 
 
-class HousekeepingView(NamedTuple):
-    """One 3 Hz housekeeping sample."""
+# One 3 Hz housekeeping sample: its time and every channel of model/channels.py by name (an M-wide
+# channel as an array, a scalar one as a float).
+HousekeepingView = NamedTuple("HousekeepingView", [("t_ns", int)] + [(c.name, np.ndarray if c.width == "M" else float)
+                                                                      for c in CHANNELS])
+HousekeepingView.__doc__ = "One 3 Hz housekeeping sample: its time and every channel (model/channels.py) by name."
 
-    t_ns: int
-    accel_temperature_degC: np.ndarray
-    box_temperature_degC: float
-    hpt_bar: float
-    bus_voltage_V: float
+
+def housekeeping_view(hk: "Series", i: int) -> HousekeepingView:
+    """Sample i of a Housekeeping series."""
+    return HousekeepingView(int(hk.t_ns[i]), **{c.name: getattr(hk, c.name)[i] if c.width == "M"
+                                                 else float(getattr(hk, c.name)[i]) for c in CHANNELS})
 
 
 @dataclass
@@ -158,16 +162,13 @@ class Telemetry:
                 yield ev[i_ev]
                 i_ev += 1
             while i_hk < n_hk and t_hk[i_hk] <= fv.t_ns:
-                yield HousekeepingView(int(t_hk[i_hk]), hk.accel_temperature_degC[i_hk],
-                                       float(hk.box_temperature_degC[i_hk]), float(hk.hpt_bar[i_hk]),
-                                       float(hk.bus_voltage_V[i_hk]))
+                yield housekeeping_view(hk, i_hk)
                 i_hk += 1
             yield fv
         for e in ev[i_ev:]:
             yield e
         for i in range(i_hk, n_hk):
-            yield HousekeepingView(int(t_hk[i]), hk.accel_temperature_degC[i], float(hk.box_temperature_degC[i]),
-                                   float(hk.hpt_bar[i]), float(hk.bus_voltage_V[i]))
+            yield housekeeping_view(hk, i)
 
     def between(self, start_ns: int | None = None, end_ns: int | None = None) -> "Telemetry":
         """The part of the span with start_ns <= t < end_ns."""

@@ -113,6 +113,8 @@ def _decode_merged(kind: str, blob: bytes, first: bytes) -> Series:
     for f in m.columns:
         width = len(names) if f.width == "M" else int(f.width)
         arr = np.array(getattr(msg, f.name), dtype=NUMPY_DTYPES[f.proto_type])
+        if arr.size == 0 and n and f.optional:  # a field added later: an older packet does not have it
+            arr = np.full(n * width, np.nan, dtype=NUMPY_DTYPES[f.proto_type])
         if arr.size != n * width:
             raise RecordingError(f"{kind}.{f.name} has {arr.size} values for {n} samples x {width}")
         cols[f.name] = arr if f.width == 1 else arr.reshape(n, width)  # M-wide stays 2-D for one name

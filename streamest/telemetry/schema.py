@@ -15,6 +15,8 @@ from functools import lru_cache
 import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
+from ..model.channels import CHANNELS
+
 PACKAGE = "streamest.v1"
 FILE_NAME = "streamest/v1/telemetry.proto"
 
@@ -28,6 +30,7 @@ class Field:
     width: int | str  # values per sample: an int, "M" (per accelerometer) or "names"
     doc: str
     repeated: bool = True
+    optional: bool = False  # added after the first recordings: a packet without it reads it as nan
 
 
 @dataclass(frozen=True)
@@ -63,11 +66,10 @@ MESSAGES: dict[str, MessageType] = {m.name: m for m in (
         _NAMES)),
     MessageType("Housekeeping", "3 Hz housekeeping: temperatures, high pressure, bus voltage", (
         _T_NS,
-        Field("accel_temperature_degC", "float", "M", "accelerometer temperatures T, degC"),
-        Field("box_temperature_degC", "float", 1, "MSS electronics-box temperature T_b, degC"),
-        Field("hpt_bar", "float", 1, "high-pressure transducer, bar"),
-        Field("bus_voltage_V", "float", 1, "bus voltage, V"),
-        _NAMES)),
+        *(Field(c.name, "float", c.width, c.doc) for c in CHANNELS if not c.optional),  # model/channels.py
+        _NAMES,
+        # channels added later number after the names, so that a recording's field numbers never change
+        *(Field(c.name, "float", c.width, c.doc, optional=True) for c in CHANNELS if c.optional))),
     MessageType("Event", "a discrete event: thruster firing, tank opening, MSS switch-on", (
         Field("t_ns", "sfixed64", 1, "event time, ns since the mission epoch", repeated=False),
         Field("kind", "string", 1, "thruster | tank_open | mss_on | free_flight", repeated=False),

@@ -14,6 +14,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
+from ...model.channels import CHANNELS
 from ..frames import Event, FrameView, HousekeepingView, Telemetry
 from . import dialect
 
@@ -53,9 +54,9 @@ def encode_record(mav, r: FrameView | HousekeepingView | Event) -> bytes:
         msg = mod.MAVLink_mss_frame_message(r.t_ns, r.counter, _pad(r.accel_counts), r.gyro_rad_s.tolist(),
                                             len(r.accel_counts))
     elif isinstance(r, HousekeepingView):
-        msg = mod.MAVLink_mss_housekeeping_message(r.t_ns, _pad(r.accel_temperature_degC, 0.0),
-                                                   r.box_temperature_degC, r.hpt_bar, r.bus_voltage_V,
-                                                   len(r.accel_temperature_degC))
+        # every channel (model/channels.py) under its name: the dialect's fields are named as the channels
+        msg = mod.MAVLink_mss_housekeeping_message(t_ns=r.t_ns, accel_count=len(r.accel_temperature_degC), **{
+            c.name: _pad(getattr(r, c.name), 0.0) if c.width == "M" else getattr(r, c.name) for c in CHANNELS})
     else:
         msg = mod.MAVLink_mss_event_message(r.t_ns, r.duration_s, r.value, _text(r.kind, 16, "event kind"),
                                             _text(r.name, 16, "event name"), _text(r.text, 64, "event text"))
@@ -124,9 +125,9 @@ def decode_messages(msgs: Iterable, n_accel: int, out: Decoded | None = None) ->
                 _refuse(out, "malformed", f"MSS_HOUSEKEEPING t_ns {m.t_ns}: accel_count {m.accel_count}, "
                                           f"the body has {n_accel} accelerometers")
                 continue
-            out.housekeeping.append(HousekeepingView(int(m.t_ns), np.asarray(m.accel_temperature_degC[:n_accel], np.float32),
-                                                     np.float32(m.box_temperature_degC), np.float32(m.hpt_bar),
-                                                     np.float32(m.bus_voltage_V)))
+            out.housekeeping.append(HousekeepingView(int(m.t_ns), **{
+                c.name: np.asarray(getattr(m, c.name)[:n_accel], np.float32) if c.width == "M"
+                else np.float32(getattr(m, c.name)) for c in CHANNELS}))
         elif kind == "MSS_EVENT":
             out.events.append(Event(int(m.t_ns), _str(m.kind), _str(m.name), float(m.duration_s), float(m.value),
                                     _str(m.text)))
