@@ -46,7 +46,7 @@ def assert_series_equal(a: Series, b: Series) -> None:
     for name, col in a.columns.items():
         other = b.columns[name]
         assert other.dtype == col.dtype, name
-        assert np.array_equal(other, col), name
+        assert np.array_equal(other, col, equal_nan=col.dtype.kind == "f"), name  # a channel not given: nan
 
 
 def test_round_trip_is_exact(tmp_path):

@@ -13,7 +13,7 @@ import pytest
 import streamest
 from streamest import effects as fx
 from streamest.effects import traced
-from streamest.preprocess.hk_dynamics import HkDynamics, width
+from streamest.preprocess.hk_dynamics import HkDynamics, split, width
 from streamest.workflows.diagnosis import tracer
 from streamest.workflows.diagnosis.paths import interval_signals
 
@@ -52,7 +52,7 @@ def test_housekeeping_dynamics_are_the_same_in_pieces_as_at_once():
     assert whole.shape == (len(t), width(6))
     np.testing.assert_allclose(parts, whole, rtol=1e-9, atol=1e-9)
     # A first-order lag of 300 s passes a sine of 1/900 rad/s at 1/sqrt(1 + (1/3)^2) = 0.949 of its amplitude
-    lag = whole[:, 3 + 1]
+    lag = split(whole, 6)["box_temperature_degC_lag300s"][:, 0]
     w = t > 2000
     A = np.column_stack([np.sin(t[w] / 900), np.cos(t[w] / 900), np.ones(w.sum())])
     c, *_ = np.linalg.lstsq(A, lag[w], rcond=None)

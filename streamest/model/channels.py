@@ -40,6 +40,8 @@ CHANNELS: tuple[Channel, ...] = (
             "the box temperature"),
     Channel("hpt_bar", 1, "bar", "high-pressure transducer, bar", 0.0, "hpt", "the high-pressure tank pressure"),
     Channel("bus_voltage_V", 1, "V", "bus voltage, V", float("nan"), "bus_voltage", "the bus voltage"),
+    Channel("gyro_temperature_degC", 1, "degC", "gyro block temperature, degC", 20.0, "gyro_temperature",
+            "the gyros' temperature", optional=True),
 )
 SCALAR: tuple[str, ...] = tuple(c.name for c in CHANNELS if c.width == 1)
 

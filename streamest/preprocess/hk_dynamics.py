@@ -68,7 +68,8 @@ class HkDynamics:
         by name (every scalar channel and accel_temperature_degC: a Housekeeping series' columns);
         commit=False leaves the carried state as it was (a look-ahead sample, computed as the next call will)."""
         t_s = np.asarray(t_s, float)
-        scal = np.column_stack([channels[c] for c in SCALAR_CHANNELS]).astype(float)
+        missing = np.full(len(t_s), np.nan)  # a channel added later that the producer does not give
+        scal = np.column_stack([channels.get(c, missing) for c in SCALAR_CHANNELS]).astype(float)
         X = np.column_stack([scal, np.asarray(channels["accel_temperature_degC"], float)])
         S = len(SCALAR_CHANNELS)
         if len(t_s) == 0:

@@ -16,7 +16,8 @@ from ..model.sensor_output import LowPass, lowpass_noise_gain, output_to_input
 from .hardware import Hardware
 from .world import World
 
-STREAMS = ("accel_noise", "gyro_noise", "hk_noise", "spike_where", "spike_value")
+# (a stream added later goes last: spawning more children leaves the earlier ones' draws as they were)
+STREAMS = ("accel_noise", "gyro_noise", "hk_noise", "spike_where", "spike_value", "gyro_temperature_noise")
 
 
 class RandomStreams:
@@ -107,7 +108,7 @@ class Gyros:
 
 
 def housekeeping_values(T: np.ndarray, T_b: np.ndarray, hpt: np.ndarray, V: np.ndarray, dip_V: np.ndarray,
-                        world: World, streams: RandomStreams) -> dict[str, np.ndarray]:
+                        T_g: np.ndarray, world: World, streams: RandomStreams) -> dict[str, np.ndarray]:
     """Telemetered housekeeping at the given samples: true values plus noise and quantisation."""
     rng = streams["hk_noise"]
     n, m = T.shape
@@ -121,5 +122,8 @@ def housekeeping_values(T: np.ndarray, T_b: np.ndarray, hpt: np.ndarray, V: np.n
         h = np.rint(h / w.hpt_quantum_bar) * w.hpt_quantum_bar
     h = np.maximum(h, 0.0)
     volt = V + w.power["noise_V"] * z[:, m + 2]
+    gyro = (T_g + w.gyro_block["noise_degC"] * streams["gyro_temperature_noise"].standard_normal(n)
+            if w.gyro_block is not None else T_g)  # nan: the unit does not telemeter it
     return {"accel_temperature_degC": temp.astype(np.float32), "box_temperature_degC": box.astype(np.float32),
-            "hpt_bar": h.astype(np.float32), "bus_voltage_V": volt.astype(np.float32)}
+            "hpt_bar": h.astype(np.float32), "bus_voltage_V": volt.astype(np.float32),
+            "gyro_temperature_degC": gyro.astype(np.float32)}

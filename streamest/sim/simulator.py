@@ -277,8 +277,9 @@ class Simulator:
         frames = Series("MssFrames", {"t_ns": t_ns, "counter": counters.astype(np.uint32),
                                       "accel_counts": counts, "gyro_rad_s": gyro}, names).take(keep)
         hk_i = np.flatnonzero((counters % b.housekeeping_decimation == 0) & keep)
+        T_g = thermal.gyro_temperature(t[hk_i], self.t_on, p.temperature_offset_degC, w)
         hk = Series("Housekeeping", {"t_ns": t_ns[hk_i], **housekeeping_values(
-            T[hk_i], T_b[hk_i], hpt[hk_i], V[hk_i], dip[hk_i], w, self.rng)}, names)
+            T[hk_i], T_b[hk_i], hpt[hk_i], V[hk_i], dip[hk_i], T_g, w, self.rng)}, names)
         kin = Series("TruthKinematics", {"t_ns": t_ns, "rate_rad_s": rate, "rate_dot_rad_s2": rate_dot})
         s_i = np.flatnonzero(counters % self.fs == 0)
         state = Series("TruthState", {

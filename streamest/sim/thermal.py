@@ -1,4 +1,4 @@
-"""Accelerometer and electronics-box temperatures: switch-on heating and slow drift.
+"""Accelerometer, electronics-box and gyro-block temperatures: switch-on heating and slow drift.
 
     T(t) = T_op + offset + A sin(2 pi t / P + phi) + drift (t - t_on) - (T_op - T_cold) exp(-(t - t_on)/tau)
 
@@ -39,5 +39,17 @@ def box_temperature(t_s: np.ndarray, t_on_s: float, offset_degC: float, world: W
     b = world.box
     T, _ = _profile(np.asarray(t_s, float), t_on_s, b["operating_degC"], b["cold_degC"], b["heating_time_s"],
                     b["drift_amplitude_degC"], b["drift_period_s"], np.deg2rad(b["drift_phase_deg"]), 0.0,
+                    offset_degC)
+    return T
+
+
+def gyro_temperature(t_s: np.ndarray, t_on_s: float, offset_degC: float, world: World) -> np.ndarray:
+    """True gyro-block temperature (N,), degC: the gyros' own heating after switch-on and their drift;
+    nan where the world's unit does not telemeter it (no [gyro_block])."""
+    g = world.gyro_block
+    if g is None:
+        return np.full(len(np.atleast_1d(t_s)), np.nan)
+    T, _ = _profile(np.asarray(t_s, float), t_on_s, g["operating_degC"], g["cold_degC"], g["heating_time_s"],
+                    g["drift_amplitude_degC"], g["drift_period_s"], np.deg2rad(g["drift_phase_deg"]), 0.0,
                     offset_degC)
     return T

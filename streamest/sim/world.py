@@ -16,6 +16,8 @@ from ..model.error_model import TERM_KEYS
 from .hardware import HardwareRanges, ranges_from_table
 
 # TOML keys of the Eq. 20 coefficients, in model.error_model.TERMS order.
+GYRO_BLOCK_DEFAULTS = {"operating_degC": 26.0, "cold_degC": 13.0, "heating_time_s": 600.0, "drift_amplitude_degC": 1.0,
+                       "drift_period_s": 17000.0, "drift_phase_deg": 110.0, "noise_degC": 0.01}
 EQ20_KEYS = ("bias_m_s2", "temperature_m_s2_per_degC", "box_temperature_m_s2_per_degC",
              "hpt_m_s2_per_bar", "scale")
 
@@ -75,6 +77,7 @@ class World:
     gyro_bias_rad_s: np.ndarray
     gyro_scale_error: np.ndarray  # the ideal unit's (sim/hardware.py draws a real unit's)
     hardware: HardwareRanges = field(default_factory=HardwareRanges)
+    gyro_block: dict | None = None  # None: the unit does not telemeter its gyro block's temperature
     source: str = ""
     extra: dict = field(default_factory=dict)
 
@@ -153,6 +156,12 @@ def world_from_table(root: Table, body: Body | None = None) -> World:
                                        "drift_amplitude_degC", "drift_period_s", "drift_phase_deg",
                                        "noise_degC")}
     box_t.finish()
+    # The gyro block's temperature (housekeeping's gyro_temperature_degC), where the unit telemeters it.
+    gyro_block = None
+    if root.has("gyro_block"):
+        gy_t = root.table("gyro_block")
+        gyro_block = {k: gy_t.float(k, v) for k, v in GYRO_BLOCK_DEFAULTS.items()}
+        gy_t.finish()
     pw = root.table("power")
     power = {k: pw.float(k) for k in ("nominal_V", "drift_amplitude_V", "drift_period_s", "noise_V",
                                       "sun_dip_V", "sun_dip_cos", "sun_dip_edge", "valve_dip_V",
@@ -193,6 +202,7 @@ def world_from_table(root: Table, body: Body | None = None) -> World:
         temperature_noise_degC=acc.float("temperature_noise_degC", 0.0, min=0.0),
         spike_rate_per_sample=acc.float("spike_rate_per_sample", 0.0, min=0.0, max=1.0),
         box=box,
+        gyro_block=gyro_block,
         power=power,
         sun_direction_inertial=sun / np.linalg.norm(sun),
         gyro_bias_rad_s=gy.vector("bias_rad_s", default=[0.0, 0.0, 0.0]),

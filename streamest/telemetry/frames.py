@@ -23,8 +23,12 @@ class Series:
     def __init__(self, kind: str, columns: dict[str, np.ndarray], accel_names: tuple[str, ...] = ()) -> None:
         self.kind = kind
         self.accel_names = tuple(accel_names)
-        self.columns = columns
         n = len(columns["t_ns"])
+        missing = [f for f in MESSAGES[kind].columns if f.optional and f.name not in columns] if kind in MESSAGES else []
+        if missing:  # a column added to the schema later: nan where a producer does not give it
+            columns = {**columns, **{f.name: np.full((n, len(self.accel_names)) if f.width == "M" else n, np.nan,
+                                                     NUMPY_DTYPES[f.proto_type]) for f in missing}}
+        self.columns = columns
         for name, col in columns.items():
             if len(col) != n:
                 raise ValueError(f"{kind}.{name}: {len(col)} rows, expected {n}")
@@ -121,6 +125,8 @@ class FrameView(NamedTuple):
 HousekeepingView = NamedTuple("HousekeepingView", [("t_ns", int)] + [(c.name, np.ndarray if c.width == "M" else float)
                                                                       for c in CHANNELS])
 HousekeepingView.__doc__ = "One 3 Hz housekeeping sample: its time and every channel (model/channels.py) by name."
+# a channel added later (the table's last) is nan where a producer does not give it
+HousekeepingView.__new__.__defaults__ = tuple(float("nan") for c in CHANNELS if c.optional)
 
 
 def housekeeping_view(hk: "Series", i: int) -> HousekeepingView:

@@ -24,6 +24,8 @@
       <field type="float" name="hpt_bar">High-pressure transducer, bar.</field>
       <field type="float" name="bus_voltage_V">Bus voltage, V.</field>
       <field type="uint8_t" name="accel_count">Number of accelerometers in accel_temperature_degC.</field>
+      <extensions/>
+      <field type="float" name="gyro_temperature_degC">Gyro block temperature, degC.</field>
     </message>
     <message id="44002" name="MSS_EVENT">
       <description>A discrete event: thruster firing, tank opening, MSS switch-on.</description>

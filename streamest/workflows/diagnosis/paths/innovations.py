@@ -95,6 +95,13 @@ def dictionary_values(target: str, rows: np.ndarray, sig: dict, body: Body,
     return sigs, V
 
 
+def _present(names: list[str], V: np.ndarray) -> tuple[list[str], np.ndarray]:
+    """The signals the recording has: one of a channel it does not carry (read as nan, which its causal
+    rate leaves nan but for its first samples) is no candidate."""
+    there = np.all(np.isfinite(V), axis=(0, 1))
+    return [n for n, k in zip(names, there) if k], V[:, :, there]
+
+
 def nuisance(target: str, j: int, rows: np.ndarray, sig: dict, body: Body, model_terms: tuple[str, ...]) -> np.ndarray:
     """(K, p) what the model already carries for channel j: a constant, the reading or the rates, its linear terms."""
     K = len(rows)
@@ -118,7 +125,7 @@ def trace(run: EkfRun, rec: Recording, alpha: float = ALPHA, max_terms: int = MA
     res = residuals(run)
     rows, sig = signal_context(rec, body, res)
     model_terms = tuple(tm for tm in run.model.layout.accel_terms)
-    dicts = {tg: dictionary_values(tg, rows, sig, body) for tg in ("accel", "gyro")}
+    dicts = {tg: _present(*dictionary_values(tg, rows, sig, body)) for tg in ("accel", "gyro")}
     C = len(res.channels)
     Q = max(len(v[0]) for v in dicts.values())
     thr = alpha / (Q * (C + 1))  # the channels and the torque loop
