@@ -48,7 +48,14 @@ class Parts:
             self.slices[p.name] = slice(i, i + p.width)
             i += p.width
         self.width = i
-        self._view = NamedTuple(title, [(n, np.ndarray) for n in names])
+        self._view_type = None
+
+    @property
+    def _view(self):
+        # built on first use: a NamedTuple class costs a class creation, and most tables never view
+        if self._view_type is None:
+            self._view_type = NamedTuple(self.title, [(n, np.ndarray) for n in self.names])
+        return self._view_type
 
     @property
     def names(self) -> tuple[str, ...]:

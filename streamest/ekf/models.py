@@ -31,6 +31,7 @@ from typing import NamedTuple
 
 from ..model.dynamics import nutation_damping
 from ..model.inertia import principal_tensor, principal_tensor_inverse
+from ..model.kinematics import cm_of_spin
 from ..model.rigid_body import euler_rate_dot
 from ..parts import Parts
 from ..spec.model_file import BLOCKS
@@ -361,31 +362,66 @@ def accel_measurement(x, k, ix, geo, tm, x_lin, wdot, A, h_row):
     """
     n = x.shape[0]
     w = x[ix.rate:ix.rate + 3]
-    d = x[ix.cm:ix.cm + 3] if ix.cm >= 0 else geo.cm_prior
-    n_c = 3 if ix.cmspin >= 0 else 0  # the c.m.'s shift with the spin, where the state carries it
-    dd_dw = np.empty((n_c, n_c))
-    dd_dsh = np.empty(n_c)
-    if n_c:
-        d_spin = np.empty(3)
-        cm_of_spin_partials(d, x[ix.cmspin:ix.cmspin + 3], w, d_spin, dd_dw, dd_dsh)
-        d = d_spin
-    g_w = np.empty(3)
-    g_wd = np.empty(3)
-    g_d = np.empty(3)
+    c0 = x[ix.cm:ix.cm + 3] if ix.cm >= 0 else geo.cm_prior
+    scratch = np.empty((4, 3))  # one allocation for d and the three gradients (this runs per scalar update)
+    d, g_w, g_wd, g_d = scratch[0], scratch[1], scratch[2], scratch[3]
+    if ix.cmspin >= 0:
+        cm_of_spin(c0, x[ix.cmspin:ix.cmspin + 3], w[0] * w[0] + w[1] * w[1] + w[2] * w[2], d)
+    else:
+        d[:] = c0
     a = reading_gradient(geo.S[k], geo.R[k], d, w, wdot, g_w, g_wd, g_d)
     scale = 1.0 + (x[ix.scale + k] if ix.scale >= 0 else 0.0)
     z = scale * a + (x[ix.bias + k] if ix.bias >= 0 else 0.0)
     for j in range(n):
         h_row[j] = 0.0
     gain = scale  # d z / d a
+    if tm.accel_kind.shape[0]:  # the model's terms: their scratch only where it carries some (this runs per scalar update)
+        z = _accel_terms(x, k, geo, tm, d, w, wdot, a, z, gain, g_w, g_wd, g_d, h_row)
+    else:
+        for i in range(3):
+            g_w[i] *= gain
+            g_wd[i] *= gain
+            g_d[i] *= gain
+    for j in range(n):
+        h_row[j] += g_wd[0] * A[0, j] + g_wd[1] * A[1, j] + g_wd[2] * A[2, j]
+    for i in range(3):
+        h_row[ix.rate + i] += g_w[i]
+    if ix.cm >= 0:
+        for j in range(3):
+            h_row[ix.cm + j] += g_d[j]
+    if ix.cmspin >= 0:  # through d = cm_m + shift |Omega|^2
+        d_spin = np.empty(3)
+        dd_dw = np.empty((3, 3))
+        dd_dsh = np.empty(3)
+        cm_of_spin_partials(c0, x[ix.cmspin:ix.cmspin + 3], w, d_spin, dd_dw, dd_dsh)
+        for j in range(3):
+            h_row[ix.cmspin + j] += g_d[j] * dd_dsh[j]
+            h_row[ix.rate + j] += g_d[0] * dd_dw[0, j] + g_d[1] * dd_dw[1, j] + g_d[2] * dd_dw[2, j]
+    if ix.bias >= 0:
+        h_row[ix.bias + k] += 1.0
+    if ix.scale >= 0:
+        h_row[ix.scale + k] += a
+    if ix.lin >= 0:
+        M = geo.S.shape[0]
+        for term in range(x_lin.shape[1]):
+            j = ix.lin + term * M + k
+            h_row[j] += x_lin[k, term]
+            z += x[j] * x_lin[k, term]
+    return z
+
+
+@njit(cache=True)
+def _accel_terms(x, k, geo, tm, d, w, wdot, a, z, gain, g_w, g_wd, g_d, h_row):
+    """The model's accelerometer terms on the reading of accelerometer k (accel_measurement): returns z
+    with sum_t p_t g_t added, their coefficients' partials in h_row, and the gradients g_w, g_wd, g_d
+    of a scaled by the gain d z / d a and their d f_t parts added (in place)."""
     T = tm.accel_kind.shape[0]
-    n_w = 3 if T else 0  # scratch only where the model carries terms (this runs per scalar update)
-    c_w = np.zeros(n_w)  # sum over terms of p dg/df grad f
-    c_wd = np.zeros(n_w)
-    c_d = np.zeros(n_w)
-    p_w = np.empty(n_w)
-    p_wd = np.empty(n_w)
-    p_d = np.empty(n_w)
+    c_w = np.zeros(3)  # sum over terms of p dg/df grad f
+    c_wd = np.zeros(3)
+    c_d = np.zeros(3)
+    p_w = np.empty(3)
+    p_wd = np.empty(3)
+    p_d = np.empty(3)
     for t in range(T):
         j = tm.accel_index[t] + k
         p = x[j]
@@ -405,30 +441,10 @@ def accel_measurement(x, k, ix, geo, tm, x_lin, wdot, A, h_row):
         g_w[i] *= gain
         g_wd[i] *= gain
         g_d[i] *= gain
-    for i in range(n_w):
+    for i in range(3):
         g_w[i] += c_w[i]
         g_wd[i] += c_wd[i]
         g_d[i] += c_d[i]
-    for j in range(n):
-        h_row[j] += g_wd[0] * A[0, j] + g_wd[1] * A[1, j] + g_wd[2] * A[2, j]
-    for i in range(3):
-        h_row[ix.rate + i] += g_w[i]
-    if ix.cm >= 0:
-        for j in range(3):
-            h_row[ix.cm + j] += g_d[j]
-    for j in range(n_c):  # through d = cm_m + shift |Omega|^2
-        h_row[ix.cmspin + j] += g_d[j] * dd_dsh[j]
-        h_row[ix.rate + j] += g_d[0] * dd_dw[0, j] + g_d[1] * dd_dw[1, j] + g_d[2] * dd_dw[2, j]
-    if ix.bias >= 0:
-        h_row[ix.bias + k] += 1.0
-    if ix.scale >= 0:
-        h_row[ix.scale + k] += a
-    if ix.lin >= 0:
-        M = geo.S.shape[0]
-        for term in range(x_lin.shape[1]):
-            j = ix.lin + term * M + k
-            h_row[j] += x_lin[k, term]
-            z += x[j] * x_lin[k, term]
     return z
 
 

@@ -10,6 +10,8 @@ A new housekeeping channel is one entry of COLUMNS (and its field in telemetry/s
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from ..config.body import Body
@@ -26,6 +28,7 @@ COLUMNS: tuple[tuple[str, int | str, str], ...] = (
 )
 
 
+@lru_cache(maxsize=None)
 def columns(m: int, dynamics: bool = True) -> Parts:
     """The columns of a housekeeping row for M accelerometers, with or without the dynamics."""
     parts = [Part(n, m if w == "M" else int(w), doc) for n, w, doc in COLUMNS]
