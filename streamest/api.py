@@ -13,7 +13,7 @@ from .config.body import load_body
 from .config.builtin import scenario_names
 from . import effects as fx
 from .live.run import monitor, play  # noqa: F401 (the live path's two ends, re-exported as the API)
-from .outputs import check_dir, check_file, inputs_of
+from .outputs import check_dir, check_file, check_space, inputs_of, once_each, releasing
 from .telemetry.info import format_info, info as _info
 from .telemetry.mcap_io import Recording, open_recording
 
@@ -33,6 +33,7 @@ DEMO_SCENARIO = "pass"
 DEMO_EFFECTS = ("accel_thermal_lag", "accel_sun_heating=1e-5")
 
 
+@releasing
 def simulate(scenario: str | Path = "steady", output: str | Path | None = None, *, hours: float | None = None,
              seed: int | None = None, effects: Iterable[str | fx.EffectSpec] = (),
              body: str | Path | None = None, world: str | Path | None = None,
@@ -55,6 +56,7 @@ def simulate(scenario: str | Path = "steady", output: str | Path | None = None, 
     if output is None:
         output = Path(f"{sim.scenario.name}.mcap")
     check_file(output, inputs=inputs_of([], scenario, body, world), force=force)
+    check_space(output, sim.estimated_bytes())
     return sim.run(output, progress=progress)
 
 
@@ -81,6 +83,7 @@ def summarise_recording(path: str | Path) -> dict:
     return summarise(rec.read(), rec.body())
 
 
+@releasing
 def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
           body: str | Path | None = None, model: str | Path | None = None,
           progress: Callable[[str], None] | None = None, force: bool = False) -> dict:
@@ -94,7 +97,7 @@ def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path 
     from .interval_method.run import batch as _batch
     from .serialise import json_safe
 
-    paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
+    paths = once_each([recordings] if isinstance(recordings, (str, Path)) else recordings)
     if not paths:
         raise ValueError("batch needs at least one recording")
     if output_dir is not None:
@@ -108,6 +111,7 @@ def batch(recordings: str | Path | Iterable[str | Path], output_dir: str | Path 
     return result
 
 
+@releasing
 def import_csv(log: str | Path, body: str | Path, output: str | Path | None = None, *,
                window_s: tuple[float, float] | None = None, column_map: str | Path | None = None,
                force: bool = False) -> dict:
@@ -126,6 +130,7 @@ def import_csv(log: str | Path, body: str | Path, output: str | Path | None = No
     return _import(log, body, output, window_s=window_s, column_map=column_map)
 
 
+@releasing
 def tumbling_report(recordings: Iterable[str | Path], truth: str | Path, output_dir: str | Path | None = None, *,
                     model: str | Path | None = None, progress: Callable[[str], None] | None = None,
                     force: bool = False) -> dict:
@@ -138,7 +143,7 @@ def tumbling_report(recordings: Iterable[str | Path], truth: str | Path, output_
     from .report.tumbling_report import write
     from .workflows.tumbling import report
 
-    recordings = list(recordings)
+    recordings = once_each(recordings)
     if output_dir is not None:
         check_dir(output_dir, owned=("tumbling_report.json", "tumbling_report.md"),
                   inputs=inputs_of(recordings, truth, model), force=force)
@@ -146,6 +151,7 @@ def tumbling_report(recordings: Iterable[str | Path], truth: str | Path, output_
     return write(r, output_dir) if output_dir is not None else r
 
 
+@releasing
 def replay(recording: str | Path, output: str | Path | None = None, *, model: str | Path | None = None,
            body: str | Path | None = None, smooth: bool = False,
            progress: Callable[[float], None] | None = None, force: bool = False) -> dict:
@@ -178,6 +184,7 @@ def _replay_run(recording, output, model, body, smooth, progress) -> tuple:
     return run, json_safe(result)
 
 
+@releasing
 def compare(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
             body: str | Path | None = None, model: str | Path | None = None,
             estimators: Iterable[str] = ("ekf",), progress: Callable[[str], None] | None = None,
@@ -197,7 +204,7 @@ def compare(recordings: str | Path | Iterable[str | Path], output_dir: str | Pat
 
     from . import estimators as registry
 
-    paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
+    paths = once_each([recordings] if isinstance(recordings, (str, Path)) else recordings)
     if not paths:
         raise ValueError("compare needs at least one recording")
     for name in estimators:  # a name that is not one is refused before any output is touched
@@ -211,6 +218,7 @@ def compare(recordings: str | Path | Iterable[str | Path], output_dir: str | Pat
     return json_safe({k: v for k, v in r.items() if not k.startswith("_")})
 
 
+@releasing
 def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Path | None = None, *,
              body: str | Path | None = None, model: str | Path | None = None, ekf: bool = True,
              progress: Callable[[str], None] | None = None, force: bool = False, workers: int | None = None) -> dict:
@@ -228,7 +236,7 @@ def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Pa
     from .workflows.diagnosis import diagnose as _diagnose
     from .workflows.diagnosis.run import model_for
 
-    paths = [recordings] if isinstance(recordings, (str, Path)) else list(recordings)
+    paths = once_each([recordings] if isinstance(recordings, (str, Path)) else recordings)
     if not paths:
         raise ValueError("diagnose needs at least one recording")
     if output_dir is not None:
@@ -243,6 +251,7 @@ def diagnose(recordings: str | Path | Iterable[str | Path], output_dir: str | Pa
     return {k: v for k, v in r.items() if not k.startswith("_")}
 
 
+@releasing
 def trace_pass(recording: str | Path, model_output: str | Path | None = None, *, body: str | Path | None = None,
                model: str | Path | None = None, progress: Callable[[str], None] | None = None) -> dict:
     """The residual tracer alone on one pass: signals that explain its residuals (batch intervals, the
@@ -262,6 +271,7 @@ def trace_pass(recording: str | Path, model_output: str | Path | None = None, *,
                             out_model=Path(model_output) if model_output is not None else None))
 
 
+@releasing
 def campaign(spec: str | Path, output_dir: str | Path, *, engine: str = "local", workers: int | None = None,
              address: str | None = None, progress: Callable[[int, int, int], None] | None = None) -> dict:
     """Run a campaign spec (TOML: scenarios x cases x settings x seeds, or recordings) into output_dir.
@@ -281,6 +291,7 @@ def campaign(spec: str | Path, output_dir: str | Path, *, engine: str = "local",
     return summary
 
 
+@releasing
 def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: int | None = None,
          progress: Callable[[float], None] | None = None, echo: Callable[[str], None] | None = print,
          force: bool = False, stages: Callable[[str], None] | None = None) -> dict:
@@ -301,6 +312,8 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
     out = Path(output_dir)
     check_dir(out, owned=(f"{DEMO_SCENARIO}.mcap",), force=force or out == Path(DEMO_DIR))
     out.mkdir(parents=True, exist_ok=True)
+    if not (out / ".gitignore").exists():  # 160 MB of outputs that a checkout's git must not offer to commit
+        (out / ".gitignore").write_text("# written by streamest demo: its outputs are not source\n*\n")
     log: dict[str, list[str]] = {}  # what each step printed, for the front page
     step = ["simulate"]
 
@@ -451,7 +464,9 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
     from .report.demo_page import write as write_page
 
     pages = write_page(out, log, {"batch": "batch", "compare": "compare", "diagnose": "diagnose",
-                                  "campaign": "campaign"})
+                                  "campaign": "campaign"},
+                       {"simulate": s, "batch": bres, "replay": eres, "compare": cres, "diagnose": dres,
+                        "campaign": kres, "live": lres})
     if echo is not None:
         echo(f"open {pages['index']} first: every number above with what it means, and the figures "
              f"(also {pages['summary']})")

@@ -6,6 +6,9 @@ import argparse
 import json
 import math
 
+import os
+import signal
+import threading
 import sys
 import time
 from pathlib import Path
@@ -168,7 +171,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", _recovery_warning())
         d = api.info(args.file)
-    for w in caught:
+    for w in caught if not args.quiet else ():  # the damage is in the result too ("complete", "recovered")
         print(f"warning: {w.message}", file=sys.stderr)
     if args.json:
         _print_json(d)
@@ -436,13 +439,16 @@ def cmd_monitor(args: argparse.Namespace) -> int:
                       web_port=args.web, foxglove_port=args.foxglove, view=view, ready=flushed, force=args.force)
     if args.json:
         _print_json(res)
-        return 0
-    res = undetermined_as_dash(res)  # a value the data did not determine (null) prints as a dash
-    lk = res["link"]
-    print(f"{res.get('frames', 0)} frames filtered; link: received {lk['received']}, lost {lk['lost']}, duplicates "
-          f"{lk['duplicates']}, reordered {lk['reordered']}, bad crc {lk['bad_crc']}, bad signature {lk['bad_signature']}"
-          + (f"; estimates in {res['output']}" if args.output else ""))
-    return 0
+    else:
+        res = undetermined_as_dash(res)  # a value the data did not determine (null) prints as a dash
+        lk = res["link"]
+        print(f"{res.get('frames', 0)} frames filtered; link: received {lk['received']}, lost {lk['lost']}, duplicates "
+              f"{lk['duplicates']}, reordered {lk['reordered']}, bad crc {lk['bad_crc']}, bad signature "
+              f"{lk['bad_signature']}" + (f"; estimates in {res['output']}" if res.get("output") else ""))
+    if args.output and not res.get("output"):
+        kept = " (the file already there is kept as it was)" if Path(args.output).exists() else ""
+        print(f"streamest monitor: heard no telemetry on {args.link}; no recording written{kept}", file=sys.stderr)
+    return 130 if res.get("interrupted") else 0
 
 
 def cmd_regress(args: argparse.Namespace) -> int:
@@ -453,20 +459,26 @@ def cmd_regress(args: argparse.Namespace) -> int:
     if not cases:
         raise ValueError(f"no replay cases in {regression.cases_dir(args.cases_dir)}: the cases are the source "
                          "tree's replay/ folder; run from the checkout or give --cases-dir DIR")
-    failed = 0
+    results = []
     for case in cases:
         if args.accept:
-            print(f"{case.name}: accepted -> {regression.accept(case)}")
+            results.append({"case": case.name, "status": "accepted", "expected": str(regression.accept(case))})
             continue
         diffs = regression.check(case)
-        if diffs:
-            failed += 1
-            print(f"{case.name}: {len(diffs)} difference(s)")
-            for d in diffs[:50]:
-                print(f"  {d}")
-        else:
-            print(f"{case.name}: unchanged")
-    return 1 if failed else 0
+        results.append({"case": case.name, "status": "changed" if diffs else "unchanged", "differences": diffs})
+    if args.json:
+        _print_json({"cases": results, "changed": sum(r["status"] == "changed" for r in results)})
+    else:
+        for r in results:
+            if r["status"] == "accepted":
+                print(f"{r['case']}: accepted -> {r['expected']}")
+            elif r["differences"]:
+                print(f"{r['case']}: {len(r['differences'])} difference(s)")
+                for d in r["differences"][:50]:
+                    print(f"  {d}")
+            elif not args.quiet:
+                print(f"{r['case']}: unchanged")
+    return 1 if any(r["status"] == "changed" for r in results) else 0
 
 
 class _Help(argparse.HelpFormatter):
@@ -513,7 +525,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = command("demo", "the main job on the built-in default: simulate a pass and run everything on it")
     d.add_argument("-o", "--output", metavar="DIR", default=DEMO_DIR, help="output folder")
-    d.add_argument("--hours", type=_positive, default=DEMO_HOURS, help="hours of telemetry")
+    d.add_argument("--hours", type=_positive, default=DEMO_HOURS, help="hours of telemetry (at most 240)")
     d.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
     d.add_argument("--force", action="store_true", help="run into a folder that holds an earlier demo's outputs")
     _common(d)
@@ -521,7 +533,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = command("simulate", "simulate a scenario and record it as MCAP")
     s.add_argument("--scenario", default="steady", help="built-in scenario name or TOML path")
-    s.add_argument("--hours", type=_positive, help="limit to this many hours of telemetry (default: the scenario's)")
+    s.add_argument("--hours", type=_positive, help="hours of telemetry: cuts the scenario, or stretches a single "
+                                                   "pass (default: the scenario's; at most 240)")
     s.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
     s.add_argument("--effect", action="append", default=[], metavar="NAME[:SENSOR][=VALUE]",
                    help="switch on an extra effect (repeatable); see --list-effects")
@@ -533,7 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="draw the unit's misalignments and gyro scales with this seed (default: --seed)")
     s.add_argument("--list-effects", action="store_true", help="print the extra effects and exit")
     s.add_argument("--list-scenarios", action="store_true", help="print the built-in scenarios and exit")
-    s.add_argument("-o", "--output", metavar="FILE.mcap", help="the recording to write")
+    s.add_argument("-o", "--output", metavar="FILE.mcap", help="the recording to write (default: SCENARIO.mcap here)")
     s.add_argument("--force", action="store_true", help=FORCE_FILE)
     s.add_argument("--allow-extreme", action="store_true",
                    help="accept effect values beyond their plausible magnitude (stress tests; see --list-effects)")
@@ -542,7 +555,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     bt = command("batch", "the paper's batch calibration: intervals, Eq. 18, Eq. 20, inertia, leak")
     bt.add_argument("files", nargs="+", metavar="FILE.mcap", help="recordings (several passes are calibrated together)")
-    bt.add_argument("-o", "--output", metavar="DIR", help="report folder (report.txt, the figures and batch.json)")
+    bt.add_argument("-o", "--output", metavar="DIR", help="report folder (report.txt, the figures and batch.json; "
+                                                          "default: none, the results print)")
     bt.add_argument("--body", help=BODY)
     bt.add_argument("--model", metavar="MODEL.toml", help=MODEL + "; its registry effects join the Eq. 20 fit "
                                                                    "(e.g. diagnose's model.toml)")
@@ -552,7 +566,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = command("replay", "run the streaming EKF over a recording (and the RTS smoother with --smooth)")
     rp.add_argument("file", metavar="FILE.mcap", help="a recording")
-    rp.add_argument("-o", "--output", metavar="FILE.mcap", help="write the estimates as MCAP (topics /estimate/...)")
+    rp.add_argument("-o", "--output", metavar="FILE.mcap", help="write the estimates as MCAP (topics /estimate/...; "
+                                                                "default: none, the summary prints)")
     rp.add_argument("--model", metavar="MODEL.toml", help=MODEL)
     rp.add_argument("--body", help=BODY)
     rp.add_argument("--smooth", action="store_true", help="add the RTS smoother (topics /smoothed/...; about 2x the time)")
@@ -575,7 +590,8 @@ def build_parser() -> argparse.ArgumentParser:
     dg.add_argument("files", nargs="+", metavar="FILE.mcap", help="recordings")
     dg.add_argument("--batch-only", action="store_true", help="only the batch path (no EKF runs; quicker)")
     dg.add_argument("--workers", type=_workers, help="processes for the EKF path's candidate replays (default: all cores)")
-    dg.add_argument("-o", "--output", metavar="DIR", help="report folder (report.md, diagnose.json, model.toml, figures)")
+    dg.add_argument("-o", "--output", metavar="DIR", help="report folder (report.md, diagnose.json, model.toml, "
+                                                          "figures; default: none, the results print)")
     _estimator_options(dg, " to start from")
     dg.set_defaults(func=cmd_diagnose)
 
@@ -596,7 +612,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--speed", type=_positive, default=1.0, help="x real time")
     pl.add_argument("--impair", help="loss=0.05,dup=0.01,reorder=0.02,delay=0.1,corrupt=0.01,truncate=0.01"
                                      "[,unsigned=..,forged=..] (fractions of packets; delay in s)")
-    pl.add_argument("--signing-key", help="sign with this MAVLink 2 key (32 bytes, 64 hex digits or a passphrase)")
+    pl.add_argument("--signing-key", metavar="KEY_FILE", help="sign with the MAVLink 2 key in this file (32 raw bytes, "
+                                                              "64 hex digits, or a passphrase line: its sha256)")
     pl.add_argument("--seed", type=int, default=0, help="seed of the impairments")
     pl.add_argument("--window", metavar="START:END", help="send only this range of recording time, s (either side "
                                                           "may be empty: 600: or :1200)")
@@ -607,13 +624,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     mo = command("monitor", "run the EKF on a live MAVLink link: terminal view, web page, Foxglove, MCAP")
     mo.add_argument("--link", default="udpin:127.0.0.1:14550", help="where to listen")
-    mo.add_argument("-o", "--output", metavar="FILE.mcap", help="record telemetry and estimates as they arrive")
+    mo.add_argument("-o", "--output", metavar="FILE.mcap", help="record telemetry and estimates as they arrive "
+                                                                "(default: no recording)")
     mo.add_argument("--force", action="store_true", help="replace an existing recording (only once telemetry has "
                                                          "arrived; until then it is written beside it)")
     mo.add_argument("--body", help="body TOML (default: the built-in config/sloshsat.toml)")
     mo.add_argument("--model", metavar="MODEL.toml", help=MODEL)
     mo.add_argument("--config", help="monitor settings TOML (default: the built-in config/monitor.toml)")
-    mo.add_argument("--signing-key", help="accept only packets signed with this MAVLink 2 key")
+    mo.add_argument("--signing-key", metavar="KEY_FILE", help="accept only packets signed with the MAVLink 2 key in "
+                                                              "this file (as play's --signing-key)")
     mo.add_argument("--web", type=_port, metavar="PORT", help="serve the live page on http://127.0.0.1:PORT (0: any free port)")
     mo.add_argument("--foxglove", type=_port, metavar="PORT", help="serve Foxglove's WebSocket protocol on 127.0.0.1:PORT")
     mo.add_argument("--exit-after-idle", type=_positive, metavar="S", help="end after S seconds without packets")
@@ -634,7 +653,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("files", nargs="+", metavar="FILE.mcap", help="imported logs, <set>__<config>__<LOG>.mcap "
                                                                   "(streamest import-csv)")
     tr.add_argument("--truth", required=True, help="the dataset's truth.toml (masses, the proof body; scoring)")
-    tr.add_argument("-o", "--output", metavar="DIR", help="report folder (tumbling_report.md and .json)")
+    tr.add_argument("-o", "--output", metavar="DIR", help="report folder (tumbling_report.md and .json; "
+                                                          "default: none, the results print)")
     tr.add_argument("--model", metavar="MODEL.toml", help="EKF/batch model file, the rigid model (default: the built-in "
                                                           "config/filter_tumbling.toml)")
     tr.add_argument("--force", action="store_true", help=FORCE_DIR)
@@ -646,11 +666,12 @@ def build_parser() -> argparse.ArgumentParser:
     rg.add_argument("--accept", action="store_true", help="record the current results as expected (intended change)")
     rg.add_argument("--cases-dir", metavar="DIR", help="the folder of cases (default: the source tree's replay/, "
                                                        "else ./replay)")
+    _common(rg)
     rg.set_defaults(func=cmd_regress)
 
     i = command("info", "what a recording holds: duration, topics, rates, gaps, truth")
     i.add_argument("file", metavar="FILE.mcap", help="a recording")
-    _common(i, quiet=False)
+    _common(i)
     i.set_defaults(func=cmd_info)
     return p
 
@@ -661,6 +682,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warning
     _WARNED.clear()  # once per command
+    on_term = None
+    _RUNNING[0] = args.command
+    if threading.current_thread() is threading.main_thread():
+        on_term = signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.func(args)
     except EXPECTED_ERRORS as exc:
@@ -674,6 +699,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     finally:
         warnings.showwarning = shown
+        if on_term is not None:
+            signal.signal(signal.SIGTERM, on_term)
+
+
+_RUNNING = ["?"]  # the command being run, for the SIGTERM line
+
+
+def _terminate(_sig, _frame) -> None:
+    """SIGTERM: remove the outputs in progress, keep every finished file, and exit 143 at once.
+
+    Exiting here rather than raising: an exception raised by a signal handler can surface inside a
+    compiled kernel's call (numba's dispatcher), which then crashes (seen: SIGSEGV in 1 of 6 tries)."""
+    from .outputs import abandon_all
+
+    abandon_all()
+    try:
+        print(f"streamest {_RUNNING[0]}: terminated (SIGTERM); outputs in progress removed, earlier files kept",
+              file=sys.stderr)
+        sys.stderr.flush()
+        sys.stdout.flush()
+    finally:
+        os._exit(143)
 
 
 if __name__ == "__main__":

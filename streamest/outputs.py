@@ -2,17 +2,23 @@
 
 Every writing command goes through here: `check_file` / `check_dir` refuse, before anything is
 computed, an output that is one of the inputs, an existing file (unless `force`), a folder given
-for a file or a file for a folder, and a place that cannot be written. `replacing` writes a file
-beside its target and moves it into place only when it is complete, so a crash leaves whatever
-was there before. `write_report` writes the results' JSON first and renders the pages and
+for a file or a file for a folder, a place that cannot be written, and a target another process
+is writing (each check claims its target: an exclusive lock held until the output is complete).
+`replacing` writes a file beside its target under a name unique to the process and moves it into
+place only when it is complete, so a crash, a kill or a second writer leaves whatever was there
+before. `write_report` writes the results' JSON first and renders the pages and
 figures after it: a rendering that fails is a warning, and the JSON is already on disk.
 """
 
 from __future__ import annotations
 
+import atexit
+import fcntl
+import functools
 import json
 import math
 import os
+import shutil
 import tempfile
 import warnings
 from contextlib import contextmanager
@@ -45,6 +51,110 @@ def _probe_writable(folder: Path, what: str) -> None:
     os.unlink(name)
 
 
+_CLAIMS: dict[Path, int] = {}  # target (absolute) -> the descriptor holding its lock file
+_PARTIALS: set[Path] = set()  # files this process is writing beside their targets (removed at SIGTERM)
+
+
+def track_partial(path: Path) -> None:
+    """Note a partial file this process writes, for abandon_all."""
+    _PARTIALS.add(Path(os.path.abspath(path)))
+
+
+def untrack_partial(path: Path) -> None:
+    """The partial file was moved into place or removed."""
+    _PARTIALS.discard(Path(os.path.abspath(path)))
+
+
+def abandon_all() -> None:
+    """Remove every partial file this process is writing and release its claims (on SIGTERM, before exiting)."""
+    for p in list(_PARTIALS):
+        try:
+            p.unlink(missing_ok=True)
+        except OSError:
+            pass
+    _PARTIALS.clear()
+    _release_all()
+
+
+def lock_path(path: str | Path) -> Path:
+    """The lock file of an output: .NAME.lock beside it (a folder's beside the folder)."""
+    p = Path(os.path.abspath(path))
+    return p.with_name(f".{p.name}.lock")
+
+
+def claim(path: str | Path, *, option: str = "-o") -> None:
+    """Hold an exclusive lock on the output `path` for this process; refuse a target another process holds."""
+    key = Path(os.path.abspath(path))
+    if key in _CLAIMS:
+        return
+    lp = lock_path(key)
+    while True:
+        try:
+            fd = os.open(lp, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise OutputError(f"{option} {path}: cannot create its lock file {lp.name} "
+                              f"({exc.strerror or exc})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise OutputError(f"{option} {path}: another process (pid {holder}) is writing it; wait for it to "
+                              "finish, or choose another name") from None
+        try:  # its last holder may have removed the lock file between our open and our lock
+            if os.stat(lp).st_ino == os.fstat(fd).st_ino:
+                break
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    _CLAIMS[key] = fd
+
+
+def release(path: str | Path) -> None:
+    """Give up this process's lock on the output `path` (nothing if it holds none)."""
+    key = Path(os.path.abspath(path))
+    fd = _CLAIMS.pop(key, None)
+    if fd is not None:
+        lock_path(key).unlink(missing_ok=True)  # removed while still locked: the next claimant checks the inode
+        os.close(fd)
+
+
+@atexit.register
+def _release_all() -> None:
+    for key in list(_CLAIMS):
+        release(key)
+
+
+def _forget_claims_in_child() -> None:
+    """A forked child (a campaign's worker) closes its copies of the lock descriptors: a flock is held
+    while any copy is open, so a worker that outlives a killed parent would hold the parent's claim."""
+    for fd in _CLAIMS.values():
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    _CLAIMS.clear()
+
+
+os.register_at_fork(after_in_child=_forget_claims_in_child)
+
+
+def releasing(fn: Callable) -> Callable:
+    """Decorate an API function so that the outputs it claimed are released when it returns or raises
+    (a long-lived process, a notebook or a test, must not keep a claim on a finished output)."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        before = set(_CLAIMS)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            for key in set(_CLAIMS) - before:
+                release(key)
+    return wrapper
+
+
 def check_file(path: str | Path, *, inputs: Iterable[str | Path] = (), force: bool = False,
                option: str = "-o") -> Path:
     """Refuse, before any work, an output file that is an input, exists (unless force), is a folder or is unwritable."""
@@ -61,6 +171,7 @@ def check_file(path: str | Path, *, inputs: Iterable[str | Path] = (), force: bo
     if not parent.is_dir():
         raise OutputError(f"{what}: the folder {parent} does not exist")
     _probe_writable(parent, what)
+    claim(p, option=option)
     return p
 
 
@@ -91,13 +202,26 @@ def check_dir(path: str | Path, *, owned: Iterable[str] = (), inputs: Iterable[s
     if not anc.is_dir():
         raise OutputError(f"{what}: cannot create the folder ({anc} is a file)")
     _probe_writable(anc, what)
+    claim(p, option=option)
     return p
 
 
+def check_space(path: str | Path, needed_bytes: int, *, option: str = "-o") -> None:
+    """Refuse, before any work, an output that would not fit in its file system (with 10 % to spare)."""
+    p = Path(os.path.abspath(path))
+    try:
+        free = shutil.disk_usage(p.parent).free
+    except OSError:
+        return  # a place that does not say; the writer's own error names it if it fills
+    if needed_bytes * 1.1 > free:
+        raise OutputError(f"{option} {path}: needs about {needed_bytes / 1e6:,.0f} MB and {p.parent} has "
+                          f"{free / 1e6:,.0f} MB free; free some space, choose another place, or ask for fewer --hours")
+
+
 def partial_path(path: str | Path) -> Path:
-    """Where a file is written until it is complete: beside it, as NAME.partial.SUFFIX."""
+    """Where this process writes a file until it is complete: beside it, as NAME.partial-PID.SUFFIX."""
     p = Path(path)
-    return p.with_name(f"{p.stem}.partial{p.suffix}")
+    return p.with_name(f"{p.stem}.partial-{os.getpid()}{p.suffix}")
 
 
 @contextmanager
@@ -105,12 +229,17 @@ def replacing(path: str | Path) -> Iterator[Path]:
     """Yield a path beside `path` to write; move it into place on success, remove it on failure."""
     target = Path(path)
     tmp = partial_path(target)
+    track_partial(tmp)
     try:
         yield tmp
     except BaseException:
         tmp.unlink(missing_ok=True)
+        untrack_partial(tmp)
+        release(target)
         raise
     os.replace(tmp, target)
+    untrack_partial(tmp)
+    release(target)
 
 
 def write_json(path: Path, data: dict) -> None:
@@ -153,6 +282,7 @@ def write_report(out_dir: Path, result: dict, json_name: str, pages: dict[str, C
             warnings.warn(f"{out}: could not render {f}; the results are in {out / json_name}", RenderWarning,
                           stacklevel=2)
     write_json(out / json_name, result)
+    release(out)
     return result
 
 
@@ -201,10 +331,22 @@ def undetermined_as_dash(data):
     return data
 
 
-__all__ = ["OutputError", "RenderWarning", "check_file", "check_dir", "partial_path", "replacing", "write_json",
+__all__ = ["OutputError", "RenderWarning", "check_file", "check_dir", "claim", "release", "lock_path", "releasing", "abandon_all", "check_space", "once_each", "partial_path", "replacing", "write_json",
            "write_report", "undetermined_as_dash", "UNDETERMINED"]
 
 
 def inputs_of(paths, *others) -> list[Path]:
     """The files a command reads (recordings, body, model, ...): no output may be one of them."""
     return [Path(p) for p in [*paths, *others] if p is not None and Path(p).exists()]
+
+
+def once_each(paths: Iterable[str | Path], what: str = "recording") -> list[Path]:
+    """The input files, refused when one is given twice (by the same or another name): it would count twice."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        for q in out:
+            if p == q or _same_file(p, q):
+                also = "" if str(p) == str(q) else f" (also as {q})"
+                raise ValueError(f"{p}: this {what} is given twice{also}; give each {what} once")
+        out.append(p)
+    return out

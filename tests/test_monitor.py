@@ -4,6 +4,7 @@ a killed monitor's recording, the --json summary, the web page and the Foxglove 
 from __future__ import annotations
 
 import json
+import re
 import os
 import shutil
 import signal
@@ -214,8 +215,9 @@ def test_ctrl_c_ends_the_pass_with_its_summary_and_a_complete_recording(steady_l
             pytest.fail(f"the monitor did not end within 180 s of Ctrl-C; load average {os.getloadavg()}")
     finally:
         mon.kill()
-    assert mon.returncode == 0, err
+    assert mon.returncode == 130, err  # interrupted (docs/cli.md), after finishing the pass and its recording
     res = json.loads(out)
+    assert res["interrupted"] is True
     rec = Recording(live)
     n = len(rec.read().frames)
     assert rec.complete and 0 < res["frames"] == n <= 900, (res["frames"], n, res.get("link"))
@@ -273,6 +275,9 @@ def test_web_page_plots_update_in_headless_chromium(steady_long):
                 page.wait_for_function(f"Number(document.body.dataset.samples) > {s1 + 5}", timeout=30_000)
                 seen["later"] = int(page.eval_on_selector("#plot-rate_rad_s", "c => c.dataset.points"))
                 seen["status"] = page.inner_text("#status")
+                seen["yticks"] = json.loads(page.eval_on_selector("#plot-rate_rad_s", "c => c.dataset.yticks"))
+                seen["xticks"] = json.loads(page.eval_on_selector("#plot-rate_rad_s", "c => c.dataset.xticks"))
+                seen["title"] = page.inner_text("#plots .plot h2")
                 b.close()
         except Exception as exc:  # noqa: BLE001 - reported by the assertions below
             seen["error"] = repr(exc)
@@ -286,6 +291,10 @@ def test_web_page_plots_update_in_headless_chromium(steady_long):
     assert "error" not in seen, seen.get("error")
     assert seen["later"] > seen["first"] > 0
     assert "received" in seen["status"]
+    # Read at a glance: round ticks with their unit and prefix, a time axis in s/min/h, the unit in the title
+    assert len(seen["yticks"]) >= 2 and all(re.fullmatch(r"-?\d+(\.\d{1,6})? [nµm]?rad/s", t) for t in seen["yticks"]), seen
+    assert len(seen["xticks"]) >= 2 and all(re.fullmatch(r"\d+(\.\d+)? (s|min|h)", t) for t in seen["xticks"]), seen
+    assert seen["title"].endswith(", rad/s")
 
 
 def test_foxglove_websocket_client_receives_estimates(steady_long):
@@ -330,28 +339,48 @@ def test_foxglove_websocket_client_receives_estimates(steady_long):
 
 
 
-def test_foxglove_advertises_every_topic_to_a_client_that_connects_first():
+@pytest.mark.parametrize("subprotocol", ["foxglove.sdk.v1", "foxglove.websocket.v1"])
+def test_foxglove_advertises_every_topic_to_a_client_that_connects_first(subprotocol):
     """The channels exist before the server accepts a client, so the first advertisement a client gets
     already names every estimate block (a channel created while a client connects could be advertised
-    and then refused when subscribed to, as happened under CPU load)."""
+    and then refused when subscribed to, as happened under CPU load). Both names of the protocol are
+    served (older Foxglove apps and Lichtblick ask for foxglove.websocket.v1), and the events too."""
     pytest.importorskip("foxglove", reason="foxglove-sdk is not installed")
     websockets = pytest.importorskip("websockets.sync.client", reason="websockets is not installed")
     from streamest.config.body import load_body
     from streamest.ekf.output import estimate_topics
     from streamest.live.foxglove_sink import FoxgloveSink
+    from streamest.telemetry.frames import Event, Series, Telemetry
+    from streamest.telemetry.schema import message_class
 
-    topics = estimate_topics(load_model(load_body(None)))
+    topics = {"/mss/events": "Event"} | estimate_topics(load_model(load_body(None)))
     sink = FoxgloveSink(0, topics=topics)
     try:
-        with websockets.connect(sink.url, subprotocols=["foxglove.sdk.v1"], open_timeout=30) as ws:
-            seen: set = set()
-            while not set(topics) <= seen:
+        with websockets.connect(sink.url, subprotocols=[subprotocol], open_timeout=30) as ws:
+            assert ws.subprotocol == subprotocol
+            chans: dict = {}
+            while not set(topics) <= set(chans):
                 d = json.loads(ws.recv(timeout=30))
                 if d.get("op") == "advertise":
-                    seen |= {c["topic"] for c in d["channels"]}
+                    chans |= {c["topic"]: c for c in d["channels"]}
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": chans["/mss/events"]["id"]}]}))
+            tel = Telemetry(Series.empty("MssFrames", ("Y1",)), Series.empty("Housekeeping", ("Y1",)),
+                            [Event(5_000_000_000, "firing", "T1", 0.5, 1.0, "a firing")])
+            got = None
+            for _ in range(100):  # the subscription takes effect on the server's own time
+                sink.telemetry(None, tel)
+                try:
+                    m = ws.recv(timeout=0.2)
+                except TimeoutError:
+                    continue
+                if isinstance(m, bytes) and m[0] == 1:
+                    got = message_class("Event").FromString(m[1 + 4 + 8:])
+                    break
     finally:
         sink.close(None)
-    assert {"/estimate/rate_rad_s", "/estimate/innovations", "/link/status"} <= seen
+    assert {"/estimate/rate_rad_s", "/estimate/innovations", "/link/status", "/mss/events"} <= set(chans)
+    assert got is not None and got.name == "T1" and got.kind == "firing" and chans["/mss/events"]["schemaName"] == \
+        "streamest.v1.Event"
 
 
 class _SlowEstimator:

@@ -15,7 +15,7 @@ import numpy as np
 from ..config.body import Body
 from ..preprocess.free_flight import recording_window_s
 from ..spec.estimator import Results, Trace
-from ..spec.model_file import FilterModel, load_model
+from ..spec.model_file import FilterModel, check_fits, load_model
 from ..telemetry.frames import Telemetry
 from ..telemetry.mcap_io import Recording
 from . import smoother
@@ -97,7 +97,9 @@ def for_recording(rec: Recording, model_path: str | Path | None = None, body: Bo
     """The EKF to be fed this recording: its body (unless given) and model file (None: the one the body
     names), only its free flight for an imported log (unless window_s), the noise measured on the data
     where the model file says noise = "from_data" (on noise_window_s, else the window)."""
-    body = body or rec.body()
+    recorded = rec.body()
+    check_fits(recorded, body or recorded, model_path, rec.path)
+    body = body or recorded
     model = load_model(body, model_path)
     if window_s is None:
         window_s = recording_window_s(rec)  # an imported log: only its free flight is rigid-body motion

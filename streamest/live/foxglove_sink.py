@@ -1,15 +1,16 @@
 """Foxglove live view through foxglove-sdk: a WebSocket server on 127.0.0.1 (subprotocol
-foxglove.sdk.v1) publishing the same protobuf messages as the recording, so that Foxglove
+foxglove.sdk.v1, or its first name foxglove.websocket.v1 through subprotocol_proxy.py) publishing the same protobuf messages as the recording, so that Foxglove
 shows the pass live with the layout used for recordings: /mss/frames, /mss/housekeeping,
-/estimate/<block>, /estimate/innovations, and /link/status (JSON)."""
+/mss/events, /estimate/<block>, /estimate/innovations, and /link/status (JSON)."""
 
 from __future__ import annotations
 
 from ..telemetry.frames import Series, Telemetry
-from ..telemetry.mcap_io import encode_packet
+from ..telemetry.mcap_io import encode_event, encode_packet
 from ..telemetry.schema import descriptor_set_bytes
 from ..serialise import json_safe
 from .session import Sink
+from .subprotocol_proxy import SubprotocolProxy
 
 
 class FoxgloveSink(Sink):
@@ -29,11 +30,17 @@ class FoxgloveSink(Sink):
         for topic, kind in (topics or {}).items():
             self._channel(topic, kind)
         self._status = foxglove.Channel("/link/status", context=self.context)  # JSON, any dict
-        try:
-            self.server = foxglove.start_server(name="streamest monitor", host=host, port=port, context=self.context)
+        try:  # the proxy takes the user's port first: a port in use fails before the SDK starts
+            self.proxy = SubprotocolProxy(host, port, 0)
+        except OSError as exc:
+            raise ValueError(f"--foxglove {port}: cannot serve on {host}:{port} ({exc.strerror or exc})") from None
+        try:  # the SDK's own server behind it, on a free port of the loopback
+            self.server = foxglove.start_server(name="streamest monitor", host=host, port=0, context=self.context)
         except RuntimeError as exc:  # the SDK reports a port in use as RuntimeError("FoxgloveError: ...")
+            self.proxy.close()
             raise ValueError(f"--foxglove {port}: cannot serve on {host}:{port} ({exc})") from None
-        self.url = f"ws://{host}:{self.server.port}"
+        self.proxy.upstream = (host, self.server.port)
+        self.url = f"ws://{host}:{self.proxy.port}"
         self._last_status = -1.0
 
     def _channel(self, topic: str, kind: str):
@@ -54,6 +61,10 @@ class FoxgloveSink(Sink):
     def telemetry(self, mon, tel: Telemetry) -> None:
         self._log("/mss/frames", tel.frames)
         self._log("/mss/housekeeping", tel.housekeeping)
+        if tel.events:
+            ch = self._channel("/mss/events", "Event")
+            for ev in tel.events:
+                ch.log(encode_event(ev), log_time=int(ev.t_ns))
 
     def estimates(self, mon, series: dict) -> None:
         for topic, s in series.items():
@@ -67,4 +78,5 @@ class FoxgloveSink(Sink):
                                         "alarms": dict(mon.alarms.active)}), log_time=int(t * 1e9))
 
     def close(self, mon) -> None:
+        self.proxy.close()
         self.server.stop()

@@ -3,8 +3,9 @@ MCAP incrementally; a chunk is closed at least every `flush_s` of wall time, so 
 at any moment loses about that much, and the reader recovers the rest of the file.
 
 A file already at the path (replaced on purpose, with --force) is never truncated: the recording
-goes to NAME.partial.mcap beside it and replaces it only when closed with telemetry in it; a
-monitor killed before that leaves both."""
+goes to NAME.partial-PID.mcap beside it and replaces it only when closed with telemetry in it; a
+monitor killed before that leaves both. A monitor that heard nothing leaves no file (a new one is
+removed; an old one stays as it was)."""
 
 from __future__ import annotations
 
@@ -60,8 +61,11 @@ class LiveRecorder:
         return self._meta
 
     def close(self) -> None:
-        """Summary and footer; a replacing recording that received nothing is dropped, keeping the old file."""
-        if self._meta or self.w.writing_path == self.path:
+        """Summary and footer; a recording that received nothing is dropped (an old file at the path is kept)."""
+        if self._meta:
             self.w.close()
+        elif self.w.writing_path == self.path:  # a new file, this monitor's own: nothing to keep in it
+            self.path.unlink(missing_ok=True)
+            self.w.abandon()
         else:
             self.w.abandon()

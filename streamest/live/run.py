@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..config.body import load_body
-from ..outputs import check_file, inputs_of
+from ..outputs import check_file, inputs_of, releasing
 
 
 def play(recording: str | Path, link: str = "udpout:127.0.0.1:14550", *, speed: float = 1.0,
@@ -34,6 +34,7 @@ def _signing_key(key: str | Path | bytes | None) -> bytes | None:
     return load_signing_key(key)
 
 
+@releasing
 def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = None, *,
             body: str | Path | None = None, model: str | Path | None = None, config: str | Path | None = None,
             signing_key: str | Path | bytes | None = None, exit_after_idle_s: float | None = None,
@@ -80,7 +81,7 @@ def monitor(link: str = "udpin:127.0.0.1:14550", output: str | Path | None = Non
         from ..ekf.output import estimate_topics
         from ..telemetry.schema import TOPICS
 
-        topics = {t: TOPICS[t] for t in ("/mss/frames", "/mss/housekeeping")} | estimate_topics(filter_model)
+        topics = {t: TOPICS[t] for t in ("/mss/frames", "/mss/housekeeping", "/mss/events")} | estimate_topics(filter_model)
         sinks.append(FoxgloveSink(foxglove_port, topics=topics))
         served["foxglove"] = sinks[-1].url
     if view is not None:

@@ -296,16 +296,19 @@ def _drain(mon: Monitor) -> None:
 
 
 class _CtrlC:
-    """Ctrl-C as a request to end the pass, taken between steps (never inside the estimator's update,
-    where it would leave telemetry recorded but not filtered); a second Ctrl-C interrupts."""
+    """Ctrl-C (or SIGTERM) as a request to end the pass, taken between steps (never inside the
+    estimator's update, where it would leave telemetry recorded but not filtered); a second one
+    interrupts."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
         self.requested = False
-        self._old = None
+        self._old: dict = {}
 
     def __enter__(self) -> "_CtrlC":
         if threading.current_thread() is threading.main_thread():
-            self._old = signal.signal(signal.SIGINT, self._handle)
+            self._old = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
         return self
 
     def _handle(self, _sig, _frame) -> None:
@@ -314,19 +317,21 @@ class _CtrlC:
         self.requested = True
 
     def __exit__(self, *_exc) -> None:
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
 
 
 def run_loop(mon: Monitor, *, exit_after_idle_s: float | None = None, stop: Callable[[], bool] | None = None) -> dict:
     """Run until exit_after_idle_s pass without packets (counted from the start until the first one), stop() says so,
-    or Ctrl-C; the final summary."""
+    or Ctrl-C / SIGTERM (then the summary says "interrupted": true); the final summary."""
+    interrupted = False
     try:
         with _CtrlC() as ctrl_c:
             try:
                 while True:
                     mon.step(0.05)
                     if ctrl_c.requested:  # the operator ends the pass: filter what has arrived, summarise, close
+                        interrupted = True
                         _drain(mon)
                         break
                     if stop is not None and stop():
@@ -336,7 +341,8 @@ def run_loop(mon: Monitor, *, exit_after_idle_s: float | None = None, stop: Call
                         if time.monotonic() - ref > exit_after_idle_s:
                             break
             except KeyboardInterrupt:  # a second Ctrl-C, or one outside the main thread's handler
+                interrupted = True
                 _drain(mon)
-            return mon.finish()
+            return {**mon.finish(), "interrupted": interrupted}
     finally:
         mon.close()

@@ -193,7 +193,12 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     return scenario_from_table(Table.load(resolve_scenario(name_or_path)))
 
 
+MAX_HOURS = 240.0  # ten days: about 2.3 GB of recording at 30 Hz, and a few hours to simulate
+
+
 def check_hours(hours: float | None) -> None:
-    """Refuse a pass length that is not a positive, finite number of hours (None: the scenario's own)."""
+    """Refuse a pass length that is not a positive, finite number of hours up to MAX_HOURS (None: the scenario's own)."""
     if hours is not None and not (math.isfinite(hours) and hours > 0):
         raise ValueError(f"hours: {hours} is not a positive, finite number of hours")
+    if hours is not None and hours > MAX_HOURS:
+        raise ValueError(f"hours: {hours:g} is more than the {MAX_HOURS:g} h (ten days) a simulation may cover")

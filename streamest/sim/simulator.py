@@ -124,6 +124,12 @@ class Simulator:
             "world": w.to_dict(),
         }
 
+    def estimated_bytes(self) -> int:
+        """About how large the recording will be: frames, housekeeping and truth (90 B per 30 Hz sample
+        of 3 gyros and 6 accelerometers, measured on 2 h and 26 h passes, in proportion to the channels)."""
+        frames = sum(self._pass_frames(p)[1] - self._pass_frames(p)[0] for p in self.scenario.passes)
+        return int(frames * 10 * (3 + self.body.n_accel))
+
     # -- the run -------------------------------------------------------------------------------
     def run(self, path: str | Path, progress: Callable[[float], None] | None = None) -> SimulationResult:
         """Simulate every pass and write the recording at `path`."""

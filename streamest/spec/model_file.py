@@ -314,3 +314,31 @@ def _layout(t: Table, body: Body) -> StateLayout:
         tb.finish()
     return StateLayout(tuple(blocks), slices, tuple(names), np.array(s0), np.array(qd), tuple(stateful),
                        tuple(torque_terms))
+
+
+BUILTIN_MODELS = ("filter.toml", "filter_tumbling.toml")  # each fits the bodies that name it (body.filter_model)
+
+
+def check_fits(recorded: Body, body: Body, model_path: str | Path | None, recording: str | Path) -> None:
+    """Refuse a body or a built-in model of another kind than the body the recording was made with.
+
+    A body of another kind (other accelerometers, a rotor or none) gives meaningless estimates with
+    exit 0 (a tumbling log through the Sloshsat model: gyro NIS about 500). A model file of the
+    user's own is taken as given: only the built-in ones say which bodies they are for."""
+    def kind(b: Body) -> str:
+        return f"accelerometers {','.join(b.accel_names)}" + (f", rotor {','.join(b.rotors)}" if b.rotors else "")
+
+    if kind(body) != kind(recorded):
+        raise ValueError(f"{recording}: recorded from {recorded.name!r} ({kind(recorded)}); the body given "
+                         f"({body.source or body.name}: {kind(body)}) is another kind of body; leave out --body, "
+                         "or give a body with the recording's sensors")
+    if model_path is None:
+        return
+    p = Path(model_path)
+    own = Path(recorded.model_file or builtin_path("filter.toml")).resolve()
+    for name in BUILTIN_MODELS:
+        b = builtin_path(name).resolve()
+        if p.resolve() == b and b != own:
+            raise ValueError(f"{recording}: --model {model_path} is the built-in model of another kind of body; "
+                             f"this recording was made with {recorded.name!r}, whose model is {own.name}: leave "
+                             "out --model, or give a model written for this body")

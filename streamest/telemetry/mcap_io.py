@@ -30,7 +30,7 @@ from mcap.writer import Writer as McapWriter
 
 from ..version import __version__
 from ..config.body import body_from_dict
-from ..outputs import partial_path
+from ..outputs import claim, partial_path, release, track_partial, untrack_partial
 from .frames import Event, Series, Telemetry
 from .schema import MESSAGES, NUMPY_DTYPES, TELEMETRY_TOPICS, TOPICS, TRUTH_PREFIX, descriptor_set_bytes, message_class
 
@@ -138,7 +138,7 @@ class RecordingWriter:
 
     A killed process loses at most the chunk in progress, so at most about flush_interval_s
     of data when writing in real time; the rest stays readable (see Recording). With
-    `atomic` the file is written beside `path` (NAME.partial.mcap) and moved into place when it
+    `atomic` the file is written beside `path` (NAME.partial-PID.mcap) and moved into place when it
     is closed complete; leaving the `with` block by an exception removes it, so whatever was at
     `path` before stays as it was.
     """
@@ -146,8 +146,15 @@ class RecordingWriter:
     def __init__(self, path: str | Path, *, chunk_size: int = 1 << 20, flush_interval_s: float = 1.0,
                  packet_s: float = 1.0, compress: bool = True, atomic: bool = False) -> None:
         self.path = Path(path)
+        claim(self.path)  # a second writer of the same target is refused (the API has claimed it already)
         self.writing_path = partial_path(self.path) if atomic else self.path
-        self._fh = open(self.writing_path, "wb")
+        if atomic:
+            track_partial(self.writing_path)
+        try:
+            self._fh = open(self.writing_path, "wb")
+        except BaseException:
+            release(self.path)
+            raise
         self._w = McapWriter(self._fh, chunk_size=chunk_size,
                              compression=CompressionType.ZSTD if compress else CompressionType.NONE)
         self._w.start(profile="", library=f"streamest {__version__}")
@@ -222,6 +229,8 @@ class RecordingWriter:
             self._closed = True
             if self.writing_path != self.path:
                 os.replace(self.writing_path, self.path)
+                untrack_partial(self.writing_path)
+            release(self.path)
 
     def abandon(self) -> None:
         """Close without finishing; an atomic writer's file is removed (the target is untouched)."""
@@ -230,6 +239,8 @@ class RecordingWriter:
             self._closed = True
             if self.writing_path != self.path:
                 self.writing_path.unlink(missing_ok=True)
+                untrack_partial(self.writing_path)
+            release(self.path)
 
     def __enter__(self) -> "RecordingWriter":
         return self

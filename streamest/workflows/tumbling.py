@@ -440,12 +440,31 @@ def inertia_tables(est: str, by_config: dict, followed: dict, truth: dict, confi
     return calibration, objects
 
 
+def check_truth(truth: dict, truth_path: str | Path, recordings: list[Path]) -> None:
+    """Refuse a truth file that is not the dataset's (its [calibration.SET] and [configs.SET__CONFIG]
+    tables), or that does not cover a recording's configuration: the report would be empty tables."""
+    for table, example in (("calibration", "[calibration.final_calibration] device_mass_kg"),
+                           ("configs", "[configs.final_calibration__device_only]")):
+        if not isinstance(truth.get(table), dict) or not truth[table]:
+            raise ValueError(f"{truth_path}: not the tumbling-body dataset's truth file: no [{table}.*] tables "
+                             f"(expected e.g. {example}, as in ../shared/measured/tumbling-body/truth.toml)")
+    for name, cal in truth["calibration"].items():
+        if not isinstance(cal, dict) or "device_mass_kg" not in cal:
+            raise ValueError(f"{truth_path}: [calibration.{name}] has no device_mass_kg")
+    for rec in recordings:
+        key = "__".join(_name_parts(rec)[:2])
+        if key not in truth["configs"]:
+            raise ValueError(f"{rec}: its configuration {key} is not in {truth_path} "
+                             f"(which has {', '.join(sorted(truth['configs']))})")
+
+
 def report(recordings: list[str | Path], truth_path: str | Path, output_dir: str | Path | None = None,
            model: str | Path | None = None, say: Callable[[str], None] = lambda _s: None) -> dict:
     """The report's results over the recordings (imported logs of the dataset), against truth.toml; output_dir
     receives the model file the throws were filtered with (model_flywheel.toml). report/tumbling_report.py
     renders them."""
     truth = Table.load(truth_path).data
+    check_truth(truth, truth_path, [Path(r) for r in recordings])
     od = Path(output_dir) if output_dir is not None else None
     if od is not None:
         od.mkdir(parents=True, exist_ok=True)

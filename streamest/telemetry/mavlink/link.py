@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import errno
 import select
 import socket
 import time
@@ -118,6 +119,24 @@ def check_link(address: str, *, sending: bool = False) -> str:
     return address
 
 
+def _refuse_held_port(address: str) -> None:
+    """Refuse a UDP port another process listens on: pymavlink binds with SO_REUSEADDR, so a second
+    listener would be bound beside the first and take its datagrams; a bind without it fails instead."""
+    host, _, port = address.split(":", 1)[1].rpartition(":")
+    if int(port) == 0:
+        return
+    probe = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((host or "0.0.0.0", int(port)))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise ValueError(f"link {address!r}: UDP port {port} is already in use (another monitor listens on it?); "
+                             "stop it or give another port") from None
+        raise
+    finally:
+        probe.close()
+
+
 class Link:
     """One end of a link: raw bytes in and out over a mavutil transport."""
 
@@ -127,6 +146,8 @@ class Link:
 
         self.address = address
         dev = address[len("serial:"):] if address.startswith("serial:") else address
+        if address.startswith(("udpin:", "udp:")):
+            _refuse_held_port(address)
         try:
             self.conn = mavutil.mavlink_connection(dev, autoreconnect=True, source_system=255)
         except (OSError, ValueError) as exc:

@@ -17,7 +17,7 @@ A residual is regressed on the dictionary's signals (dictionary.py), not on a li
    at p < MISFIT_P (misfit: the chi-squared of window means against the noise the
    sample-to-sample differences show, at WINDOWS_S; Bonferroni over the windows) is
    `unexplained`, with its signature: spectrum peak, once- and twice-per-revolution amplitude,
-   when in the pass, and the Allan deviation's slope (allantools): about -0.5 for white residue,
+   when in the pass, and the Allan deviation's slope (allan.py): about -0.5 for white residue,
    0 for flicker, +0.5 for a random walk. The slope of the innovations does not show a walk the
    filter's states partly follow (they are a walk high-passed), so the walk test is
    walk_evidence: the misfit on each half alone. A channel that passes it gets a proposal
@@ -29,11 +29,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import allantools
 import numpy as np
 from scipy import stats
 
 from ... import effects as fx
+from .allan import overlapping_adev
 
 MAX_TERMS = 2  # per channel
 HALF_Z = 2.0
@@ -157,7 +157,7 @@ def signature(r: np.ndarray, t_s: np.ndarray, sun: np.ndarray, spin_rad_s: float
     out["when"] = {"largest_minute_at_s": float(t_s[0] + (int(np.argmax(np.abs(means))) + 0.5) * W * dt),
                    "quarters_share": (share / max(share.sum(), 1e-300)).round(3).tolist()}
     taus = np.logspace(np.log10(ALLAN_TAUS_S[0]), np.log10(min(ALLAN_TAUS_S[1], 0.1 * len(x) * dt)), 15)
-    tau, adev, _err, _n = allantools.oadev(x, rate=1.0 / dt, data_type="freq", taus=taus)
+    tau, adev, _n = overlapping_adev(x, dt, taus)
     good = adev > 0
     # The slope at the longest taus (the upper third): white noise dominates the short ones
     lt, la = np.log(tau[good]), np.log(adev[good])
