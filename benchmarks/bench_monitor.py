@@ -55,8 +55,10 @@ def run(recording: Path, speed: float, end_s: float | None = None) -> dict:
     t0 = time.perf_counter()
 
     def played() -> bool:
-        """The player has exited and a second has passed without packets (the player may take seconds to start)."""
-        return play.poll() is not None and (mon.last_packet is None or time.monotonic() - mon.last_packet > 1.0)
+        """The player has exited, the monitor has taken every datagram received, and a second has passed
+        without packets (the player may take seconds to start)."""
+        return (play.poll() is not None and not mon.receiver.backlog
+                and (mon.last_packet is None or time.monotonic() - mon.last_packet > 1.0))
 
     res = run_loop(mon, stop=played)
     wall = time.perf_counter() - t0 - 1.0

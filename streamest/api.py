@@ -325,6 +325,13 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
     def at(key: str) -> None:
         step[0] = key
 
+    from .ekf.filter import kernels_cached
+
+    ticker = None
+    if not kernels_cached():  # the first run after installing: say so, and never go silent for minutes
+        ticker = stages or echo
+        say("first run after installing: numba compiles the kernels as the steps need them (a few minutes more, "
+            "once; later runs load them from its cache); each step tells its time every 20 s meanwhile")
     path = out / f"{DEMO_SCENARIO}.mcap"
     say(f"[1/8] simulate: scenario {DEMO_SCENARIO!r}, {hours:g} h of 30 Hz MSS telemetry -> {path}")
     sim = simulate(DEMO_SCENARIO, path, hours=hours, seed=seed, progress=progress, force=True)
@@ -439,26 +446,26 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
 
     at("batch")
     say(f"[3/8] batch calibration (the paper's interval method) -> {out / 'batch'}")
-    bres = _demo_step("batch", say, batch_step)
+    bres = _demo_step("batch", say, batch_step, ticker)
     at("replay")
     say(f"[4/8] streaming EKF and RTS smoother -> {out / 'estimates.mcap'}")
-    eres = _demo_step("replay", say, replay_step)
+    eres = _demo_step("replay", say, replay_step, ticker)
     at("compare")
     say(f"[5/8] recursive against batch, interval by interval -> {out / 'compare' / 'report.md'}")
-    cres = _demo_step("compare", say, compare_step)
+    cres = _demo_step("compare", say, compare_step, ticker)
     at("diagnose")
     say(f"[6/8] diagnose: the same pass with effects no estimator declares ({', '.join(DEMO_EFFECTS)}) "
         f"-> {out / 'diagnose'}")
-    dres = _demo_step("diagnose", say, diagnose_step)
+    dres = _demo_step("diagnose", say, diagnose_step, ticker)
     at("campaign")
     say(f"[7/8] campaign: the EKF's consistency over {DEMO_CAMPAIGN_SEEDS} seeds of a short steady pass "
         f"({spec}; rerun it with streamest campaign) -> {out / 'campaign' / 'report.md'}")
-    kres = _demo_step("campaign", say, campaign_step)
+    kres = _demo_step("campaign", say, campaign_step, ticker)
     at("live")
     say(f"[8/8] live: {live_window[1] - live_window[0]:.0f} s of the pass played over loopback UDP (MAVLink 2) at 100x into "
         f"the monitor, loss-free and impaired -> {out / 'live.mcap'} (watch one: streamest monitor --web 8000, "
         f"then streamest play)")
-    lres = _demo_step("live", say, live_step)
+    lres = _demo_step("live", say, live_step, ticker)
     at("total")
     say(f"demo: {time.perf_counter() - t_start:.0f} s in all")
     from .report.demo_page import write as write_page
@@ -474,17 +481,30 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
             "diagnose": dres, "campaign": kres, "live": lres, "output_dir": str(out), "pages": pages}
 
 
-def _demo_step(label: str, say: Callable[[str], None], step: Callable[[], dict]) -> dict:
+def _demo_step(label: str, say: Callable[[str], None], step: Callable[[], dict],
+               ticker: Callable[[str], None] | None = None) -> dict:
     """One step of the demo: its result, or {"error"} with the reason said (a short --hours can
-    leave a step without data, e.g. no near-steady interval for the batch)."""
+    leave a step without data, e.g. no near-steady interval for the batch). With `ticker` (a first
+    run, numba compiling), the step's elapsed time is told every 20 s so that it is never silent."""
+    import threading
     import time
 
     t0 = time.perf_counter()
+    done = threading.Event()
+
+    def tick() -> None:
+        while not done.wait(20.0):
+            ticker(f"{label}: {time.perf_counter() - t0:.0f} s so far (numba compiles the kernels on a first run)")
+
+    if ticker is not None:
+        threading.Thread(target=tick, daemon=True).start()
     try:
         res = step()
     except (ValueError, FloatingPointError) as exc:
         say(f"      {label}: {exc}")
         res = {"error": str(exc)}
+    finally:
+        done.set()
     say(f"      ({label}: {time.perf_counter() - t0:.0f} s)")
     return res
 

@@ -106,6 +106,20 @@ def test_impaired_link_counts_and_stays_within_two_sigma(steady_long):
     assert "ALARM loss" in page or "no alarms" in page
 
 
+def test_every_frame_the_sender_sent_is_passed_on_or_counted_lost(steady_long, tmp_path):
+    """A receive buffer far too small for 1000x real time drops bursts of datagrams in the kernel, long
+    gaps among them (the frame counter alone calls those telemetry gaps): the sender's own count of
+    frames sent (MSS_SOURCE) makes each one count as lost."""
+    cfg = tmp_path / "monitor.toml"
+    cfg.write_text(builtin_path("monitor.toml").read_text().replace("receive_buffer_MB = 32.0", "receive_buffer_MB = 0.02"))
+    res, (sent,) = loopback(steady_long, [{}], {"config": cfg}, speed=1000.0)
+    lk = res["link"]
+    assert lk["sender_frames"] > 0 and 0 < lk["receive_buffer_bytes"] < 1 << 20
+    assert lk["lost"] > 0, lk  # the bursts did overflow the buffer
+    # the frames after the sender's last count (one second of sample time: 30) are the only ones unaccounted
+    assert 0 <= sent["frames"] - (lk["frames"] + lk["lost"]) <= 30, (sent["frames"], lk)
+
+
 def test_signed_link_rejects_unsigned_and_forged(steady_long, tmp_path):
     key = tmp_path / "key.txt"
     key.write_text("ground station passphrase\n")

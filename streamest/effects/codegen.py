@@ -54,7 +54,7 @@ def generate() -> str:
     out.append(f"GYRO_KINDS = {tuple(e.name for e in gyro)!r}\n")
     out.append(f"TORQUE_KINDS = {tuple(e.name for e in torque)!r}\n\n\n")
 
-    out.append("@njit(cache=True)\ndef accel_term(kind, a, c):\n"
+    out.append("@njit(cache=True, nogil=True)\ndef accel_term(kind, a, c):\n"
                '    """(g, dg/da, dg/dc): a = Eq. 16 along the sensitive axis, c = along the effect\'s direction."""\n')
     for k, e in enumerate(accel):
         g = sympy.sympify(e.term(**{s: {"reading_m_s2": a, "force_along_m_s2": c}[s] for s in e.signals}))
@@ -62,7 +62,7 @@ def generate() -> str:
         out.append(f"        return {_code(g)}, {_code(sympy.diff(g, a))}, {_code(sympy.diff(g, c))}\n")
     out.append("    return 0.0, 0.0, 0.0\n\n\n")
 
-    out.append("@njit(cache=True)\ndef gyro_term(kind, a, w0, w1, w2):\n"
+    out.append("@njit(cache=True, nogil=True)\ndef gyro_term(kind, a, w0, w1, w2):\n"
                '    """(g, dg/dw0, dg/dw1, dg/dw2) of gyro axis a: w = the body rate, tank axes."""\n')
     wr = w.T  # a row, as the simulator's (N, 3) rates: a term indexes its columns
     for k, e in enumerate(gyro):
@@ -74,7 +74,7 @@ def generate() -> str:
             out.append(f"        if a == {ax}:\n            return {_code(g)}, {d}\n")
     out.append("    return 0.0, 0.0, 0.0, 0.0\n\n\n")
 
-    out.append("@njit(cache=True)\ndef torque_term(kind, w, g, dg):\n"
+    out.append("@njit(cache=True, nogil=True)\ndef torque_term(kind, w, g, dg):\n"
                '    """g (3,) and dg = dg/dw (3, 3) in place: w = the body rate, tank axes."""\n'
                "    w0, w1, w2 = w[0], w[1], w[2]\n"
                "    for i in range(3):\n        g[i] = 0.0\n        for j in range(3):\n            dg[i, j] = 0.0\n")

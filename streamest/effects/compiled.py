@@ -14,7 +14,7 @@ GYRO_KINDS = ('gyro_misalignment', 'gyro_misalignment_2', 'gyro_scale')
 TORQUE_KINDS = ('torque_rate_damping',)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def accel_term(kind, a, c):
     """(g, dg/da, dg/dc): a = Eq. 16 along the sensitive axis, c = along the effect's direction."""
     if kind == 0:  # accel_misalignment
@@ -26,7 +26,7 @@ def accel_term(kind, a, c):
     return 0.0, 0.0, 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def gyro_term(kind, a, w0, w1, w2):
     """(g, dg/dw0, dg/dw1, dg/dw2) of gyro axis a: w = the body rate, tank axes."""
     if kind == 0:  # gyro_misalignment
@@ -53,7 +53,7 @@ def gyro_term(kind, a, w0, w1, w2):
     return 0.0, 0.0, 0.0, 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def torque_term(kind, w, g, dg):
     """g (3,) and dg = dg/dw (3, 3) in place: w = the body rate, tank axes."""
     w0, w1, w2 = w[0], w[1], w[2]

@@ -58,7 +58,7 @@ def generate() -> str:
     a = reading.py_func(s, R, d, w, wd, zero, zero, zero)
     parts = [a] + [sympy.diff(a, v) for v in (*w, *wd, *d)]
     lines, red = _assign("", parts, "x")
-    out.append("@njit(cache=True)\ndef reading_gradient(s, R, d, w, wd, g_w, g_wd, g_d):\n"
+    out.append("@njit(cache=True, nogil=True)\ndef reading_gradient(s, R, d, w, wd, g_w, g_wd, g_d):\n"
                '    """Eq. 16\'s reading along s at R (c.m. d) and its gradients in Omega, Omega\' and d (in place)."""\n')
     unpack = ["    s0, s1, s2 = s[0], s[1], s[2]", "    R0, R1, R2 = R[0], R[1], R[2]",
               "    d0, d1, d2 = d[0], d[1], d[2]", "    w0, w1, w2 = w[0], w[1], w[2]",
@@ -74,7 +74,7 @@ def generate() -> str:
     c0, sh = sympy.symbols("c0:3"), sympy.symbols("sh0:3")
     dd = [0, 0, 0]
     cm_of_spin.py_func(c0, sh, sum(v ** 2 for v in w), dd)
-    out.append("@njit(cache=True)\ndef cm_of_spin_partials(c, sh, w, d, D_w, D_sh):\n"
+    out.append("@njit(cache=True, nogil=True)\ndef cm_of_spin_partials(c, sh, w, d, D_w, D_sh):\n"
                '    """d = c + sh |w|^2 (model.kinematics.cm_of_spin), d d/d w (3x3) and d d_i/d sh_i (3,), in place."""\n'
                "    c0, c1, c2 = c[0], c[1], c[2]\n    sh0, sh1, sh2 = sh[0], sh[1], sh[2]\n"
                "    w0, w1, w2 = w[0], w[1], w[2]\n")
@@ -95,7 +95,7 @@ def generate() -> str:
     blocks = [("D_w", w), ("D_tau", tau), ("D_h", h), ("D_hd", hd)]
     exprs = [f.jacobian(sympy.Matrix(v))[i, j] for _, v in blocks for i in range(3) for j in range(3)]
     lines, red = _assign("", exprs, "y")
-    out.append("@njit(cache=True)\ndef euler_partials(J, Ji, w, h, D_w, D_tau, D_h, D_hd):\n"
+    out.append("@njit(cache=True, nogil=True)\ndef euler_partials(J, Ji, w, h, D_w, D_tau, D_h, D_hd):\n"
                '    """d Omega\'/d Omega, d/d tau, d/d h and d/d h\' (3x3 each, in place) of Euler\'s equations at J, J^-1, Omega, h."""\n')
     unpack = ["    " + ", ".join(f"J{3 * i + j}" for i in range(3) for j in range(3)) + " = "
               + ", ".join(f"J[{i}, {j}]" for i in range(3) for j in range(3)),
@@ -128,7 +128,7 @@ def generate() -> str:
     at0 = {v: 0 for v in e}
     exprs = [sympy.diff(f[i], v).subs(at0) for v in (a, b, *e) for i in range(3)]
     lines, red = _assign("", exprs, "z")
-    out.append("\n\n@njit(cache=True)\ndef inertia_partials(Q, a, b, C, k, w, tau, h, hd, D_ratio, D_rot):\n"
+    out.append("\n\n@njit(cache=True, nogil=True)\ndef inertia_partials(Q, a, b, C, k, w, tau, h, hd, D_ratio, D_rot):\n"
                '    """d Omega\'/d (A/C, B/C) (3x2) and d Omega\'/d delta (3x3, J = Q exp(delta) D exp(delta)^T Q^T at\n'
                '    delta = 0), in place, of Euler\'s equations with the nutation damping -k Q diag(A, B, 0) Q^T Omega\n'
                '    (tau: the rest of the torque)."""\n')

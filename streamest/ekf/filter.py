@@ -12,6 +12,8 @@ agree step for step):
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from numba import njit
 
@@ -161,7 +163,7 @@ RATIO_MIN = 0.05  # A/C and B/C are held in the physical domain (below, J is nea
 MAX_REJECTED = 30  # consecutive gated updates of one sensor (10 s of 1/3 s means) before the gate yields
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def transition_rows(A, dt, i_rate):
     """A (3, n) = d Omega'/dx becomes in place E, the rate rows of F - I over dt, to second order."""
     n = A.shape[1]
@@ -175,7 +177,7 @@ def transition_rows(A, dt, i_rate):
             A[i, j] = E[i, j] + 0.5 * (Arr[i, 0] * E[0, j] + Arr[i, 1] * E[1, j] + Arr[i, 2] * E[2, j])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def predict(x, P, dt, q_var, ix, geo, tm, inputs, A):
     """x <- f(x), P <- F P F^T + Q (in place); A is scratch (3, n), E (the rate rows of F - I) on return.
 
@@ -204,7 +206,7 @@ def predict(x, P, dt, q_var, ix, geo, tm, inputs, A):
         P[i, i] += q_var[i] * dt
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None, u_out=None):
     """One scalar measurement: returns (accepted, normalised innovation squared).
 
@@ -235,7 +237,7 @@ def update_scalar(x, P, h, z_pred, z, r_var, gate, gain_mask=None, u_out=None):
     return True, nis
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _count(stats, k, ok, nis, y):
     """Book one update of sensor k: accepted (with its NIS, squared and signed innovation) or rejected
     (with its squared innovation), and the rejection run."""
@@ -251,7 +253,7 @@ def _count(stats, k, ok, nis, y):
         stats[REJECTED_SQ_SUM, k] += y * y
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _record(st, f, s, h, u, y, r_var):
     """Keep scalar measurement s of update f for the smoother: h, u = P h, the innovation y and S = h u + R."""
     st.h[f, s] = h
@@ -260,7 +262,7 @@ def _record(st, f, s, h, u, y, r_var):
     st.S[f, s] = h @ u + r_var
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def hold_physical(x, i_ratio):
     """Hold a = A/C, b = B/C where a rigid body's moments can be: a, b >= RATIO_MIN and the triangle
     inequalities A + B >= C, |A - B| <= C (a + b >= 1, |a - b| <= 1), by the nearest such point."""
@@ -377,3 +379,11 @@ def run_span(x, P, fr, ix, geo, tm, tu, t_last, stats, out, st):
                     out.stats[written, rr, c] = stats[OUT_STATS[rr], c]
             written += 1
     return N, written, t_prev
+
+
+def kernels_cached() -> bool:
+    """Whether numba's cache holds the compiled filter kernel (else the first use compiles it, minutes)."""
+    try:
+        return Path(run_span._cache._cache_file._index_path).is_file()
+    except AttributeError:  # another numba's cache layout: say nothing rather than guess
+        return True

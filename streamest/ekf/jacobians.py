@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from numba import njit
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def reading_gradient(s, R, d, w, wd, g_w, g_wd, g_d):
     """Eq. 16's reading along s at R (c.m. d) and its gradients in Omega, Omega' and d (in place)."""
     s0, s1, s2 = s[0], s[1], s[2]
@@ -53,7 +53,7 @@ def reading_gradient(s, R, d, w, wd, g_w, g_wd, g_d):
     return s0*(w0*x12 + wd1*x0 - wd2*x1 - x2*x7) + s1*(w1*x12 - wd0*x0 + wd2*x2 - x1*x7) + s2*(w2*x12 + wd0*x1 - wd1*x2 - x0*x7)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def cm_of_spin_partials(c, sh, w, d, D_w, D_sh):
     """d = c + sh |w|^2 (model.kinematics.cm_of_spin), d d/d w (3x3) and d d_i/d sh_i (3,), in place."""
     c0, c1, c2 = c[0], c[1], c[2]
@@ -76,7 +76,7 @@ def cm_of_spin_partials(c, sh, w, d, D_w, D_sh):
     D_sh[2] = w0**2 + w1**2 + w2**2
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def euler_partials(J, Ji, w, h, D_w, D_tau, D_h, D_hd):
     """d Omega'/d Omega, d/d tau, d/d h and d/d h' (3x3 each, in place) of Euler's equations at J, J^-1, Omega, h."""
     J0, J1, J2, J3, J4, J5, J6, J7, J8 = J[0, 0], J[0, 1], J[0, 2], J[1, 0], J[1, 1], J[1, 2], J[2, 0], J[2, 1], J[2, 2]
@@ -139,7 +139,7 @@ def euler_partials(J, Ji, w, h, D_w, D_tau, D_h, D_hd):
     D_hd[2, 2] = -Ji8
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def inertia_partials(Q, a, b, C, k, w, tau, h, hd, D_ratio, D_rot):
     """d Omega'/d (A/C, B/C) (3x2) and d Omega'/d delta (3x3, J = Q exp(delta) D exp(delta)^T Q^T at
     delta = 0), in place, of Euler's equations with the nutation damping -k Q diag(A, B, 0) Q^T Omega

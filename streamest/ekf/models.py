@@ -110,7 +110,7 @@ def mv3(a, v):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rotation(theta, out):
     """exp({theta}) by Rodrigues' formula (3x3): I + sin(a) K + (1 - cos(a)) K^2, K = [theta/a x]."""
     a = np.sqrt(theta[0] ** 2 + theta[1] ** 2 + theta[2] ** 2)
@@ -133,7 +133,7 @@ def rotation(theta, out):
     out[2, 1] += s * k0 + c * k1 * k2
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def inertia(Q0, C, ratios, theta, J, J_inv, M, Q):
     """J, J^-1, M = Q diag(A, B, 0) Q^T and the axes Q = Q0 exp(theta) (tank axes, in place) from
     A/C, B/C, the axes rotation theta and the prior axes Q0 (model/inertia.py's products)."""
@@ -147,7 +147,7 @@ def inertia(Q0, C, ratios, theta, J, J_inv, M, Q):
     principal_tensor(Q, d, M)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def state_inertia(x, ix, geo):
     """J, J^-1, M, the axes Q, the ratios and theta of the state x (its inertia parameters, or the
     prior where not estimated)."""
@@ -178,7 +178,7 @@ def rotor_momentum(x, i_rot, inputs):
     return h, hd
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def effect_torque(x, w, tm, inputs, dtau_dw):
     """The torque effects' sum p g (3,), N m, and its derivative in Omega (dtau_dw, 3x3, in place)."""
     tau = np.zeros(3)
@@ -203,7 +203,7 @@ def effect_torque(x, w, tm, inputs, dtau_dw):
     return tau
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def effect_torque_regressor(t, x, w, tm, inputs):
     """g (3,) of torque term t: d tau / d p."""
     g = np.empty(3)
@@ -216,7 +216,7 @@ def effect_torque_regressor(t, x, w, tm, inputs):
     return g
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rate_dot(x, ix, geo, tm, inputs, out):
     """Omega' of the state x: Euler's equations with the external torque, the liquid's
     nutation damping -k Q diag(A, B, 0) Q^T Omega (as the simulator models it), the torque
@@ -225,7 +225,7 @@ def rate_dot(x, ix, geo, tm, inputs, out):
     rate_dot_at(J, Ji, M, x, x[ix.rate:ix.rate + 3], ix, tm, inputs, out)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rate_dot_at(J, Ji, M, x, w, ix, tm, inputs, out):
     """rate_dot at the rate w with the state's inertia J, J^-1, M already formed (state_inertia)."""
     dtw = np.empty((3, 3))
@@ -240,7 +240,7 @@ def rate_dot_at(J, Ji, M, x, w, ix, tm, inputs, out):
     euler_rate_dot(J, Ji, w, tau, h, hd, out)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rate_dot_jacobian(x, ix, geo, tm, inputs, A):
     """A (3, n) = d Omega'/d x in every parameter: Euler's partials and the inertia's (generated,
     jacobians.py) chained with the torque's dependence on the state (nutation damping, torque
@@ -297,7 +297,7 @@ def rate_dot_jacobian(x, ix, geo, tm, inputs, A):
                 A[i, ix.axes + kk] = D_rot[i, 0] * Jr[0, kk] + D_rot[i, 1] * Jr[1, kk] + D_rot[i, 2] * Jr[2, kk]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def right_jacobian(theta, out):
     """The right Jacobian of exp: R(theta + d) = R(theta) exp({J_r d}) to first order (3x3)."""
     a2 = theta[0] ** 2 + theta[1] ** 2 + theta[2] ** 2
@@ -313,7 +313,7 @@ def right_jacobian(theta, out):
             out[i, j] = (1.0 if i == j else 0.0) - c1 * T[i, j] + c2 * TT[i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def propagate(x, dt, ix, geo, tm, inputs, x_out):
     """One step of the process model: classical Runge-Kutta for Omega, the other blocks (and the
     rotor's h, h' over the step) held, except the torque, which drifts by a known rate (the
@@ -348,7 +348,7 @@ def propagate(x, dt, ix, geo, tm, inputs, x_out):
             x_out[ix.tau + i] += dt * inputs[IN_DRIFT + i]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def accel_measurement(x, k, ix, geo, tm, x_lin, wdot, A, h_row):
     """Predicted output of accelerometer k and its Jacobian row h_row (n,), given A = d Omega'/d x:
 
@@ -410,7 +410,7 @@ def accel_measurement(x, k, ix, geo, tm, x_lin, wdot, A, h_row):
     return z
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _accel_terms(x, k, geo, tm, d, w, wdot, a, z, gain, g_w, g_wd, g_d, h_row):
     """The model's accelerometer terms on the reading of accelerometer k (accel_measurement): returns z
     with sum_t p_t g_t added, their coefficients' partials in h_row, and the gradients g_w, g_wd, g_d
@@ -448,7 +448,7 @@ def _accel_terms(x, k, geo, tm, d, w, wdot, a, z, gain, g_w, g_wd, g_d, h_row):
     return z
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def gyro_measurement(x, a, ix, geo, tm, h_row):
     """Predicted output of gyro axis a, G Omega + bias + sum_terms p_t g_t,a(Omega), and its row h_row (n,).
 

@@ -189,7 +189,7 @@ def backward_piece(st, consider, reset_first, i_rate, lam, Lam, out_steps, out_x
                     Lam[:, i] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _before_update(h, u, y, S, lam, Lam, v, support):
     """(lam, Lam) from after one scalar update (h, u = P h, innovation y, S) to before it, in place."""
     n = lam.shape[0]
@@ -217,7 +217,7 @@ def _before_update(h, u, y, S, lam, Lam, v, support):
                 Lam[i, support[q]] -= vi * h[support[q]]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _from_filter(xp, Pp, xf, Pf, lam, Lam):
     """(lam, Lam) before a step's updates such that the smoothed value there is the filtered one:
     lam = -Pp^-1 (xf - xp), Lam = Pp^-1 (Pp - Pf) Pp^-1, solved on Pp scaled to unit diagonal

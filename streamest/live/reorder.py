@@ -26,12 +26,14 @@ class LinkCounts:
     duplicates: int = 0
     reordered: int = 0      # arrived after a later frame, put back in place
     late: int = 0           # arrived after its place was passed on: dropped (counted in lost too)
-    lost: int = 0           # frames missing from short counter gaps
+    lost: int = 0           # frames missing: short counter gaps, and every frame the sender says it sent that never came
+    sender_frames: int = 0  # frames the sender says it sent (its MSS_SOURCE count), 0 if it never said
     gaps: int = 0           # counter gaps longer than the gap threshold (flagged, predicted through)
     gap_frames: int = 0     # frames inside those gaps
     link_losses: int = 0    # times the link fell silent for longer than the link-loss time
     reconnects: int = 0     # TCP peers that closed (the next connection is accepted)
     overflow: int = 0       # datagrams dropped because the receive queue was full (the estimator far behind)
+    receive_buffer_bytes: int = 0  # the socket's receive buffer the OS granted (0: not a datagram link)
     bytes: int = 0
 
     def to_dict(self) -> dict:
@@ -58,6 +60,7 @@ class ReorderBuffer:
     _released_events: set = field(default_factory=set)
     _missing: set = field(default_factory=set)  # counters counted lost, in case they arrive late
     gap_log: list = field(default_factory=list)  # (t_start_s, t_end_s, missing frames) of each long gap
+    frame_duplicates: int = 0  # the frames among the duplicates (the sender's count is of frames)
 
     def push(self, frames: list, housekeeping: list, events: list[Event]) -> None:
         """Take records just received."""
@@ -65,6 +68,7 @@ class ReorderBuffer:
         for f in frames:
             if f.counter in self._frames:
                 c.duplicates += 1
+                self.frame_duplicates += 1
                 continue
             if self._released_counter is not None and f.counter <= self._released_counter:
                 # its place was passed on: a late one (already counted lost) or a duplicate
@@ -73,6 +77,7 @@ class ReorderBuffer:
                     self._missing.discard(f.counter)
                 else:
                     c.duplicates += 1
+                    self.frame_duplicates += 1
                 continue
             if self._newest_ns is not None and f.t_ns < self._newest_ns:
                 c.reordered += 1

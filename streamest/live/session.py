@@ -56,7 +56,7 @@ class Monitor:
     def __init__(self, link: str, body: Body, model: FilterModel, settings: MonitorSettings, *,
                  signing_key: bytes | None = None, sinks: list | None = None) -> None:
         self.address = link
-        self.link = Link(link)
+        self.link = Link(link, receive_buffer_bytes=int(settings.receive_buffer_MB * 2**20))
         self.receiver = Receiver(self.link)
         self.behind_s = 0.0
         self.body, self.model, self.settings = body, model, settings
@@ -79,6 +79,9 @@ class Monitor:
         self.link_down = False
         self.t_sample_s = float("nan")
         self.finished = False
+        self._frames_decoded = 0  # frames decoded from the link, duplicates included
+        self._sent_base = self._sent_last = 0
+        self._sent_seen: tuple[int, int] | None = None  # (frames the sender had sent, frames decoded by then)
 
     @property
     def run(self) -> EkfRun | None:
@@ -106,7 +109,11 @@ class Monitor:
             for d in datas:
                 msgs, left = parse(self.mav, d, self.link.datagrams)
                 truncated += left
+                n_src = len(dec.sources)
                 codec.decode_messages(msgs, self.body.n_accel, dec)
+                if len(dec.sources) > n_src:  # what the sender had sent, against what had arrived before it
+                    self._sender_count(dec.sources[-1][2], self._frames_decoded + len(dec.frames))
+            self._frames_decoded += len(dec.frames)
             c = self.counts
             c.bytes = self.link.bytes_in
             c.truncated += truncated
@@ -117,8 +124,9 @@ class Monitor:
             if dec.sources:
                 self._check_source(dec.sources[-1])
             self.reorder.push(dec.frames, dec.housekeeping, dec.events)
-            if dec.frames or dec.housekeeping or dec.events or dec.sources:
-                self.last_packet = batches[-1].t_mono  # when it arrived, not when the estimator got to it
+            if dec.frames or dec.housekeeping or dec.events or dec.sources or dec.heartbeats:
+                # when it arrived, not when the estimator got to it; a heartbeat keeps the link alive too
+                self.last_packet = batches[-1].t_mono
                 self.link_down = False
         # datagrams still queued mean the link was alive after the last one the estimator took
         silent = 0.0 if self.receiver.backlog else now - (self.last_packet if self.last_packet is not None else self.started)
@@ -132,6 +140,15 @@ class Monitor:
         for s in self.sinks:
             s.tick(self)
         return len(datas)
+
+    def _sender_count(self, frames_sent: int, decoded: int) -> None:
+        """The sender's count of frames sent (MSS_SOURCE, once a second of sample time), summed over
+        senders that restart from 0, with the frames decoded when it arrived: every frame it sent
+        that never arrived is lost, in a long gap as in a short one."""
+        if frames_sent < self._sent_last:  # a new sender (another play) counts from 0 again
+            self._sent_base += self._sent_last
+        self._sent_last = frames_sent
+        self._sent_seen = (self._sent_base + frames_sent, decoded)
 
     def _check_source(self, src: tuple) -> None:
         sha, names, _ = src
@@ -199,6 +216,13 @@ class Monitor:
                 self._publish(None)
             self.finished = True
         out = summary(self.run) if self.run is not None else {"frames": 0}
+        c = self.counts
+        if self._sent_seen is not None:
+            sent, decoded = self._sent_seen
+            c.sender_frames = sent
+            # frames the sender sent that never arrived (duplicates do not make up for them)
+            c.lost = max(c.lost, sent - (decoded - self.reorder.frame_duplicates))
+        c.receive_buffer_bytes = self.link.receive_buffer_bytes
         out["link"] = {**self.counts.to_dict(), "address": self.address, "latency": self.latency.percentiles(),
                        "gap_spans": [{"start_s": a, "end_s": b, "frames": n} for a, b, n in self.reorder.gap_log]}
         out["alarms"] = [{"t_s": t, "what": w, "name": n, "text": x} for t, w, n, x in self.alarms.log]

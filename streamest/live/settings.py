@@ -17,6 +17,7 @@ class MonitorSettings:
     gap_s: float = 2.0
     link_loss_s: float = 2.0
     idle_flush_s: float = 0.3
+    receive_buffer_MB: float = 32.0
     loss_fraction: float = 0.02
     window_s: float = 30.0
     rejected_per_window: int = 5
@@ -36,6 +37,7 @@ def load_settings(path: str | Path | None = None) -> MonitorSettings:
     s = MonitorSettings(
         reorder_window_s=link.float("reorder_window_s", min=0.0), gap_s=link.float("gap_s", min=0.0),
         link_loss_s=link.float("link_loss_s", min=0.0), idle_flush_s=link.float("idle_flush_s", min=0.0),
+        receive_buffer_MB=link.float("receive_buffer_MB", 32.0, min=0.01),
         loss_fraction=al.float("loss_fraction", min=0.0), window_s=al.float("window_s", min=1.0),
         rejected_per_window=al.int("rejected_per_window", min=0), saturated_per_window=al.int("saturated_per_window", min=0),
         nis_probability=al.float("nis_probability", min=0.5), drift_sigma=al.float("drift_sigma", min=0.0),

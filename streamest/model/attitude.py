@@ -6,7 +6,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def qmul(p, q, out):
     """out = p (x) q (Hamilton product)."""
     w = p[0] * q[0] - p[1] * q[1] - p[2] * q[2] - p[3] * q[3]
@@ -19,7 +19,7 @@ def qmul(p, q, out):
     out[3] = z
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def propagate(q, rate, dt, out):
     """out = q (x) exp(rate dt / 2): exact for a body rate constant over dt, norm kept at 1."""
     wx, wy, wz = rate[0] * dt, rate[1] * dt, rate[2] * dt

@@ -63,7 +63,7 @@ class DynamicsParams:
                               self.M_nd, self.cm_lag_s)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rhs(x, tau, J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, tq_kind, tq_value, scratch, out):
     rate = x[0:3]
     t_tot, h, hd, wd = scratch[0], scratch[1], scratch[2], scratch[3]
@@ -95,7 +95,7 @@ def _rhs(x, tau, J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, tq_kind, tq_value, s
     out[5] = (rate[0] ** 2 + rate[1] ** 2 + rate[2] ** 2 - x[5]) / lag
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def integrate(x0, q0, dt, tau_mid, tau_node, J, Jb_inv, Is, ks, cs, u, k_nd, M_nd, lag, tq_kind, tq_value,
               out_x, out_xdot, out_q):
     """Integrate n steps; record state, its derivative and attitude at each node before stepping.

@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def principal_tensor(Q, d, out):
     """out = Q diag(d) Q^T (3x3, in place; Q, d and out may be sympy objects through .py_func): the
     tensor J from the principal axes Q and moments d = (A, B, C), or the nutation damping's
@@ -27,7 +27,7 @@ def principal_tensor(Q, d, out):
             out[i, j] = s
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def principal_tensor_inverse(Q, d, out):
     """out = Q diag(d)^-1 Q^T = J^-1 (3x3, in place) from the principal axes Q and moments d."""
     for i in range(3):

@@ -56,7 +56,7 @@ def cm_of_spin_many(cm0: np.ndarray, shift: np.ndarray, spin_sq: np.ndarray) -> 
     return out if np.ndim(spin_sq) else out[0]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _readings(S, R, cm, rate, rate_dot, sigma0, cm_dot, cm_ddot, out):
     n = rate.shape[0]
     m = S.shape[0]

@@ -25,7 +25,7 @@ def cross3(a, b, out):
     out[2] = z
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def euler_rate_dot(J, J_inv, rate, torque, h, h_dot, out):
     """Omega' = J^-1 (tau - h' - Omega x (J Omega + h)), rad/s^2 (Eqs. 2-4 in a general frame)."""
     L0 = J[0, 0] * rate[0] + J[0, 1] * rate[1] + J[0, 2] * rate[2] + h[0]

@@ -95,6 +95,7 @@ class Decoded:
     housekeeping: list = field(default_factory=list)  # HousekeepingView
     events: list = field(default_factory=list)       # Event
     sources: list = field(default_factory=list)      # (body_sha, accel_names, frames_sent)
+    heartbeats: int = 0                               # HEARTBEATs (liveness: the sender is there)
     refused: dict = field(default_factory=dict)      # counter name -> count
     notes: list = field(default_factory=list)        # one line per refused packet kind (first few)
 
@@ -137,7 +138,9 @@ def decode_messages(msgs: Iterable, n_accel: int, out: Decoded | None = None) ->
             _refuse(out, classify_bad(getattr(m, "reason", "")), f"BAD_DATA: {getattr(m, 'reason', '')}")
         elif kind.startswith("UNKNOWN"):
             _refuse(out, "unknown", f"unknown message ID {getattr(m, 'get_msgId', lambda: '?')()}")
-        # HEARTBEAT and other minimal.xml messages: liveness only
+        elif kind == "HEARTBEAT":
+            out.heartbeats += 1
+        # other minimal.xml messages: ignored
     return out
 
 

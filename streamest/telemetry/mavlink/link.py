@@ -140,7 +140,7 @@ def _refuse_held_port(address: str) -> None:
 class Link:
     """One end of a link: raw bytes in and out over a mavutil transport."""
 
-    def __init__(self, address: str, *, receive_buffer_bytes: int = 8 << 20) -> None:
+    def __init__(self, address: str, *, receive_buffer_bytes: int = 32 << 20) -> None:
         check_link(address)
         from pymavlink import mavutil
 
@@ -154,14 +154,16 @@ class Link:
             raise ValueError(f"link {address!r}: {exc}") from None
         self.datagrams = address.startswith(("udpin:", "udpout:", "udp:"))
         sock = getattr(self.conn, "port", None)
+        self.receive_buffer_bytes = 0
         if isinstance(sock, socket.socket) and self.datagrams:
-            try:  # a burst at 100x real time must fit while the estimator works
+            try:  # 32 MB: about a second of datagrams at 2000x real time (8 MB lost 5 % at 1000x)
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, receive_buffer_bytes)
                 if sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) < receive_buffer_bytes:
                     # capped by net.core.rmem_max: as root, Linux's SO_RCVBUFFORCE (33) goes past it
                     sock.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), receive_buffer_bytes)
             except OSError:
                 pass
+            self.receive_buffer_bytes = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
         self.bytes_in = 0
         self.disconnects = 0  # TCP peers that closed (a new one is accepted)
 
