@@ -472,7 +472,7 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
 
     pages = write_page(out, log, {"batch": "batch", "compare": "compare", "diagnose": "diagnose",
                                   "campaign": "campaign"},
-                       {"simulate": s, "batch": bres, "replay": eres, "compare": cres, "diagnose": dres,
+                       {"simulate": s, "summarise": inf, "batch": bres, "replay": eres, "compare": cres, "diagnose": dres,
                         "campaign": kres, "live": lres})
     if echo is not None:
         echo(f"open {pages['index']} first: every number above with what it means, and the figures "
@@ -494,7 +494,7 @@ def _demo_step(label: str, say: Callable[[str], None], step: Callable[[], dict],
 
     def tick() -> None:
         while not done.wait(20.0):
-            ticker(f"{label}: {time.perf_counter() - t0:.0f} s so far (numba compiles the kernels on a first run)")
+            ticker(f"{label}: {time.perf_counter() - t0:.0f} s so far (a first run: kernels compile as they are first needed)")
 
     if ticker is not None:
         threading.Thread(target=tick, daemon=True).start()

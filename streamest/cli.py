@@ -481,6 +481,13 @@ def cmd_regress(args: argparse.Namespace) -> int:
     return 1 if any(r["status"] == "changed" for r in results) else 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """A usage error in one line, as every other bad input (exit 2), pointing at --help for the usage."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 class _Help(argparse.HelpFormatter):
     """Help with each option's default shown (where it has one and the text does not say it already)."""
 
@@ -514,7 +521,7 @@ def _common(p: argparse.ArgumentParser, *, quiet: bool = True, json_: bool = Tru
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the streamest command."""
-    p = argparse.ArgumentParser(prog="streamest", formatter_class=_Help,
+    p = _Parser(prog="streamest", formatter_class=_Help,
                                 description="In-orbit calibration of a spacecraft's motion-sensing subsystem from "
                                             "streaming telemetry (Sloshsat FLEVO method). Conventions: docs/cli.md.")
     p.add_argument("--version", action="version", version=f"streamest {__version__}")

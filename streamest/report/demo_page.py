@@ -81,10 +81,13 @@ def _static(lines: list[str]):
 
 EXPLAIN = {
     "simulate": _simulate,
-    "summarise": _static([
+    "summarise": lambda r: [
         "spin plateaus: the near-constant spin rates between manoeuvres, found from the gyros alone.",
-        "gaps: stretches without telemetry (the scenario drops two on purpose).",
-    ]),
+        (lambda g: f"gaps: {len(g)} stretch(es) without telemetry, {sum(x['duration_s'] for x in g):.0f} s in all "
+                   "(the scenario drops telemetry on purpose; the estimators predict through it).")(
+            r["summarise"]["gaps"]) if "gaps" in r.get("summarise", {}) else
+        "gaps: stretches without telemetry (the estimators predict through them).",
+    ],
     "batch": _static([
         "intervals: near-steady stretches of three or more nutation periods, each fitted with the analytic "
         "Euler solution (the paper's method); 'iterated' ones went through the Eq. 18 / Eq. 20 loop.",
