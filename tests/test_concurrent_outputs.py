@@ -184,3 +184,34 @@ def test_a_tumbling_log_with_the_sloshsat_model_and_a_wrong_truth_file_are_refus
     wrong.write_text(builtin_path("filter.toml").read_text())
     assert main(["tumbling-report", str(log), "--truth", str(wrong), "-o", str(tmp_path / "r"), "--quiet"]) == 2
     assert "not the tumbling-body dataset's truth file" in _one_line(capsys.readouterr().err)
+
+
+def test_a_stalled_player_keeps_the_link_alive():
+    """While play sends nothing for 0.5 s of wall time (a busy machine, a slow read) it sends a
+    heartbeat of its own, so the monitor's idle timer does not end a pass that is still arriving."""
+    from streamest.telemetry.mavlink.play import KeepAlive
+
+    class Out:
+        def __init__(self):
+            self.sent = []
+
+        def write(self, data):
+            self.sent.append(data)
+
+        def close(self):
+            pass
+
+    out = Out()
+    ka = KeepAlive(out, idle_s=0.2)
+    try:
+        time.sleep(0.75)  # stalled: heartbeats flow
+        stalled = ka.heartbeats
+        t_end = time.monotonic() + 0.6
+        while time.monotonic() < t_end:  # sending: no heartbeat needed
+            ka.write(b"x")
+            time.sleep(0.02)
+        busy = ka.heartbeats - stalled
+    finally:
+        ka.close()
+    assert stalled >= 2 and busy == 0, (stalled, busy)
+    assert all(d == b"x" or d[0] == 0xFD for d in out.sent)  # MAVLink 2 heartbeats (magic 0xFD) and the packets

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -76,6 +77,7 @@ class PlayStats:
     forged: int = 0
     lost_frame_counters: list = field(default_factory=list)
     wall_s: float = 0.0
+    keepalive_heartbeats: int = 0  # heartbeats sent while the player was stalled (no packet for 0.5 s of wall time)
 
     def to_dict(self) -> dict:
         """JSON-ready counts."""
@@ -102,7 +104,7 @@ def play(recording: str | Path, link: str, *, speed: float = 1.0, impair: str | 
     rec = Recording(recording)
     body = rec.body()
     body_dict = body.to_dict()
-    out = Link(link)
+    out = KeepAlive(Link(link), signing_key)
     mav = parser(key=signing_key, sign_outgoing=signing_key is not None)
     plain = parser() if signing_key is not None else None
     wrong = parser(key=bytes(31) + b"\x01", sign_outgoing=True) if signing_key is not None else None
@@ -187,10 +189,47 @@ def play(recording: str | Path, link: str, *, speed: float = 1.0, impair: str | 
         send(data)
     st.wall_s = time.perf_counter() - t0_wall
     out.close()
+    st.keepalive_heartbeats = out.heartbeats
     if not st.frames and not stopped:
         raise ValueError(f"{recording}: no MSS frames between {start_s or 0:g} s and "
                          + (f"{end_s:g} s" if end_s is not None else "the end") + "; nothing was sent")
     return st
+
+
+class KeepAlive:
+    """The link play writes to, with a HEARTBEAT of its own (component 2, so its own signing stream)
+    whenever `idle_s` of wall time pass without a packet: a player stalled by a busy machine or a slow
+    read keeps the monitor's idle timer from ending a pass that is still arriving."""
+
+    def __init__(self, link: Link, key: bytes | None = None, idle_s: float = 0.5) -> None:
+        self.link, self.idle_s = link, idle_s
+        self.mav = parser(src_component=2, key=key, sign_outgoing=key is not None)
+        self.heartbeats = 0
+        self._lock = threading.Lock()  # one writer at a time: a TCP stream must not interleave packets
+        self._last = time.monotonic()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="streamest-play-keepalive", daemon=True)
+        self._thread.start()
+
+    def write(self, data: bytes) -> None:
+        """Send a packet (and note that the link is alive)."""
+        with self._lock:
+            self.link.write(data)
+            self._last = time.monotonic()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.idle_s / 2):
+            with self._lock:
+                if time.monotonic() - self._last >= self.idle_s:
+                    self.link.write(codec.heartbeat_message(self.mav))
+                    self._last = time.monotonic()
+                    self.heartbeats += 1
+
+    def close(self) -> None:
+        """Stop the heartbeats and close the link."""
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.link.close()
 
 
 def _packet(mav, plain, wrong, r, imp: Impairments, rng, st: PlayStats) -> tuple[bytes | None, bool, int]:
