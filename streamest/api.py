@@ -482,10 +482,10 @@ def demo(output_dir: str | Path = DEMO_DIR, *, hours: float = DEMO_HOURS, seed: 
 
 
 def _demo_step(label: str, say: Callable[[str], None], step: Callable[[], dict],
-               ticker: Callable[[str], None] | None = None) -> dict:
+               ticker: Callable[[str], None] | None = None, tick_s: float = 20.0) -> dict:
     """One step of the demo: its result, or {"error"} with the reason said (a short --hours can
     leave a step without data, e.g. no near-steady interval for the batch). With `ticker` (a first
-    run, numba compiling), the step's elapsed time is told every 20 s so that it is never silent."""
+    run, numba compiling), the step's elapsed time is told every tick_s so that it is never silent."""
     import threading
     import time
 
@@ -493,7 +493,7 @@ def _demo_step(label: str, say: Callable[[str], None], step: Callable[[], dict],
     done = threading.Event()
 
     def tick() -> None:
-        while not done.wait(20.0):
+        while not done.wait(tick_s):
             ticker(f"{label}: {time.perf_counter() - t0:.0f} s so far (a first run: kernels compile as they are first needed)")
 
     if ticker is not None:

@@ -68,6 +68,7 @@ def test_demo_chain(tmp_path, capsys):
     assert "[4/8] streaming EKF" in text and "A/C" in text
     assert "[5/8] recursive against batch" in text and "interval/parameter pairs" in text
     assert (tmp_path / "pass.mcap").is_file() and (tmp_path / "batch" / "report.txt").is_file()
+    assert (tmp_path / ".gitignore").read_text().splitlines()[-1] == "*"  # git never offers its outputs
     assert (tmp_path / "compare" / "report.md").is_file()
     assert "[6/8] diagnose" in text
     assert "[7/8] campaign" in text and "inside its 95 % bounds on" in text

@@ -48,3 +48,24 @@ def test_the_gaps_sentence_counts_the_recordings_gaps():
     gaps = [{"duration_s": 8.0}, {"duration_s": 20.0}, {"duration_s": 2.0}]
     text = " ".join(explain("summarise", {"summarise": {"gaps": gaps}}))
     assert "3 stretch(es) without telemetry, 30 s in all" in text
+
+
+def test_a_long_step_of_a_first_run_is_never_silent():
+    import time
+
+    from streamest.api import _demo_step
+
+    said, ticks = [], []
+    res = _demo_step("replay", said.append, lambda: time.sleep(0.35) or {"ok": 1}, ticks.append, tick_s=0.1)
+    assert res == {"ok": 1} and len(ticks) >= 2 and all("replay:" in t and "so far" in t for t in ticks)
+    assert said[-1].strip().startswith("(replay:")
+
+
+def test_figures_open_full_size(tmp_path):
+    from streamest.report.demo_page import write
+
+    (tmp_path / "batch").mkdir()
+    (tmp_path / "batch" / "residuals.png").write_bytes(b"png")
+    write(tmp_path, {"batch": ["intervals: 3"]}, {"batch": "batch"}, {})
+    page = (tmp_path / "index.html").read_text()
+    assert '<a href="batch/residuals.png"' in page and '<img src="batch/residuals.png"' in page

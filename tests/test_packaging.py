@@ -34,3 +34,14 @@ def test_wheel_carries_and_finds_the_builtin_config(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env={"PYTHONPATH": str(site)},
                          check=True, capture_output=True, text=True).stdout.strip()
     assert Path(out) == site / "streamest" / "builtin_config"
+
+
+def test_the_runtime_dependencies_hold_no_test_or_documentation_tools():
+    """What `pip install .` brings is what the program needs (issue 39): allantools, which brought
+    pytest and numpydoc, is a test extra only."""
+    import tomllib
+
+    meta = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]
+    names = {d.split(">")[0].split("=")[0].split("[")[0].strip().lower() for d in meta["dependencies"]}
+    assert not names & {"pytest", "allantools", "sphinx", "numpydoc", "hypothesis", "sympy", "playwright"}, names
+    assert "allantools>=2019.9" in meta["optional-dependencies"]["test"]
