@@ -10,7 +10,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "streamest"
 
 # Layer of each top-level module or package of streamest (docs/architecture.md).
 LAYER = {
-    "effects": 0, "model": 0, "parts": 0, "version": 0,
+    "effects": 0, "model": 0, "channels": 0, "parts": 0, "version": 0,
     "config": 1, "telemetry": 1, "serialise": 1, "outputs": 1, "defaults": 1,
     "spec": 2,
     "preprocess": 3, "sim": 3, "importer": 3,

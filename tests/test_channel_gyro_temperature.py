@@ -1,4 +1,4 @@
-"""The housekeeping channel gyro_temperature_degC: one entry of model/channels.py, its field in the
+"""The housekeeping channel gyro_temperature_degC: one entry of channels.py, its field in the
 MAVLink dialect, and the simulator's model of it; every stage takes it from the table."""
 
 from __future__ import annotations

@@ -112,12 +112,19 @@ def test_every_frame_the_sender_sent_is_passed_on_or_counted_lost(steady_long, t
     frames sent (MSS_SOURCE) makes each one count as lost."""
     cfg = tmp_path / "monitor.toml"
     cfg.write_text(builtin_path("monitor.toml").read_text().replace("receive_buffer_MB = 32.0", "receive_buffer_MB = 0.02"))
-    res, (sent,) = loopback(steady_long, [{}], {"config": cfg}, speed=1000.0)
-    lk = res["link"]
-    assert lk["sender_frames"] > 0 and 0 < lk["receive_buffer_bytes"] < 1 << 20
-    assert lk["lost"] > 0, lk  # the bursts did overflow the buffer
-    # the frames after the sender's last count (one second of sample time: 30) are the only ones unaccounted
-    assert 0 <= sent["frames"] - (lk["frames"] + lk["lost"]) <= 30, (sent["frames"], lk)
+    dropped = 0
+    for _ in range(3):  # a machine busy enough to slow the player may let a pass through whole: again
+        res, (sent,) = loopback(steady_long, [{}], {"config": cfg}, speed=1000.0)
+        lk = res["link"]
+        assert 0 < lk["receive_buffer_bytes"] < 1 << 20
+        # every frame up to the sender's last count that arrived (play ends with it, thrice) is passed
+        # on or counted lost; only frames sent after the last count that arrived can be unaccounted
+        assert lk["sender_frames"] <= sent["frames"]
+        assert lk["sender_frames"] <= lk["frames"] + lk["lost"] <= sent["frames"], (sent["frames"], lk)
+        dropped = sent["frames"] - lk["frames"]
+        if dropped:
+            break
+    assert dropped > 0 and lk["lost"] >= dropped - (sent["frames"] - lk["sender_frames"]), lk
 
 
 def test_signed_link_rejects_unsigned_and_forged(steady_long, tmp_path):

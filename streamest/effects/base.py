@@ -25,7 +25,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..model.channels import CHANNELS
+from ..channels import CHANNELS
 
 GYRO_AXES: tuple[str, ...] = ("GX", "GY", "GZ")
 
@@ -36,7 +36,7 @@ STATE_SIGNALS: dict[str, str] = {
     "rate_rad_s": "the body rate, tank axes, (N, 3); a gyro term returns (N, 3), one column per gyro axis",
 }
 # Signals from telemetry and geometry alone (known before an update): every housekeeping channel
-# (model/channels.py) under its name, and what the stages derive.
+# (channels.py) under its name, and what the stages derive.
 TELEMETRY_SIGNALS: dict[str, str] = {
     **{c.name: f"{c.doc}, (N, {'M' if c.width == 'M' else 1})" for c in CHANNELS},
     "accel_temperature_rate_degC_s": "its rate of change, causal in the EKF, (N, M)",

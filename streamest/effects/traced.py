@@ -33,13 +33,13 @@ from typing import Callable
 
 import numpy as np
 
-from ..model import channels
+from .. import channels
 from .base import Effect, check
 
 PREFIX = "trace_"
 # The housekeeping channels with one value per instant, and the lags the dictionary has (s): the
 # causal signals preprocess/hk_dynamics.py computes for every stage.
-SCALAR_CHANNELS: tuple[str, ...] = channels.SCALAR  # model/channels.py
+SCALAR_CHANNELS: tuple[str, ...] = channels.SCALAR  # channels.py
 LAGS_S: tuple[float, ...] = (60.0, 300.0, 1200.0)
 TARGETS: tuple[str, ...] = ("accel", "gyro", "torque")
 AXES = "xyz"

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config.body import Body
-from ..model.channels import CHANNELS, SCALAR
+from ..channels import CHANNELS, SCALAR
 from ..model.inertia import principal_axes
 from ..model.sensor_output import lowpass_group_delay_s
 from ..preprocess import PreprocessReport, dips, hk_dynamics, preprocess
@@ -50,7 +50,7 @@ class IntervalData:
     since_firing_s: float = np.nan
     # Interval means of the housekeeping's causal rates and lags (preprocess/hk_dynamics.py), for traced terms
     dynamics: dict = field(default_factory=dict)
-    # Interval means of every scalar housekeeping channel by name (model/channels.py: the telemetry
+    # Interval means of every scalar housekeeping channel by name (channels.py: the telemetry
     # context's signals on intervals)
     channels: dict = field(default_factory=dict)
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import effects as fx
 from ..config.body import Body
-from ..model.channels import SCALAR
+from ..channels import SCALAR
 from ..preprocess import context
 from . import cm_rate, global_fit
 from .database import IntervalData
@@ -47,7 +47,7 @@ def interval_context(db: list[IntervalData], sols: list, body: Body, fit) -> fx.
         rate_rad_s=lambda: np.array([iv.fit.mean_rate() for iv in db]),
         accel_temperature_degC=lambda: np.array([iv.temperature_degC for iv in db]),
         accel_temperature_rate_degC_s=lambda: np.array([iv.temperature_rate_degC_s for iv in db]),
-        # every scalar channel (model/channels.py), as its interval mean
+        # every scalar channel (channels.py), as its interval mean
         **{c: (lambda c=c: col(lambda iv: iv.channels[c])) for c in SCALAR},
         # the traced terms' signals (effects/traced.py), as interval means
         housekeeping_dynamics=lambda: _dynamics_means(db),

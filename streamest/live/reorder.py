@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..model.channels import CHANNELS
+from ..channels import CHANNELS
 from ..telemetry.frames import Event, Series, Telemetry
 
 

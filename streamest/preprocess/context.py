@@ -20,7 +20,7 @@ import numpy as np
 from .. import effects as fx
 from ..config.body import Body
 from ..model import error_model
-from ..model.channels import CHANNELS
+from ..channels import CHANNELS
 from ..model.inertia import principal_axes
 from ..model.kinematics import readings
 from . import hk_dynamics, housekeeping
@@ -77,7 +77,7 @@ def from_rows(rows: np.ndarray, body: Body, sun_azimuth: Callable[[], np.ndarray
         rate = lambda: np.asarray(gyro_rad_s, float) @ np.linalg.pinv(body.gyro.axes).T  # noqa: E731
     return build(
         body,
-        **{c.name: hk.of(rows, c.name) for c in CHANNELS},  # every channel (model/channels.py), by name
+        **{c.name: hk.of(rows, c.name) for c in CHANNELS},  # every channel (channels.py), by name
         accel_temperature_rate_degC_s=hk.of(rows, "accel_temperature_rate_degC_s"),
         housekeeping_dynamics=lambda: _dynamics_of(rows, m),
         sun_azimuth_rad=(lambda: _column(sun_azimuth())) if sun_azimuth is not None else None,

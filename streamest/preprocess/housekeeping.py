@@ -15,11 +15,11 @@ from functools import lru_cache
 import numpy as np
 
 from ..config.body import Body
-from ..model.channels import CHANNELS
+from ..channels import CHANNELS
 from ..parts import Part, Parts
 from . import hk_dynamics
 
-# (name, width: 1 or "M" for one per accelerometer, what it holds): every channel (model/channels.py),
+# (name, width: 1 or "M" for one per accelerometer, what it holds): every channel (channels.py),
 # then what the rows derive from them causally; the dynamics follow.
 COLUMNS: tuple[tuple[str, int | str, str], ...] = (
     *((c.name, c.width, c.doc) for c in CHANNELS),

@@ -13,7 +13,7 @@ from typing import Iterator, NamedTuple
 
 import numpy as np
 
-from ..model.channels import CHANNELS
+from ..channels import CHANNELS
 from .schema import MESSAGES, NUMPY_DTYPES, MessageType
 
 
@@ -120,11 +120,11 @@ class FrameView(NamedTuple):
     gyro_rad_s: np.ndarray
 
 
-# One 3 Hz housekeeping sample: its time and every channel of model/channels.py by name (an M-wide
+# One 3 Hz housekeeping sample: its time and every channel of channels.py by name (an M-wide
 # channel as an array, a scalar one as a float).
 HousekeepingView = NamedTuple("HousekeepingView", [("t_ns", int)] + [(c.name, np.ndarray if c.width == "M" else float)
                                                                       for c in CHANNELS])
-HousekeepingView.__doc__ = "One 3 Hz housekeeping sample: its time and every channel (model/channels.py) by name."
+HousekeepingView.__doc__ = "One 3 Hz housekeeping sample: its time and every channel (channels.py) by name."
 # a channel added later (the table's last) is nan where a producer does not give it
 HousekeepingView.__new__.__defaults__ = tuple(float("nan") for c in CHANNELS if c.optional)
 

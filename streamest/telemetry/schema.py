@@ -15,7 +15,7 @@ from functools import lru_cache
 import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-from ..model.channels import CHANNELS
+from ..channels import CHANNELS
 
 PACKAGE = "streamest.v1"
 FILE_NAME = "streamest/v1/telemetry.proto"
@@ -66,7 +66,7 @@ MESSAGES: dict[str, MessageType] = {m.name: m for m in (
         _NAMES)),
     MessageType("Housekeeping", "3 Hz housekeeping: temperatures, high pressure, bus voltage", (
         _T_NS,
-        *(Field(c.name, "float", c.width, c.doc) for c in CHANNELS if not c.optional),  # model/channels.py
+        *(Field(c.name, "float", c.width, c.doc) for c in CHANNELS if not c.optional),  # channels.py
         _NAMES,
         # channels added later number after the names, so that a recording's field numbers never change
         *(Field(c.name, "float", c.width, c.doc, optional=True) for c in CHANNELS if c.optional))),

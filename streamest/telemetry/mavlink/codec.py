@@ -14,7 +14,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from ...model.channels import CHANNELS
+from ...channels import CHANNELS
 from ..frames import Event, FrameView, HousekeepingView, Telemetry
 from . import dialect
 
@@ -54,7 +54,7 @@ def encode_record(mav, r: FrameView | HousekeepingView | Event) -> bytes:
         msg = mod.MAVLink_mss_frame_message(r.t_ns, r.counter, _pad(r.accel_counts), r.gyro_rad_s.tolist(),
                                             len(r.accel_counts))
     elif isinstance(r, HousekeepingView):
-        # every channel (model/channels.py) under its name: the dialect's fields are named as the channels
+        # every channel (channels.py) under its name: the dialect's fields are named as the channels
         msg = mod.MAVLink_mss_housekeeping_message(t_ns=r.t_ns, accel_count=len(r.accel_temperature_degC), **{
             c.name: _pad(getattr(r, c.name), 0.0) if c.width == "M" else getattr(r, c.name) for c in CHANNELS})
     else:

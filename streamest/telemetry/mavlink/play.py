@@ -187,6 +187,9 @@ def play(recording: str | Path, link: str, *, speed: float = 1.0, impair: str | 
         send(h[2])
     for _, _, data in sorted(late):
         send(data)
+    if t0_ns is not None:  # the final count, so that the monitor can account for the last second too
+        for _ in range(3):  # thrice: one of them lost must not leave the last second unaccounted
+            out.write(codec.source_message(mav, body_dict, body.accel_names, st.frames))
     st.wall_s = time.perf_counter() - t0_wall
     out.close()
     st.keepalive_heartbeats = out.heartbeats
